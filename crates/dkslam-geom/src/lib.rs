@@ -1,0 +1,45 @@
+//! Geometry for dkslam: SO(3)/SE(3)/Sim(3) Lie groups, the pinhole camera with radial-tangential
+//! distortion, and Umeyama alignment.
+//!
+//! # Conventions
+//!
+//! - Poses are named by the frames they map between: `world_from_cam` maps a point expressed in the
+//!   camera frame into the world frame (`p_world = world_from_cam * p_cam`).
+//! - Tangent vectors of SE(3) are ordered `[rho (translation, 3), phi (rotation, 3)]`; Sim(3) appends
+//!   `sigma` (log of the scale) as a seventh coordinate. Rotations are in radians.
+//! - Left and right Jacobians follow Barfoot's *State Estimation for Robotics*:
+//!   `exp(xi + d) ~= exp(J_l(xi) d) * exp(xi)` and `exp(xi + d) ~= exp(xi) * exp(J_r(xi) d)`.
+//!
+//! # Example
+//!
+//! ```
+//! use dkslam_geom::{Se3, Vector3, Vector6};
+//!
+//! let world_from_cam = Se3::exp(&Vector6::new(1.0, 0.0, 0.5, 0.0, 0.3, 0.0));
+//! let cam_from_world = world_from_cam.inverse();
+//! let point_in_world = Vector3::new(2.0, -1.0, 4.0);
+//! let point_in_cam = cam_from_world.transform_point(&point_in_world);
+//! let back = world_from_cam.transform_point(&point_in_cam);
+//! assert!((back - point_in_world).norm() < 1e-12);
+//! assert!((world_from_cam.log() - Vector6::new(1.0, 0.0, 0.5, 0.0, 0.3, 0.0)).norm() < 1e-12);
+//! ```
+
+pub mod align;
+pub mod camera;
+mod error;
+pub mod se3;
+pub mod sim3;
+pub mod so3;
+
+pub use align::{umeyama, Alignment, AlignmentKind};
+pub use camera::{Distortion, PinholeCamera};
+pub use error::{GeomError, Result};
+pub use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Matrix6, Point3, Rotation3, SMatrix, SVector, Translation3,
+    UnitQuaternion, Vector2, Vector3, Vector4, Vector6,
+};
+pub use se3::Se3;
+pub use sim3::{Sim3, Vector7};
+
+/// A 7x7 matrix (Sim(3) adjoint and Jacobians).
+pub type Matrix7 = SMatrix<f64, 7, 7>;
