@@ -12,9 +12,8 @@ use crate::{so3, Se3};
 pub type Vector7 = SVector<f64, 7>;
 type Matrix7 = SMatrix<f64, 7, 7>;
 
-/// Below this magnitude of `sigma` or of the rotation angle the closed forms of `W` switch to
-/// their limits.
-const SMALL: f64 = 1e-8;
+/// Below this `|sigma|`, `(e^sigma - 1)/sigma` is replaced by its first-order expansion.
+const SMALL: f64 = 1e-12;
 /// Terms of the Jacobian series stop once they fall below this fraction of the sum.
 const SERIES_TOL: f64 = 1e-18;
 /// Hard cap on the number of series terms.
@@ -192,39 +191,65 @@ fn jacobian_series(a: &Matrix7) -> Matrix7 {
     sum
 }
 
-/// `W(phi, sigma) = int_0^1 exp(sigma t) exp(t [phi]x) dt`, the matrix with `t = W rho`.
+/// Below this rotation angle `W` uses its Taylor expansion in the angle (terms up to `theta^4`,
+/// truncation error below `theta^6 / 5040`).
+const W_TAYLOR_ANGLE: f64 = 1e-2;
+/// Below this `|sigma|` the moments use their power series instead of the recurrence.
+const MOMENT_SERIES_SIGMA: f64 = 1.0;
+
+/// The moments `M_k(sigma) = int_0^1 t^k exp(sigma t) dt` for `k = 0..=6`.
+fn moments(sigma: f64) -> [f64; 7] {
+    let mut m = [0.0; 7];
+    if sigma.abs() < MOMENT_SERIES_SIGMA {
+        // M_k = sum_n sigma^n / (n! (n + k + 1)); |sigma| < 1 converges to 1e-17 within 20 terms.
+        for (k, mk) in m.iter_mut().enumerate() {
+            let mut term = 1.0; // sigma^n / n!
+            let mut sum = 0.0;
+            for n in 0..30 {
+                sum += term / (n + k + 1) as f64;
+                term *= sigma / (n + 1) as f64;
+            }
+            *mk = sum;
+        }
+    } else {
+        let e = sigma.exp();
+        m[0] = sigma.exp_m1() / sigma;
+        for k in 1..7 {
+            m[k] = (e - k as f64 * m[k - 1]) / sigma;
+        }
+    }
+    m
+}
+
+/// `W(phi, sigma) = int_0^1 exp(sigma t) exp(t [phi]x) dt`, the matrix with `t = W rho`:
+/// `W = C0 I + C1 [phi]x + C2 [phi]x^2` with `C1 = int e^(sigma t) sin(theta t)/theta` and
+/// `C2 = int e^(sigma t) (1 - cos(theta t))/theta^2`.
 fn w_matrix(phi: &Vector3<f64>, sigma: f64) -> Matrix3<f64> {
     let theta = phi.norm();
     let k = so3::hat(phi);
-    let scale = sigma.exp();
-    let (a, b, c);
-    if sigma.abs() < SMALL {
-        c = 1.0;
-        if theta < SMALL {
-            a = 0.5;
-            b = 1.0 / 6.0;
-        } else {
-            let half = 0.5 * theta;
-            let s2 = half.sin();
-            a = 2.0 * s2 * s2 / (theta * theta);
-            b = (theta - theta.sin()) / (theta * theta * theta);
-        }
+    let (c0, c1, c2);
+    if theta < W_TAYLOR_ANGLE {
+        let m = moments(sigma);
+        let t2 = theta * theta;
+        c0 = m[0];
+        c1 = m[1] - t2 / 6.0 * m[3] + t2 * t2 / 120.0 * m[5];
+        c2 = m[2] / 2.0 - t2 / 24.0 * m[4] + t2 * t2 / 720.0 * m[6];
     } else {
-        c = (scale - 1.0) / sigma;
-        if theta < SMALL {
-            let s2 = sigma * sigma;
-            a = ((sigma - 1.0) * scale + 1.0) / s2;
-            b = (scale * 0.5 * (s2 - 2.0 * sigma + 2.0) - 1.0) / (s2 * sigma);
+        c0 = if sigma.abs() < SMALL {
+            1.0 + 0.5 * sigma
         } else {
-            let (sn, cs) = theta.sin_cos();
-            let ss = scale * sn;
-            let sc = scale * cs;
-            let denom = theta * theta + sigma * sigma;
-            a = (ss * sigma + (1.0 - sc) * theta) / (theta * denom);
-            b = (c - ((sc - 1.0) * sigma + ss * theta) / denom) / (theta * theta);
-        }
+            sigma.exp_m1() / sigma
+        };
+        let scale = sigma.exp();
+        let (sn, cs) = theta.sin_cos();
+        let denom = theta * theta + sigma * sigma;
+        // int_0^1 e^(sigma t) sin(theta t) dt and int_0^1 e^(sigma t) cos(theta t) dt.
+        let int_sin = (scale * (sigma * sn - theta * cs) + theta) / denom;
+        let int_cos = (scale * (sigma * cs + theta * sn) - sigma) / denom;
+        c1 = int_sin / theta;
+        c2 = (c0 - int_cos) / (theta * theta);
     }
-    Matrix3::identity() * c + k * a + k * k * b
+    Matrix3::identity() * c0 + k * c1 + k * k * c2
 }
 
 impl Mul for Sim3 {
@@ -265,6 +290,9 @@ mod tests {
             (Vector3::new(0.3, -0.2, 0.5), 0.0),
             (Vector3::new(0.3, -0.2, 0.5), -0.4),
             (Vector3::new(2.0, 1.0, -0.5), 1.5),
+            (Vector3::new(1e-6, -2e-6, 0.0), 1e-9),
+            (Vector3::new(5e-3, 0.0, 1e-3), -2.5),
+            (Vector3::new(0.02, 0.0, 0.0), 1e-7),
         ] {
             let d = (w_matrix(&phi, sigma) - w_numeric(&phi, sigma)).norm();
             assert!(d < 1e-10, "phi {phi:?} sigma {sigma}: {d}");

@@ -1,0 +1,195 @@
+//! `cargo xtask`: developer and CI tasks for dkslam.
+//!
+//! - `cargo xtask demo`: the main job on the bundled default (for now: evaluation of the bundled
+//!   demo trajectory pair in `fixtures/demo`).
+//! - `cargo xtask test`: the whole test suite (what `.ci/run` calls).
+//! - `cargo xtask eval --gt FILE --est FILE`: metrics, reports and a plot for one trajectory pair.
+//! - `cargo xtask eval kitti --root DIR --results DIR`: the KITTI table of the DK-SLAM paper.
+//! - `cargo xtask fixtures [--check]`: regenerate (or verify) the bundled fixtures.
+
+mod eval;
+mod fixtures;
+mod plot;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+
+use eval::{Align, Format};
+
+#[derive(Parser)]
+#[command(name = "cargo xtask", about = "dkslam developer tasks", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the main job on the bundled default and print its results.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+    },
+    /// Run the whole test suite (`cargo test --workspace`); extra arguments go to cargo test.
+    Test {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Evaluate an estimated trajectory against ground truth (ATE, RPE, KITTI t_rel/r_rel).
+    Eval(EvalCmd),
+    /// Regenerate the bundled fixtures in `fixtures/`.
+    Fixtures {
+        /// Only check that the committed fixtures are up to date.
+        #[arg(long)]
+        check: bool,
+    },
+}
+
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true)]
+struct EvalCmd {
+    #[command(subcommand)]
+    sub: Option<EvalSub>,
+    #[command(flatten)]
+    pair: PairArgs,
+}
+
+#[derive(Args)]
+struct PairArgs {
+    /// Ground-truth trajectory file.
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// Estimated trajectory file.
+    #[arg(long)]
+    est: Option<PathBuf>,
+    /// File format (default: detected from the extension and the first line).
+    #[arg(long, value_enum)]
+    format: Option<Format>,
+    /// Alignment of the estimate before the errors are computed.
+    #[arg(long, value_enum, default_value = "sim3")]
+    align: Align,
+    /// RPE delta (frames, or metres with --delta-unit m).
+    #[arg(long, default_value_t = 1.0)]
+    delta: f64,
+    /// RPE delta unit: f (frames) or m (metres of travelled path).
+    #[arg(long, default_value = "f", value_parser = ["f", "m"])]
+    delta_unit: String,
+    /// RPE over all pairs instead of consecutive pairs.
+    #[arg(long)]
+    all_pairs: bool,
+    /// Maximum timestamp difference for association, seconds (TUM/EuRoC).
+    #[arg(long, default_value_t = 0.01)]
+    max_diff: f64,
+    /// Time offset added to the estimate's timestamps, seconds.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    t_offset: f64,
+    /// Plot title.
+    #[arg(long)]
+    title: Option<String>,
+    /// Output folder for report.json, report.md and trajectory.png.
+    #[arg(long, default_value = "out/eval")]
+    out: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum EvalSub {
+    /// The KITTI odometry table (t_rel/r_rel per sequence and the average).
+    Kitti {
+        /// KITTI odometry root holding poses/XX.txt (or dataset/poses/XX.txt, or XX.txt).
+        #[arg(long)]
+        root: PathBuf,
+        /// Folder of result files XX.txt (12 numbers per line, or 13 with a frame index).
+        #[arg(long)]
+        results: PathBuf,
+        /// Sequences to evaluate (default: every XX.txt in the results folder).
+        #[arg(long, num_args = 1..)]
+        seq: Vec<String>,
+        /// Alignment (monocular results need sim3).
+        #[arg(long, value_enum, default_value = "sim3")]
+        align: Align,
+        /// Output folder.
+        #[arg(long, default_value = "out/eval-kitti")]
+        out: PathBuf,
+    },
+}
+
+fn workspace_root() -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    root.canonicalize().unwrap_or(root)
+}
+
+fn cargo() -> Command {
+    Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()))
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Cmd::Demo { out } => {
+            let root = workspace_root();
+            let dir = root.join("fixtures/demo");
+            let opts = eval::PairOptions {
+                gt: dir.join("gt_kitti.txt"),
+                est: dir.join("est_kitti.txt"),
+                format: Some(Format::Kitti),
+                align: Align::Sim3,
+                delta: 1.0,
+                delta_meters: false,
+                all_pairs: false,
+                max_diff_s: 0.01,
+                offset_s: 0.0,
+                out,
+                title: Some("dkslam demo: bundled drive, Sim(3) aligned".into()),
+            };
+            println!("dkslam demo: evaluating the bundled demo estimate against its ground truth\n");
+            eval::run_pair(&opts)
+        }
+        Cmd::Test { args } => {
+            let status = cargo()
+                .current_dir(workspace_root())
+                .args(["test", "--workspace"])
+                .args(&args)
+                .status()
+                .context("running cargo test")?;
+            if !status.success() {
+                bail!("cargo test failed ({status})");
+            }
+            Ok(())
+        }
+        Cmd::Eval(EvalCmd { sub: Some(EvalSub::Kitti { root, results, seq, align, out }), .. }) => {
+            eval::run_kitti(&eval::KittiOptions { root, results, seqs: seq, align, out })
+        }
+        Cmd::Eval(EvalCmd { sub: None, pair }) => {
+            let (Some(gt), Some(est)) = (pair.gt, pair.est) else {
+                bail!("eval needs --gt FILE and --est FILE (or the `kitti` subcommand); see --help");
+            };
+            eval::run_pair(&eval::PairOptions {
+                gt,
+                est,
+                format: pair.format,
+                align: pair.align,
+                delta: pair.delta,
+                delta_meters: pair.delta_unit == "m",
+                all_pairs: pair.all_pairs,
+                max_diff_s: pair.max_diff,
+                offset_s: pair.t_offset,
+                out: pair.out,
+                title: pair.title,
+            })
+        }
+        Cmd::Fixtures { check } => fixtures::run(&workspace_root().join("fixtures"), check),
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
