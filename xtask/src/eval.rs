@@ -64,10 +64,14 @@ impl From<Format> for TrajectoryFormat {
 
 /// Guesses the format from the extension and the first data line.
 pub fn detect_format(path: &Path) -> Result<TrajectoryFormat> {
-    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+    {
         return Ok(TrajectoryFormat::Euroc);
     }
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let line = text
         .lines()
         .map(str::trim)
@@ -175,6 +179,11 @@ fn read(path: &Path, format: TrajectoryFormat) -> Result<Trajectory> {
 
 /// Runs `cargo xtask eval --gt --est`.
 pub fn run_pair(o: &PairOptions) -> Result<()> {
+    for (what, p) in [("ground truth", &o.gt), ("estimate", &o.est)] {
+        if !p.is_file() {
+            bail!("{}: no such file ({what})", p.display());
+        }
+    }
     let format = match o.format {
         Some(f) => f.into(),
         None => detect_format(&o.gt)?,
@@ -182,7 +191,10 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
     let gt = read(&o.gt, format)?;
     let est = read(&o.est, format)?;
     if !(o.max_diff_s >= 0.0 && o.max_diff_s.is_finite()) {
-        bail!("--max-diff must be a non-negative number of seconds, got {}", o.max_diff_s);
+        bail!(
+            "--max-diff must be a non-negative number of seconds, got {}",
+            o.max_diff_s
+        );
     }
     let (how, how_label) = if format == TrajectoryFormat::Kitti {
         (Association::Frame, "by frame index".to_string())
@@ -192,7 +204,10 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
                 max_diff_ns: (o.max_diff_s * 1e9).round() as i64,
                 offset_ns: (o.offset_s * 1e9).round() as i64,
             },
-            format!("by timestamp, max diff {} s, offset {} s", o.max_diff_s, o.offset_s),
+            format!(
+                "by timestamp, max diff {} s, offset {} s",
+                o.max_diff_s, o.offset_s
+            ),
         )
     };
     let pairs = metrics::associate(&gt, &est, how)
@@ -209,7 +224,10 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
         Delta::Meters(o.delta)
     } else {
         if !(o.delta >= 1.0 && o.delta.fract() == 0.0) {
-            bail!("--delta in frames must be a positive whole number, got {}", o.delta);
+            bail!(
+                "--delta in frames must be a positive whole number, got {}",
+                o.delta
+            );
         }
         Delta::Frames(o.delta as usize)
     };
@@ -232,7 +250,11 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
         )
     });
     let gt_pos: Vec<Vector3<f64>> = gt.positions();
-    let est_pos: Vec<Vector3<f64>> = chosen.aligned_est.iter().map(|m| m.fixed_view::<3, 1>(0, 3).into_owned()).collect();
+    let est_pos: Vec<Vector3<f64>> = chosen
+        .aligned_est
+        .iter()
+        .map(|m| m.fixed_view::<3, 1>(0, 3).into_owned())
+        .collect();
     plot::plot_top_view(&plot_path, &title, &gt_pos, &est_pos)?;
 
     let delta_label = match delta {
@@ -257,7 +279,14 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
         },
         ate_chosen_m: chosen.stats,
         rpe: RpeReport {
-            delta: format!("{delta_label}{}", if o.all_pairs { ", all pairs" } else { ", consecutive pairs" }),
+            delta: format!(
+                "{delta_label}{}",
+                if o.all_pairs {
+                    ", all pairs"
+                } else {
+                    ", consecutive pairs"
+                }
+            ),
             alignment: o.align,
             pairs: rpe.id_pairs.len(),
             trans_m: rpe.trans,
@@ -268,15 +297,27 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
     };
 
     let mut rows: Vec<(String, String)> = vec![
-        ("ATE rmse, SE(3) aligned [m]".into(), format!("{:.6}", report.ate_m.se3.rmse)),
+        (
+            "ATE rmse, SE(3) aligned [m]".into(),
+            format!("{:.6}", report.ate_m.se3.rmse),
+        ),
         (
             "ATE rmse, Sim(3) aligned [m]".into(),
-            format!("{:.6}  (scale {:.6})", report.ate_m.sim3.rmse, report.ate_m.sim3_scale),
+            format!(
+                "{:.6}  (scale {:.6})",
+                report.ate_m.sim3.rmse, report.ate_m.sim3_scale
+            ),
         ),
-        ("ATE rmse, no alignment [m]".into(), format!("{:.6}", report.ate_m.none.rmse)),
+        (
+            "ATE rmse, no alignment [m]".into(),
+            format!("{:.6}", report.ate_m.none.rmse),
+        ),
         (
             format!("ATE {} mean / median / max [m]", o.align.label()),
-            format!("{:.6} / {:.6} / {:.6}", chosen.stats.mean, chosen.stats.median, chosen.stats.max),
+            format!(
+                "{:.6} / {:.6} / {:.6}",
+                chosen.stats.mean, chosen.stats.median, chosen.stats.max
+            ),
         ),
         (
             format!("RPE trans rmse / mean, {} [m]", report.rpe.delta),
@@ -289,9 +330,15 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
     ];
     if let Some(k) = &report.kitti {
         rows.push(("KITTI t_rel [%]".into(), format!("{:.4}", k.t_rel_percent)));
-        rows.push(("KITTI r_rel [deg/100 m]".into(), format!("{:.4}", k.r_rel_deg_per_100m)));
+        rows.push((
+            "KITTI r_rel [deg/100 m]".into(),
+            format!("{:.4}", k.r_rel_deg_per_100m),
+        ));
     } else if format == TrajectoryFormat::Kitti {
-        rows.push(("KITTI t_rel / r_rel".into(), "n/a (ground truth shorter than 100 m)".into()));
+        rows.push((
+            "KITTI t_rel / r_rel".into(),
+            "n/a (ground truth shorter than 100 m)".into(),
+        ));
     }
     let header = format!(
         "{} vs {}\nformat {}, {} pairs ({}), {} ground-truth and {} estimated poses",
@@ -303,12 +350,23 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
         gt.len(),
         est.len()
     );
-    println!("{header}\n{}", text_table(&["metric", "value"], &rows_to_vec(&rows)));
+    println!(
+        "{header}\n{}",
+        text_table(&["metric", "value"], &rows_to_vec(&rows))
+    );
 
     let mut md = String::new();
     let _ = writeln!(md, "# Trajectory evaluation\n");
-    let _ = writeln!(md, "- ground truth: `{}`\n- estimate: `{}`", report.ground_truth, report.estimate);
-    let _ = writeln!(md, "- format {}, {} pairs ({})\n", report.format, report.pairs, report.association);
+    let _ = writeln!(
+        md,
+        "- ground truth: `{}`\n- estimate: `{}`",
+        report.ground_truth, report.estimate
+    );
+    let _ = writeln!(
+        md,
+        "- format {}, {} pairs ({})\n",
+        report.format, report.pairs, report.association
+    );
     md.push_str(&markdown_table(&["metric", "value"], &rows_to_vec(&rows)));
     if let Some(k) = &report.kitti {
         let _ = writeln!(md, "\n## KITTI segments ({} aligned)\n", o.align.label());
@@ -316,16 +374,24 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
     }
     let _ = writeln!(md, "\n![trajectory](trajectory.png)");
     write_reports(&o.out, &report, &md)?;
-    println!("wrote {0}/report.json, {0}/report.md, {0}/trajectory.png", o.out.display());
+    println!(
+        "wrote {0}/report.json, {0}/report.md, {0}/trajectory.png",
+        o.out.display()
+    );
     Ok(())
 }
 
 fn rows_to_vec(rows: &[(String, String)]) -> Vec<Vec<String>> {
-    rows.iter().map(|(a, b)| vec![a.clone(), b.clone()]).collect()
+    rows.iter()
+        .map(|(a, b)| vec![a.clone(), b.clone()])
+        .collect()
 }
 
 fn file_name(p: &Path) -> String {
-    p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
+    p.file_name().map_or_else(
+        || p.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
 }
 
 fn per_length_table(per_length: &[KittiLengthError]) -> String {
@@ -340,7 +406,10 @@ fn per_length_table(per_length: &[KittiLengthError]) -> String {
             ]
         })
         .collect();
-    markdown_table(&["length [m]", "t_rel [%]", "r_rel [deg/100 m]", "segments"], &rows)
+    markdown_table(
+        &["length [m]", "t_rel [%]", "r_rel [deg/100 m]", "segments"],
+        &rows,
+    )
 }
 
 fn write_reports(out: &Path, report: &impl Serialize, md: &str) -> Result<()> {
@@ -370,7 +439,13 @@ pub fn text_table(header: &[&str], rows: &[Vec<String>]) -> String {
     };
     let mut s = fmt_row(header.to_vec());
     s.push('\n');
-    s.push_str(&widths.iter().map(|w| "-".repeat(*w)).collect::<Vec<_>>().join("  "));
+    s.push_str(
+        &widths
+            .iter()
+            .map(|w| "-".repeat(*w))
+            .collect::<Vec<_>>()
+            .join("  "),
+    );
     for r in rows {
         s.push('\n');
         s.push_str(&fmt_row(r.iter().map(String::as_str).collect()));
@@ -380,7 +455,11 @@ pub fn text_table(header: &[&str], rows: &[Vec<String>]) -> String {
 
 /// A GitHub-flavoured markdown table.
 pub fn markdown_table(header: &[&str], rows: &[Vec<String>]) -> String {
-    let mut s = format!("| {} |\n|{}|\n", header.join(" | "), header.iter().map(|_| "---").collect::<Vec<_>>().join("|"));
+    let mut s = format!(
+        "| {} |\n|{}|\n",
+        header.join(" | "),
+        header.iter().map(|_| "---").collect::<Vec<_>>().join("|")
+    );
     for r in rows {
         let _ = writeln!(s, "| {} |", r.join(" | "));
     }
@@ -435,10 +514,16 @@ fn gt_path(root: &Path, seq: &str) -> Option<PathBuf> {
 /// Runs `cargo xtask eval kitti`.
 pub fn run_kitti(o: &KittiOptions) -> Result<()> {
     if !o.root.is_dir() {
-        bail!("--root {}: not a directory (expected a KITTI odometry root with poses/XX.txt)", o.root.display());
+        bail!(
+            "--root {}: not a directory (expected a KITTI odometry root with poses/XX.txt)",
+            o.root.display()
+        );
     }
     if !o.results.is_dir() {
-        bail!("--results {}: not a directory (expected XX.txt result files)", o.results.display());
+        bail!(
+            "--results {}: not a directory (expected XX.txt result files)",
+            o.results.display()
+        );
     }
     let seqs: Vec<String> = if o.seqs.is_empty() {
         let mut found: Vec<String> = std::fs::read_dir(&o.results)
@@ -464,23 +549,44 @@ pub fn run_kitti(o: &KittiOptions) -> Result<()> {
     let mut all_r = Vec::new();
     for seq in &seqs {
         let gt_file = gt_path(&o.root, seq).with_context(|| {
-            format!("sequence {seq}: no ground truth poses/{seq}.txt under {}", o.root.display())
+            format!(
+                "sequence {seq}: no ground truth poses/{seq}.txt under {}",
+                o.root.display()
+            )
         })?;
         let est_file = o.results.join(format!("{seq}.txt"));
         let gt = read(&gt_file, TrajectoryFormat::Kitti)?;
         let est = read(&est_file, TrajectoryFormat::Kitti)?;
-        let r = metrics::kitti_odometry(&gt, &est, o.align.kind())
-            .with_context(|| format!("sequence {seq}: {} vs {}", est_file.display(), gt_file.display()))?;
+        let r = metrics::kitti_odometry(&gt, &est, o.align.kind()).with_context(|| {
+            format!(
+                "sequence {seq}: {} vs {}",
+                est_file.display(),
+                gt_file.display()
+            )
+        })?;
         if r.segments.is_empty() {
             bail!("sequence {seq}: no segment of 100 m or more; the sequence is too short for the KITTI metric");
         }
         all_t.extend(r.segments.iter().map(|s| s.t_err));
         all_r.extend(r.segments.iter().map(|s| s.r_err));
-        let est_pos: Vec<Vector3<f64>> = r.aligned_est.iter().map(|(_, m)| m.fixed_view::<3, 1>(0, 3).into_owned()).collect();
-        let gt_pos: Vec<Vector3<f64>> = r.anchored_gt.iter().map(|m| m.fixed_view::<3, 1>(0, 3).into_owned()).collect();
+        let est_pos: Vec<Vector3<f64>> = r
+            .aligned_est
+            .iter()
+            .map(|(_, m)| m.fixed_view::<3, 1>(0, 3).into_owned())
+            .collect();
+        let gt_pos: Vec<Vector3<f64>> = r
+            .anchored_gt
+            .iter()
+            .map(|m| m.fixed_view::<3, 1>(0, 3).into_owned())
+            .collect();
         plot::plot_top_view(
             &o.out.join(format!("{seq}.png")),
-            &format!("KITTI {seq} ({} aligned): t_rel {:.2} %, r_rel {:.2} deg/100 m", o.align.label(), r.t_rel_percent, r.r_rel_deg_per_100m),
+            &format!(
+                "KITTI {seq} ({} aligned): t_rel {:.2} %, r_rel {:.2} deg/100 m",
+                o.align.label(),
+                r.t_rel_percent,
+                r.r_rel_deg_per_100m
+            ),
             &gt_pos,
             &est_pos,
         )?;
@@ -505,7 +611,16 @@ pub fn run_kitti(o: &KittiOptions) -> Result<()> {
         all_segments_r_rel_deg_per_100m: mean(&all_r).to_degrees() * 100.0,
         sequences: rows,
     };
-    let header = ["seq", "frames", "length [m]", "t_rel [%]", "r_rel [deg/100 m]", "ATE [m]", "RPE t [m]", "RPE r [deg]"];
+    let header = [
+        "seq",
+        "frames",
+        "length [m]",
+        "t_rel [%]",
+        "r_rel [deg/100 m]",
+        "ATE [m]",
+        "RPE t [m]",
+        "RPE r [deg]",
+    ];
     let mut table: Vec<Vec<String>> = report
         .sequences
         .iter()
@@ -562,6 +677,9 @@ pub fn run_kitti(o: &KittiOptions) -> Result<()> {
         let _ = writeln!(md, "\n![{0}]({0}.png)\n", s.sequence);
     }
     write_reports(&o.out, &report, &md)?;
-    println!("wrote {0}/report.json, {0}/report.md and one plot per sequence", o.out.display());
+    println!(
+        "wrote {0}/report.json, {0}/report.md and one plot per sequence",
+        o.out.display()
+    );
     Ok(())
 }

@@ -75,7 +75,11 @@ pub fn demo_trajectories() -> (Trajectory, Trajectory) {
         gt.push((i as u64, ts, Se3::new(rot, pos)));
         let est_rot = UnitQuaternion::from_axis_angle(&-Vector3::y_axis(), est_yaw);
         let noise = Vector3::new(rng.normal(), 0.3 * rng.normal(), rng.normal()) * DEMO_NOISE_M;
-        est.push((i as u64, ts, Se3::new(est_rot, (est_pos + noise) * DEMO_SCALE)));
+        est.push((
+            i as u64,
+            ts,
+            Se3::new(est_rot, (est_pos + noise) * DEMO_SCALE),
+        ));
         // Advance: 1 m forward along the current heading, with a gentle slope in y.
         let step = Vector3::new(-yaw.sin(), 0.002 * (i as f64 * 0.02).sin(), yaw.cos());
         pos += step;
@@ -91,10 +95,22 @@ pub fn demo_trajectories() -> (Trajectory, Trajectory) {
 pub fn demo_files() -> Result<Vec<(&'static str, String)>> {
     let (gt, est) = demo_trajectories();
     Ok(vec![
-        ("demo/gt_kitti.txt", format_trajectory(&gt, TrajectoryFormat::Kitti)?),
-        ("demo/est_kitti.txt", format_trajectory(&est, TrajectoryFormat::Kitti)?),
-        ("demo/gt_tum.txt", format_trajectory(&gt, TrajectoryFormat::Tum)?),
-        ("demo/est_tum.txt", format_trajectory(&est, TrajectoryFormat::Tum)?),
+        (
+            "demo/gt_kitti.txt",
+            format_trajectory(&gt, TrajectoryFormat::Kitti)?,
+        ),
+        (
+            "demo/est_kitti.txt",
+            format_trajectory(&est, TrajectoryFormat::Kitti)?,
+        ),
+        (
+            "demo/gt_tum.txt",
+            format_trajectory(&gt, TrajectoryFormat::Tum)?,
+        ),
+        (
+            "demo/est_tum.txt",
+            format_trajectory(&est, TrajectoryFormat::Tum)?,
+        ),
     ])
 }
 
@@ -109,12 +125,16 @@ pub fn run(root: &Path, check: bool) -> Result<()> {
                 stale.push(path.display().to_string());
             }
         } else {
-            dkslam_data::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+            dkslam_data::write_atomic(&path, text.as_bytes())
+                .with_context(|| format!("writing {}", path.display()))?;
             println!("wrote {}", path.display());
         }
     }
     if !stale.is_empty() {
-        bail!("fixtures out of date (run `cargo xtask fixtures`): {}", stale.join(", "));
+        bail!(
+            "fixtures out of date (run `cargo xtask fixtures`): {}",
+            stale.join(", ")
+        );
     }
     Ok(())
 }

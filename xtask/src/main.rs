@@ -40,7 +40,7 @@ enum Cmd {
         args: Vec<String>,
     },
     /// Evaluate an estimated trajectory against ground truth (ATE, RPE, KITTI t_rel/r_rel).
-    Eval(EvalCmd),
+    Eval(Box<EvalCmd>),
     /// Regenerate the bundled fixtures in `fixtures/`.
     Fixtures {
         /// Only check that the committed fixtures are up to date.
@@ -144,7 +144,9 @@ fn run(cli: Cli) -> Result<()> {
                 out,
                 title: Some("dkslam demo: bundled drive, Sim(3) aligned".into()),
             };
-            println!("dkslam demo: evaluating the bundled demo estimate against its ground truth\n");
+            println!(
+                "dkslam demo: evaluating the bundled demo estimate against its ground truth\n"
+            );
             eval::run_pair(&opts)
         }
         Cmd::Test { args } => {
@@ -159,12 +161,35 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Eval(EvalCmd { sub: Some(EvalSub::Kitti { root, results, seq, align, out }), .. }) => {
-            eval::run_kitti(&eval::KittiOptions { root, results, seqs: seq, align, out })
-        }
-        Cmd::Eval(EvalCmd { sub: None, pair }) => {
+        Cmd::Eval(cmd) => run_eval(*cmd),
+        Cmd::Fixtures { check } => fixtures::run(&workspace_root().join("fixtures"), check),
+    }
+}
+
+fn run_eval(cmd: EvalCmd) -> Result<()> {
+    match cmd {
+        EvalCmd {
+            sub:
+                Some(EvalSub::Kitti {
+                    root,
+                    results,
+                    seq,
+                    align,
+                    out,
+                }),
+            ..
+        } => eval::run_kitti(&eval::KittiOptions {
+            root,
+            results,
+            seqs: seq,
+            align,
+            out,
+        }),
+        EvalCmd { sub: None, pair } => {
             let (Some(gt), Some(est)) = (pair.gt, pair.est) else {
-                bail!("eval needs --gt FILE and --est FILE (or the `kitti` subcommand); see --help");
+                bail!(
+                    "eval needs --gt FILE and --est FILE (or the `kitti` subcommand); see --help"
+                );
             };
             eval::run_pair(&eval::PairOptions {
                 gt,
@@ -180,7 +205,6 @@ fn run(cli: Cli) -> Result<()> {
                 title: pair.title,
             })
         }
-        Cmd::Fixtures { check } => fixtures::run(&workspace_root().join("fixtures"), check),
     }
 }
 

@@ -29,9 +29,11 @@ fn register_font() -> Result<()> {
 pub fn top_view_axes(points: &[Vector3<f64>]) -> (usize, usize) {
     let mut ext = [0.0f64; 3];
     for (axis, e) in ext.iter_mut().enumerate() {
-        let (lo, hi) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-            (lo.min(p[axis]), hi.max(p[axis]))
-        });
+        let (lo, hi) = points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p[axis]), hi.max(p[axis]))
+            });
         *e = if lo.is_finite() { hi - lo } else { 0.0 };
     }
     let drop = (0..3)
@@ -45,12 +47,25 @@ pub fn top_view_axes(points: &[Vector3<f64>]) -> (usize, usize) {
 }
 
 /// Draws the ground truth and the (aligned) estimate from above into `path` (PNG).
-pub fn plot_top_view(path: &Path, title: &str, gt: &[Vector3<f64>], est: &[Vector3<f64>]) -> Result<()> {
+pub fn plot_top_view(
+    path: &Path,
+    title: &str,
+    gt: &[Vector3<f64>],
+    est: &[Vector3<f64>],
+) -> Result<()> {
     register_font()?;
     let (ax, ay) = top_view_axes(gt);
     let names = ["x", "y", "z"];
-    let all = gt.iter().chain(est).filter(|p| p.iter().all(|v| v.is_finite()));
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let all = gt
+        .iter()
+        .chain(est)
+        .filter(|p| p.iter().all(|v| v.is_finite()));
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for p in all {
         x0 = x0.min(p[ax]);
         x1 = x1.max(p[ax]);
@@ -83,7 +98,9 @@ pub fn plot_top_view(path: &Path, title: &str, gt: &[Vector3<f64>], est: &[Vecto
             .label_style((FONT, 14))
             .draw()
             .map_err(|e| anyhow!("plot: {e}"))?;
-        let line = |pts: &[Vector3<f64>]| -> Vec<(f64, f64)> { pts.iter().map(|p| (p[ax], p[ay])).collect() };
+        let line = |pts: &[Vector3<f64>]| -> Vec<(f64, f64)> {
+            pts.iter().map(|p| (p[ax], p[ay])).collect()
+        };
         chart
             .draw_series(LineSeries::new(line(gt), BLACK.stroke_width(2)))
             .map_err(|e| anyhow!("plot: {e}"))?
@@ -94,10 +111,16 @@ pub fn plot_top_view(path: &Path, title: &str, gt: &[Vector3<f64>], est: &[Vecto
             .draw_series(LineSeries::new(line(est), blue.stroke_width(2)))
             .map_err(|e| anyhow!("plot: {e}"))?
             .label("estimate (aligned)")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(2))
+            });
         if let Some(p) = gt.first() {
             chart
-                .draw_series(std::iter::once(Circle::new((p[ax], p[ay]), 5, GREEN.filled())))
+                .draw_series(std::iter::once(Circle::new(
+                    (p[ax], p[ay]),
+                    5,
+                    GREEN.filled(),
+                )))
                 .map_err(|e| anyhow!("plot: {e}"))?
                 .label("start")
                 .legend(|(x, y)| Circle::new((x + 10, y), 5, GREEN.filled()));
@@ -112,10 +135,12 @@ pub fn plot_top_view(path: &Path, title: &str, gt: &[Vector3<f64>], est: &[Vecto
             .map_err(|e| anyhow!("plot: {e}"))?;
         root.present().map_err(|e| anyhow!("plot: {e}"))?;
     }
-    let img = image::RgbImage::from_raw(WIDTH, HEIGHT, buf).ok_or_else(|| anyhow!("plot buffer has the wrong size"))?;
+    let img = image::RgbImage::from_raw(WIDTH, HEIGHT, buf)
+        .ok_or_else(|| anyhow!("plot buffer has the wrong size"))?;
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    img.save(path).with_context(|| format!("writing {}", path.display()))?;
+    img.save(path)
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

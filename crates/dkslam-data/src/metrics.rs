@@ -16,7 +16,8 @@ use crate::{DataError, Result, Trajectory};
 pub const DEFAULT_MAX_DIFF_NS: i64 = 10_000_000;
 
 /// KITTI devkit segment lengths in metres.
-pub const KITTI_SEGMENT_LENGTHS_M: [f64; 8] = [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0];
+pub const KITTI_SEGMENT_LENGTHS_M: [f64; 8] =
+    [100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0];
 /// KITTI devkit: a segment starts at every 10th ground-truth frame.
 pub const KITTI_STEP_FRAMES: usize = 10;
 /// KITTI devkit frame period (10 Hz), used only for the reported speed of a segment.
@@ -107,11 +108,21 @@ pub fn associate(gt: &Trajectory, est: &Trajectory, how: Association) -> Result<
             let est_s = stamps(est, offset_ns);
             // As evo: the shorter trajectory queries the longer one.
             let est_longer = est_s.len() > gt_s.len();
-            let (short, long) = if est_longer { (&gt_s, &est_s) } else { (&est_s, &gt_s) };
+            let (short, long) = if est_longer {
+                (&gt_s, &est_s)
+            } else {
+                (&est_s, &gt_s)
+            };
             for (i_short, &t) in short.iter().enumerate() {
-                let Some(i_long) = nearest(long, t) else { continue };
+                let Some(i_long) = nearest(long, t) else {
+                    continue;
+                };
                 if (long[i_long] - t).abs() <= max_diff_ns {
-                    let (ig, ie) = if est_longer { (i_short, i_long) } else { (i_long, i_short) };
+                    let (ig, ie) = if est_longer {
+                        (i_short, i_long)
+                    } else {
+                        (i_long, i_short)
+                    };
                     pairs.gt_index.push(ig);
                     pairs.est_index.push(ie);
                 }
@@ -135,8 +146,12 @@ pub fn associate(gt: &Trajectory, est: &Trajectory, how: Association) -> Result<
                     est.len()
                 )));
             }
-            let by_frame: BTreeMap<u64, usize> =
-                gt.poses.iter().enumerate().map(|(i, p)| (p.frame, i)).collect();
+            let by_frame: BTreeMap<u64, usize> = gt
+                .poses
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (p.frame, i))
+                .collect();
             for (ie, p) in est.poses.iter().enumerate() {
                 let Some(&ig) = by_frame.get(&p.frame) else {
                     return Err(DataError::Mismatch(format!(
@@ -154,8 +169,16 @@ pub fn associate(gt: &Trajectory, est: &Trajectory, how: Association) -> Result<
             }
         }
     }
-    pairs.gt = pairs.gt_index.iter().map(|&i| gt.poses[i].world_from_cam).collect();
-    pairs.est = pairs.est_index.iter().map(|&i| est.poses[i].world_from_cam).collect();
+    pairs.gt = pairs
+        .gt_index
+        .iter()
+        .map(|&i| gt.poses[i].world_from_cam)
+        .collect();
+    pairs.est = pairs
+        .est_index
+        .iter()
+        .map(|&i| est.poses[i].world_from_cam)
+        .collect();
     Ok(pairs)
 }
 
@@ -225,7 +248,7 @@ impl ErrorStats {
         let mut sorted = errors.to_vec();
         sorted.sort_by(f64::total_cmp);
         let m = sorted.len() / 2;
-        let median = if sorted.len() % 2 == 0 {
+        let median = if sorted.len().is_multiple_of(2) {
             0.5 * (sorted[m - 1] + sorted[m])
         } else {
             sorted[m]
@@ -248,7 +271,10 @@ impl ErrorStats {
 ///
 /// # Errors
 /// The alignment's errors (too few or degenerate points).
-pub fn align_estimate(pairs: &PosePairs, kind: Option<AlignmentKind>) -> Result<(Alignment, Vec<Matrix4<f64>>)> {
+pub fn align_estimate(
+    pairs: &PosePairs,
+    kind: Option<AlignmentKind>,
+) -> Result<(Alignment, Vec<Matrix4<f64>>)> {
     let Some(kind) = kind else {
         return Ok((Alignment::identity(), pairs.est.clone()));
     };
@@ -297,7 +323,9 @@ pub struct AteResult {
 /// Alignment errors; [`DataError::Invalid`] for no pairs.
 pub fn ate(pairs: &PosePairs, alignment: Option<AlignmentKind>) -> Result<AteResult> {
     if pairs.is_empty() {
-        return Err(DataError::Invalid("ATE needs at least one pose pair".into()));
+        return Err(DataError::Invalid(
+            "ATE needs at least one pose pair".into(),
+        ));
     }
     let (a, aligned) = align_estimate(pairs, alignment)?;
     let errors: Vec<f64> = aligned
@@ -358,7 +386,9 @@ pub fn rpe(
     let n = est.len();
     let id_pairs: Vec<(usize, usize)> = match delta {
         Delta::Frames(0) => {
-            return Err(DataError::Invalid("RPE delta must be at least 1 frame".into()));
+            return Err(DataError::Invalid(
+                "RPE delta must be at least 1 frame".into(),
+            ));
         }
         Delta::Frames(d) => {
             if all_pairs {
@@ -370,7 +400,9 @@ pub fn rpe(
         }
         Delta::Meters(d) => {
             if !(d > 0.0 && d.is_finite()) {
-                return Err(DataError::Invalid(format!("RPE delta must be a positive length, got {d} m")));
+                return Err(DataError::Invalid(format!(
+                    "RPE delta must be a positive length, got {d} m"
+                )));
             }
             let pos: Vec<_> = est.iter().map(position).collect();
             if all_pairs {
@@ -445,12 +477,14 @@ fn relative_rigid(a: &Matrix4<f64>, b: &Matrix4<f64>) -> Matrix4<f64> {
     let rt = a.fixed_view::<3, 3>(0, 0).transpose();
     let mut ainv = Matrix4::identity();
     ainv.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
-    ainv.fixed_view_mut::<3, 1>(0, 3).copy_from(&(-(rt * position(a))));
+    ainv.fixed_view_mut::<3, 1>(0, 3)
+        .copy_from(&(-(rt * position(a))));
     ainv * b
 }
 
 fn inv(a: &Matrix4<f64>) -> Matrix4<f64> {
-    a.try_inverse().unwrap_or_else(|| Matrix4::from_element(f64::NAN))
+    a.try_inverse()
+        .unwrap_or_else(|| Matrix4::from_element(f64::NAN))
 }
 
 /// Rotation angle of the rotation block, `acos(clamp((trace - 1) / 2))`, radians.
@@ -530,8 +564,17 @@ pub struct KittiResult {
 /// # Errors
 /// [`DataError::Mismatch`] when the estimate has frames the ground truth lacks (see
 /// [`associate`]); alignment errors.
-pub fn kitti_odometry(gt: &Trajectory, est: &Trajectory, alignment: Option<AlignmentKind>) -> Result<KittiResult> {
-    if let Some((i, p)) = gt.poses.iter().enumerate().find(|(i, p)| p.frame != *i as u64) {
+pub fn kitti_odometry(
+    gt: &Trajectory,
+    est: &Trajectory,
+    alignment: Option<AlignmentKind>,
+) -> Result<KittiResult> {
+    if let Some((i, p)) = gt
+        .poses
+        .iter()
+        .enumerate()
+        .find(|(i, p)| p.frame != *i as u64)
+    {
         return Err(DataError::Mismatch(format!(
             "the ground truth must list frames 0, 1, 2, ... in order; line {} holds frame {}",
             i + 1,
@@ -569,7 +612,8 @@ pub fn kitti_odometry(gt: &Trajectory, est: &Trajectory, alignment: Option<Align
     let mut segments = Vec::new();
     for first_frame in (0..n_gt).step_by(KITTI_STEP_FRAMES) {
         for &len in &KITTI_SEGMENT_LENGTHS_M {
-            let Some(last_frame) = (first_frame..n_gt).find(|&i| dist[i] > dist[first_frame] + len) else {
+            let Some(last_frame) = (first_frame..n_gt).find(|&i| dist[i] > dist[first_frame] + len)
+            else {
                 continue;
             };
             let (Some(e1), Some(e2)) = (est_by_frame[first_frame], est_by_frame[last_frame]) else {
@@ -628,7 +672,13 @@ pub fn kitti_odometry(gt: &Trajectory, est: &Trajectory, alignment: Option<Align
             rr.push(rotation_angle(&e));
         }
     }
-    let avg = |v: &[f64]| if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 };
+    let avg = |v: &[f64]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
     Ok(KittiResult {
         t_rel_percent: mean(&|x| x.t_err, &all) * 100.0,
         r_rel_deg_per_100m: to_deg100(mean(&|x| x.r_err, &all)),
@@ -640,7 +690,12 @@ pub fn kitti_odometry(gt: &Trajectory, est: &Trajectory, alignment: Option<Align
         scale: a.scale,
         frames: pairs.len(),
         path_length_m: dist.last().copied().unwrap_or(0.0),
-        aligned_est: anchored_pairs.gt_index.iter().copied().zip(aligned).collect(),
+        aligned_est: anchored_pairs
+            .gt_index
+            .iter()
+            .copied()
+            .zip(aligned)
+            .collect(),
         anchored_gt,
     })
 }
@@ -695,7 +750,10 @@ mod tests {
             q.timestamp_ns = q.timestamp_ns.map(|t| t + 10_000_000_000);
         }
         let e = associate(&gt, &far, Association::default()).unwrap_err();
-        assert!(e.to_string().contains("no timestamps could be associated"), "{e}");
+        assert!(
+            e.to_string().contains("no timestamps could be associated"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -703,7 +761,10 @@ mod tests {
         let gt = traj(straight(10, 1.0), false);
         let est = traj(straight(9, 1.0), false);
         let e = associate(&gt, &est, Association::Frame).unwrap_err();
-        assert!(e.to_string().contains("one line per ground-truth frame"), "{e}");
+        assert!(
+            e.to_string().contains("one line per ground-truth frame"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -711,7 +772,14 @@ mod tests {
         let gt: Vec<Se3> = (0..20)
             .map(|i| {
                 let f = i as f64 * 0.3;
-                Se3::exp(&Vector6::new(f.sin() * 5.0, 0.2 * f, f.cos() * 3.0, 0.0, 0.1 * f, 0.0))
+                Se3::exp(&Vector6::new(
+                    f.sin() * 5.0,
+                    0.2 * f,
+                    f.cos() * 3.0,
+                    0.0,
+                    0.1 * f,
+                    0.0,
+                ))
             })
             .collect();
         let g = Se3::exp(&Vector6::new(1.0, 2.0, 3.0, 0.3, -0.2, 0.1));
@@ -767,14 +835,24 @@ mod tests {
             }
         }
         let expected = expected.iter().sum::<f64>() / expected.len() as f64 * 100.0;
-        assert!((r.t_rel_percent - expected).abs() < 1e-9, "{} vs {expected}", r.t_rel_percent);
+        assert!(
+            (r.t_rel_percent - expected).abs() < 1e-9,
+            "{} vs {expected}",
+            r.t_rel_percent
+        );
         assert!(r.r_rel_deg_per_100m.abs() < 1e-9);
         // Segment of 100 m from frame 0 ends at the first frame with dist > 100: frame 101.
         let s0 = r.segments[0];
-        assert_eq!((s0.first_frame, s0.last_frame, s0.length_m), (0, 101, 100.0));
+        assert_eq!(
+            (s0.first_frame, s0.last_frame, s0.length_m),
+            (0, 101, 100.0)
+        );
         // A start at frame 190 has only lengths up to 800 m if 190 + 801 < 1000.
         let count_800 = r.segments.iter().filter(|s| s.length_m == 800.0).count();
-        assert_eq!(count_800, (0..n).step_by(10).filter(|f| f + 801 < n).count());
+        assert_eq!(
+            count_800,
+            (0..n).step_by(10).filter(|f| f + 801 < n).count()
+        );
         assert_eq!(r.per_length.len(), 8);
         // With Sim(3) alignment the scale drift is removed.
         let r = kitti_odometry(&gt, &est, Some(AlignmentKind::Sim3)).unwrap();

@@ -195,7 +195,8 @@ pub fn parse_trajectory(text: &str, path: &Path, format: TrajectoryFormat) -> Re
             }
             TrajectoryFormat::Euroc => {
                 // A header line without '#' (some tools write one) is skipped if it is the first.
-                if poses.is_empty() && line.chars().next().is_some_and(|c| c.is_ascii_alphabetic()) {
+                if poses.is_empty() && line.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
+                {
                     continue;
                 }
                 parse_euroc_line(line, path, line_no, order)?
@@ -236,7 +237,11 @@ fn parse_numbers(fields: &[&str], first_col: usize, path: &Path, line: usize) ->
         .enumerate()
         .map(|(col, f)| {
             let v: f64 = f.parse().map_err(|_| {
-                DataError::parse(path, line, format!("column {}: '{f}' is not a number", col + first_col))
+                DataError::parse(
+                    path,
+                    line,
+                    format!("column {}: '{f}' is not a number", col + first_col),
+                )
             })?;
             if !v.is_finite() {
                 return Err(DataError::parse(
@@ -256,7 +261,9 @@ fn pose_from_tq(t: [f64; 3], q_wxyz: [f64; 4], path: &Path, line: usize) -> Resu
     if n < 1e-12 {
         return Err(DataError::parse(path, line, "quaternion has zero norm"));
     }
-    let r = UnitQuaternion::from_quaternion(q).to_rotation_matrix().into_inner();
+    let r = UnitQuaternion::from_quaternion(q)
+        .to_rotation_matrix()
+        .into_inner();
     let mut m = Matrix4::identity();
     m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
     m[(0, 3)] = t[0];
@@ -278,7 +285,11 @@ fn parse_tum_line(line: &str, path: &Path, line_no: usize, order: u64) -> Result
         ));
     }
     let ts = parse_seconds_to_ns(fields[0]).ok_or_else(|| {
-        DataError::parse(path, line_no, format!("column 1: '{}' is not a timestamp in seconds", fields[0]))
+        DataError::parse(
+            path,
+            line_no,
+            format!("column 1: '{}' is not a timestamp in seconds", fields[0]),
+        )
     })?;
     let v = parse_numbers(&fields[1..], 2, path, line_no)?;
     Ok(TrajPose {
@@ -299,13 +310,20 @@ fn parse_kitti_line(
         12 => (order, &fields[..]),
         13 => {
             let idx: f64 = fields[0].parse().map_err(|_| {
-                DataError::parse(path, line_no, format!("column 1: frame index '{}' is not a number", fields[0]))
+                DataError::parse(
+                    path,
+                    line_no,
+                    format!("column 1: frame index '{}' is not a number", fields[0]),
+                )
             })?;
             if !(idx >= 0.0 && idx.fract() == 0.0 && idx < 1e15) {
                 return Err(DataError::parse(
                     path,
                     line_no,
-                    format!("column 1: frame index '{}' is not a non-negative integer", fields[0]),
+                    format!(
+                        "column 1: frame index '{}' is not a non-negative integer",
+                        fields[0]
+                    ),
                 ));
             }
             (idx as u64, &fields[1..])
@@ -314,7 +332,9 @@ fn parse_kitti_line(
             return Err(DataError::parse(
                 path,
                 line_no,
-                format!("expected 12 numbers (3x4 pose, row-major) or 13 (frame index + pose), found {n}"),
+                format!(
+                "expected 12 numbers (3x4 pose, row-major) or 13 (frame index + pose), found {n}"
+            ),
             ))
         }
     };
@@ -348,7 +368,14 @@ fn parse_euroc_line(line: &str, path: &Path, line_no: usize, order: u64) -> Resu
         ));
     }
     let ts: i64 = fields[0].parse().map_err(|_| {
-        DataError::parse(path, line_no, format!("column 1: '{}' is not an integer timestamp in ns", fields[0]))
+        DataError::parse(
+            path,
+            line_no,
+            format!(
+                "column 1: '{}' is not an integer timestamp in ns",
+                fields[0]
+            ),
+        )
     })?;
     let v = parse_numbers(&fields[1..8], 2, path, line_no)?;
     Ok(TrajPose {
@@ -378,7 +405,11 @@ pub fn parse_seconds_to_ns(s: &str) -> Option<i64> {
     if int_part.is_empty() && frac_part.is_empty() {
         return None;
     }
-    if !int_part.bytes().chain(frac_part.bytes()).all(|b| b.is_ascii_digit()) {
+    if !int_part
+        .bytes()
+        .chain(frac_part.bytes())
+        .all(|b| b.is_ascii_digit())
+    {
         return None;
     }
     let digits: String = format!("{int_part}{frac_part}");
@@ -390,7 +421,11 @@ pub fn parse_seconds_to_ns(s: &str) -> Option<i64> {
         let ns = (v * 1e9).round();
         return (ns.is_finite() && ns.abs() < i64::MAX as f64).then_some(ns as i64);
     }
-    let mut value: i128 = if digits.is_empty() { 0 } else { digits.parse().ok()? };
+    let mut value: i128 = if digits.is_empty() {
+        0
+    } else {
+        digits.parse().ok()?
+    };
     // value * 10^(exponent - frac_len + 9) nanoseconds.
     let shift = exponent as i64 - frac_part.len() as i64 + 9;
     if shift >= 0 {
@@ -466,7 +501,11 @@ pub fn format_trajectory(traj: &Trajectory, format: TrajectoryFormat) -> Result<
                         q.w
                     )
                 } else {
-                    writeln!(out, "{ts},{},{},{},{},{},{},{}", t.x, t.y, t.z, q.w, q.i, q.j, q.k)
+                    writeln!(
+                        out,
+                        "{ts},{},{},{},{},{},{},{}",
+                        t.x, t.y, t.z, q.w, q.i, q.j, q.k
+                    )
                 }
             }
         };
@@ -492,8 +531,14 @@ mod tests {
 
     #[test]
     fn seconds_parse_exactly() {
-        assert_eq!(parse_seconds_to_ns("1305031102.160407"), Some(1_305_031_102_160_407_000));
-        assert_eq!(parse_seconds_to_ns("1.403715278862139940e+09"), Some(1_403_715_278_862_139_940));
+        assert_eq!(
+            parse_seconds_to_ns("1305031102.160407"),
+            Some(1_305_031_102_160_407_000)
+        );
+        assert_eq!(
+            parse_seconds_to_ns("1.403715278862139940e+09"),
+            Some(1_403_715_278_862_139_940)
+        );
         assert_eq!(parse_seconds_to_ns("-0.5"), Some(-500_000_000));
         assert_eq!(parse_seconds_to_ns("7"), Some(7_000_000_000));
         assert_eq!(parse_seconds_to_ns(".25"), Some(250_000_000));
@@ -502,7 +547,10 @@ mod tests {
         assert_eq!(parse_seconds_to_ns("abc"), None);
         assert_eq!(parse_seconds_to_ns("1.2.3"), None);
         assert_eq!(parse_seconds_to_ns(""), None);
-        assert_eq!(format_ns_as_seconds(1_305_031_102_160_407_000), "1305031102.160407000");
+        assert_eq!(
+            format_ns_as_seconds(1_305_031_102_160_407_000),
+            "1305031102.160407000"
+        );
         assert_eq!(format_ns_as_seconds(-1), "-0.000000001");
     }
 
@@ -512,7 +560,14 @@ mod tests {
             (
                 i,
                 Some(1_000_000_000 + i as i64 * 33_333_333),
-                Se3::exp(&Vector6::new(f, 0.1 * f, -0.2 * f, 0.01 * f, 0.2 * f, -0.05 * f)),
+                Se3::exp(&Vector6::new(
+                    f,
+                    0.1 * f,
+                    -0.2 * f,
+                    0.01 * f,
+                    0.2 * f,
+                    -0.05 * f,
+                )),
             )
         }))
     }
@@ -520,12 +575,19 @@ mod tests {
     #[test]
     fn round_trips_every_format() {
         let t = sample();
-        for format in [TrajectoryFormat::Tum, TrajectoryFormat::Kitti, TrajectoryFormat::Euroc] {
+        for format in [
+            TrajectoryFormat::Tum,
+            TrajectoryFormat::Kitti,
+            TrajectoryFormat::Euroc,
+        ] {
             let text = format_trajectory(&t, format).unwrap();
             let back = parse_trajectory(&text, &PathBuf::from("<mem>"), format).unwrap();
             assert_eq!(back.len(), t.len());
             for (a, b) in t.poses.iter().zip(&back.poses) {
-                assert!((a.world_from_cam - b.world_from_cam).norm() < 1e-12, "{format}");
+                assert!(
+                    (a.world_from_cam - b.world_from_cam).norm() < 1e-12,
+                    "{format}"
+                );
                 assert_eq!(a.frame, b.frame);
                 if format != TrajectoryFormat::Kitti {
                     assert_eq!(a.timestamp_ns, b.timestamp_ns);
@@ -540,7 +602,8 @@ mod tests {
         let e = parse_trajectory("1 2 3\n", &p, TrajectoryFormat::Kitti).unwrap_err();
         assert!(e.to_string().starts_with("traj.txt:1:"), "{e}");
         assert!(e.to_string().contains("found 3"), "{e}");
-        let e = parse_trajectory("# c\n0 0 0 0 0 0 0 nan\n", &p, TrajectoryFormat::Tum).unwrap_err();
+        let e =
+            parse_trajectory("# c\n0 0 0 0 0 0 0 nan\n", &p, TrajectoryFormat::Tum).unwrap_err();
         assert!(e.to_string().contains("traj.txt:2: column 8"), "{e}");
         let e = parse_trajectory("0 0 0 0 0 0 0 0\n", &p, TrajectoryFormat::Tum).unwrap_err();
         assert!(e.to_string().contains("zero norm"), "{e}");

@@ -95,7 +95,9 @@ pub fn umeyama(
     let cov = outer / n;
     let svd = cov.svd(true, true);
     let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
-        return Err(GeomError::Degenerate("SVD of the cross-covariance failed".into()));
+        return Err(GeomError::Degenerate(
+            "SVD of the cross-covariance failed".into(),
+        ));
     };
     let d = svd.singular_values;
     let mut s = Matrix3::identity();

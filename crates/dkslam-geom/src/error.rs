@@ -12,7 +12,9 @@ pub enum GeomError {
         got: usize,
     },
     /// The two point sets have different lengths.
-    #[error("alignment point sets differ in length: {source_len} source vs {target_len} target points")]
+    #[error(
+        "alignment point sets differ in length: {source_len} source vs {target_len} target points"
+    )]
     LengthMismatch {
         /// Number of source points.
         source_len: usize,

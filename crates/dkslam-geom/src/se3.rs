@@ -5,7 +5,9 @@
 
 use std::ops::Mul;
 
-use nalgebra::{Isometry3, Matrix3, Matrix4, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 
 use crate::so3;
 
@@ -231,7 +233,9 @@ fn q_matrix(rho: &Vector3<f64>, phi: &Vector3<f64>) -> Matrix3<f64> {
     let pr = px * rx;
     let rp = rx * px;
     let prp = pr * px;
-    rx * 0.5 + (pr + rp + prp) * c1 + (px * pr + rp * px - prp * 3.0) * c2
+    rx * 0.5
+        + (pr + rp + prp) * c1
+        + (px * pr + rp * px - prp * 3.0) * c2
         + (prp * px + px * prp) * c3
 }
 

@@ -117,10 +117,7 @@ impl Sim3 {
         let sigma = self.scale.ln();
         let w = w_matrix(&phi, sigma);
         // W is invertible for every finite (phi, sigma) with |phi| < 2 pi.
-        let rho = w
-            .lu()
-            .solve(&self.translation)
-            .unwrap_or_else(|| self.translation);
+        let rho = w.lu().solve(&self.translation).unwrap_or(self.translation);
         let mut xi = Vector7::zeros();
         xi.fixed_rows_mut::<3>(0).copy_from(&rho);
         xi.fixed_rows_mut::<3>(3).copy_from(&phi);
@@ -135,7 +132,8 @@ impl Sim3 {
         a.fixed_view_mut::<3, 3>(0, 0).copy_from(&(r * self.scale));
         a.fixed_view_mut::<3, 3>(0, 3)
             .copy_from(&(so3::hat(&self.translation) * r));
-        a.fixed_view_mut::<3, 1>(0, 6).copy_from(&(-self.translation));
+        a.fixed_view_mut::<3, 1>(0, 6)
+            .copy_from(&(-self.translation));
         a.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
         a[(6, 6)] = 1.0;
         a

@@ -1,6 +1,8 @@
 //! Property tests of the Lie groups: group laws, exp/log round trips, adjoints, and analytic
 //! Jacobians against central finite differences.
 
+#![allow(clippy::unwrap_used)] // Test code: a failed unwrap is a failed test.
+
 use dkslam_geom::{so3, Matrix3, Matrix6, Matrix7, Se3, Sim3, Vector3, Vector6, Vector7};
 use proptest::prelude::*;
 

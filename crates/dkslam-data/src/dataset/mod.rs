@@ -1,0 +1,286 @@
+//! Dataset readers: KITTI odometry, EuRoC MAV and TUM RGB-D, behind one [`Dataset`] trait.
+//!
+//! A reader checks the layout when it is opened (files present, counts consistent, images named
+//! by the index files exist, calibration valid) and then hands out [`Frame`]s lazily: a frame
+//! is a timestamp and an image path, and [`Frame::load_gray`] decodes the image when asked.
+//! Timestamps are integer nanoseconds. Ground-truth poses are `world_from_cam` of the camera
+//! that took the images, as [`Trajectory`] values.
+//!
+//! # Layouts
+//!
+//! - **KITTI odometry** ([`KittiOdometry`]), a sequence folder such as `sequences/06/`:
+//!   `image_0/000000.png, 000001.png, ...` (left grayscale camera, numbered contiguously from 0),
+//!   `calib.txt` (the `P0:` row gives `fx, fy, cx, cy`; images are rectified, so no distortion),
+//!   `times.txt` (one timestamp in seconds per image). Ground truth, if present: `poses.txt` in
+//!   the folder, or `<root>/poses/<seq>.txt` when the folder is `<root>/sequences/<seq>`
+//!   (12 numbers of the 3x4 `world_from_cam` per frame).
+//! - **EuRoC MAV** ([`EurocMav`]), the folder holding `mav0/` (or `mav0/` itself):
+//!   `mav0/cam0/data.csv` (`#timestamp [ns],filename`), `mav0/cam0/data/<filename>`,
+//!   `mav0/cam0/sensor.yaml` (pinhole intrinsics, radial-tangential distortion, `T_BS` =
+//!   `body_from_cam`). Ground truth, if present: `mav0/state_groundtruth_estimate0/data.csv`
+//!   (body poses `world_from_body`, converted to `world_from_cam = world_from_body * T_BS`).
+//! - **TUM RGB-D** ([`TumRgbd`]), a sequence folder such as `rgbd_dataset_freiburg1_xyz/`:
+//!   `rgb.txt` (`timestamp filename` lines, `#` comments), the images it names (usually
+//!   `rgb/<timestamp>.png`), and `groundtruth.txt` (TUM format, `world_from_cam`) if present.
+//!   The camera is the published calibration of `freiburg1`/`2`/`3` when the folder name says
+//!   which, or must be given.
+//!
+//! # Example
+//!
+//! ```
+//! use dkslam_data::{Dataset, KittiOdometry};
+//!
+//! // A two-frame KITTI-style sequence.
+//! let dir = tempfile::tempdir().unwrap();
+//! std::fs::create_dir(dir.path().join("image_0")).unwrap();
+//! for i in 0..2 {
+//!     let image = image::GrayImage::from_pixel(16, 8, image::Luma([100]));
+//!     image.save(dir.path().join(format!("image_0/{i:06}.png"))).unwrap();
+//! }
+//! std::fs::write(dir.path().join("calib.txt"), "P0: 700 0 8 0 0 700 4 0 0 0 1 0\n").unwrap();
+//! std::fs::write(dir.path().join("times.txt"), "0.0\n0.1\n").unwrap();
+//!
+//! let seq = KittiOdometry::open(dir.path()).unwrap();
+//! assert_eq!(seq.len(), 2);
+//! assert_eq!((seq.camera().width, seq.camera().height), (16, 8));
+//! for frame in seq.frames() {
+//!     let image = frame.load_gray().unwrap();
+//!     assert_eq!(image.dimensions(), (16, 8));
+//! }
+//! assert_eq!(seq.frame(1).unwrap().timestamp_ns, 100_000_000);
+//! assert!(seq.ground_truth().is_none());
+//! ```
+
+mod euroc;
+mod kitti;
+mod tum;
+
+use std::path::{Path, PathBuf};
+
+use dkslam_geom::PinholeCamera;
+use image::GrayImage;
+
+use crate::{DataError, Result, Trajectory};
+
+pub use euroc::EurocMav;
+pub use kitti::KittiOdometry;
+pub use tum::TumRgbd;
+
+/// One image of a sequence.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Frame {
+    /// 0-based position in the sequence.
+    pub index: usize,
+    /// Capture time, nanoseconds (the dataset's clock).
+    pub timestamp_ns: i64,
+    /// The image file.
+    pub path: PathBuf,
+}
+
+impl Frame {
+    /// Decodes the image as 8-bit grayscale; colour images are converted to luma, 16-bit images
+    /// are scaled to 8 bits.
+    ///
+    /// # Errors
+    /// [`DataError::Io`] when the file cannot be read and [`DataError::Image`] when it cannot be
+    /// decoded, both naming the file.
+    pub fn load_gray(&self) -> Result<GrayImage> {
+        let reader = image::ImageReader::open(&self.path)
+            .and_then(image::ImageReader::with_guessed_format)
+            .map_err(|e| DataError::io(&self.path, e))?;
+        let decoded = reader.decode().map_err(|e| image_error(&self.path, e))?;
+        Ok(decoded.into_luma8())
+    }
+
+    /// Capture time in seconds.
+    pub fn timestamp_s(&self) -> f64 {
+        self.timestamp_ns as f64 * 1e-9
+    }
+}
+
+/// A monocular image sequence with its camera and, optionally, ground truth.
+pub trait Dataset {
+    /// A short name such as `kitti/06`.
+    fn name(&self) -> &str;
+
+    /// The camera that took the images.
+    fn camera(&self) -> &PinholeCamera;
+
+    /// Number of frames.
+    fn len(&self) -> usize;
+
+    /// Whether there are no frames.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Frame `i`, or `None` past the end. Does not read the image.
+    fn frame(&self, i: usize) -> Option<Frame>;
+
+    /// All frames in order, lazily (no image is read until [`Frame::load_gray`]).
+    fn frames(&self) -> Box<dyn Iterator<Item = Frame> + '_> {
+        Box::new((0..self.len()).filter_map(move |i| self.frame(i)))
+    }
+
+    /// Ground-truth `world_from_cam` poses, when the dataset has them.
+    fn ground_truth(&self) -> Option<&Trajectory>;
+}
+
+/// Maps an error of the `image` crate to ours, naming the file.
+fn image_error(path: &Path, e: image::ImageError) -> DataError {
+    match e {
+        image::ImageError::IoError(io) => DataError::io(path, io),
+        other => DataError::Image {
+            path: path.to_path_buf(),
+            message: other.to_string(),
+        },
+    }
+}
+
+/// Width and height from the image header (the pixels are not decoded).
+fn image_size(path: &Path) -> Result<(u32, u32)> {
+    image::image_dimensions(path).map_err(|e| image_error(path, e))
+}
+
+/// Fails with [`DataError::Mismatch`] when the first image's size differs from the camera's.
+fn check_image_size(camera: &PinholeCamera, image: &Path, calibration: &Path) -> Result<()> {
+    let (w, h) = image_size(image)?;
+    if (w, h) != (camera.width, camera.height) {
+        return Err(DataError::Mismatch(format!(
+            "{} is {w}x{h} but the camera ({}) is {}x{}; expected images of the calibrated size",
+            image.display(),
+            calibration.display(),
+            camera.width,
+            camera.height
+        )));
+    }
+    Ok(())
+}
+
+fn require_file(path: &Path, what: &str) -> Result<()> {
+    if path.is_file() {
+        Ok(())
+    } else {
+        Err(DataError::Missing {
+            path: path.to_path_buf(),
+            what: what.to_string(),
+        })
+    }
+}
+
+fn require_dir(path: &Path, what: &str) -> Result<()> {
+    if path.is_dir() {
+        Ok(())
+    } else {
+        Err(DataError::Missing {
+            path: path.to_path_buf(),
+            what: what.to_string(),
+        })
+    }
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))
+}
+
+/// The last component of a folder's name, resolving `.` and `..` when needed.
+fn folder_name(dir: &Path) -> String {
+    let from = |p: &Path| p.file_name().and_then(|n| n.to_str()).map(str::to_string);
+    from(dir)
+        .filter(|n| n != "." && n != "..")
+        .or_else(|| dir.canonicalize().ok().as_deref().and_then(from))
+        .unwrap_or_else(|| "unnamed".to_string())
+}
+
+/// Fails unless timestamps strictly increase; `line_of(i)` gives the line of entry `i`.
+fn check_increasing(
+    timestamps_ns: &[i64],
+    path: &Path,
+    line_of: impl Fn(usize) -> usize,
+) -> Result<()> {
+    for (i, w) in timestamps_ns.windows(2).enumerate() {
+        if w[1] <= w[0] {
+            return Err(DataError::parse(
+                path,
+                line_of(i + 1),
+                format!(
+                    "timestamp {} ns does not follow {} ns of the line before; expected increasing timestamps",
+                    w[1], w[0]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+pub(crate) mod test_util {
+    use std::path::Path;
+
+    /// Writes a small gray PNG, creating the parent folders.
+    pub(crate) fn write_png(path: &Path, width: u32, height: u32, value: u8) {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).unwrap();
+        }
+        image::GrayImage::from_pixel(width, height, image::Luma([value]))
+            .save(path)
+            .unwrap();
+    }
+
+    pub(crate) fn write(path: &Path, text: &str) {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).unwrap();
+        }
+        std::fs::write(path, text).unwrap();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn load_gray_converts_colour_and_names_bad_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let rgb = dir.path().join("c.png");
+        image::RgbImage::from_pixel(4, 3, image::Rgb([200, 200, 200]))
+            .save(&rgb)
+            .unwrap();
+        let frame = Frame {
+            index: 0,
+            timestamp_ns: 1_500_000_000,
+            path: rgb,
+        };
+        let gray = frame.load_gray().unwrap();
+        assert_eq!(gray.dimensions(), (4, 3));
+        assert_eq!(gray.get_pixel(1, 1).0[0], 200);
+        assert_eq!(frame.timestamp_s(), 1.5);
+
+        let bad = dir.path().join("bad.png");
+        std::fs::write(&bad, b"not a png").unwrap();
+        let e = Frame {
+            path: bad.clone(),
+            ..frame.clone()
+        }
+        .load_gray()
+        .unwrap_err();
+        assert!(matches!(e, DataError::Image { .. }), "{e}");
+        assert!(e.to_string().contains(&bad.display().to_string()), "{e}");
+
+        let missing = dir.path().join("missing.png");
+        let e = Frame {
+            path: missing.clone(),
+            ..frame
+        }
+        .load_gray()
+        .unwrap_err();
+        assert!(matches!(e, DataError::Io { .. }), "{e}");
+        assert!(e.to_string().contains("missing.png"), "{e}");
+    }
+
+    #[test]
+    fn folder_name_resolves_dots() {
+        assert_eq!(folder_name(Path::new("/a/b/seq_07")), "seq_07");
+        assert_ne!(folder_name(Path::new(".")), ".");
+    }
+}

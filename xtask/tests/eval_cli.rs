@@ -1,0 +1,165 @@
+//! `cargo xtask eval` end to end: reference values on the shared evo data, reports and plot
+//! written, and clear refusals (non-zero exit, no panic) on bad input.
+
+#![allow(clippy::unwrap_used)] // Test code: a failed unwrap is a failed test.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn xtask(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_xtask"))
+        .args(args)
+        .output()
+        .expect("the xtask binary runs")
+}
+
+fn text(o: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+fn shared_evo() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/eval-reference/evo");
+    if dir.is_dir() {
+        return Some(dir);
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "CI is set but {} is missing",
+        dir.display()
+    );
+    eprintln!(
+        "SKIPPED: {} not found (outside CI this is allowed)",
+        dir.display()
+    );
+    None
+}
+
+#[test]
+fn eval_prints_evo_reference_ate_and_writes_reports() {
+    let Some(dir) = shared_evo() else { return };
+    let out = tempfile::tempdir().unwrap();
+    let gt = dir.join("KITTI_00_gt.txt");
+    let est = dir.join("KITTI_00_ORB.txt");
+    let o = xtask(&[
+        "eval",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        est.to_str().unwrap(),
+        "--out",
+        out.path().to_str().unwrap(),
+    ]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("ATE rmse, SE(3) aligned [m]") && stdout.contains("1.303450"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("0.937709"), "{stdout}");
+    for f in ["report.json", "report.md", "trajectory.png"] {
+        let p = out.path().join(f);
+        assert!(
+            p.is_file() && std::fs::metadata(&p).unwrap().len() > 100,
+            "{} missing",
+            p.display()
+        );
+    }
+    let json: String = std::fs::read_to_string(out.path().join("report.json")).unwrap();
+    assert!(json.contains("\"sim3_scale\""), "{json}");
+    let png = std::fs::read(out.path().join("trajectory.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn demo_runs_on_the_bundled_fixtures() {
+    let out = tempfile::tempdir().unwrap();
+    let o = xtask(&["demo", "--out", out.path().to_str().unwrap()]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("KITTI t_rel [%]"), "{stdout}");
+    assert!(out.path().join("trajectory.png").is_file());
+}
+
+fn write(dir: &Path, name: &str, body: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, body).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+fn refuses(args: &[&str], expect: &str) {
+    let o = xtask(args);
+    let (stdout, stderr) = text(&o);
+    assert!(!o.status.success(), "should fail: {args:?}\n{stdout}");
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "a clean error exit, not a panic: {stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.contains(expect), "expected '{expect}' in: {stderr}");
+}
+
+#[test]
+fn eval_refuses_bad_input_clearly() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let out = out.to_str().unwrap();
+    let row = "1 0 0 0 0 1 0 0 0 0 1 0\n";
+    let gt = write(d.path(), "gt.txt", &row.repeat(5));
+    let short = write(d.path(), "short.txt", &row.repeat(4));
+    let cols = write(d.path(), "cols.txt", "1 0 0 0 0 1 0 0 0 0 1\n");
+    let nan = write(
+        d.path(),
+        "nan.txt",
+        &format!("{row}{row}1 0 0 nan 0 1 0 0 0 0 1 0\n"),
+    );
+    let missing = d.path().join("nope.txt");
+    let missing = missing.to_str().unwrap();
+    refuses(
+        &["eval", "--gt", missing, "--est", &gt, "--out", out],
+        "nope.txt: no such file",
+    );
+    refuses(
+        &[
+            "eval", "--gt", &gt, "--est", &cols, "--format", "kitti", "--out", out,
+        ],
+        "cols.txt:1: expected 12 numbers",
+    );
+    refuses(
+        &["eval", "--gt", &gt, "--est", &nan, "--out", out],
+        "nan.txt:3: column 4",
+    );
+    refuses(
+        &["eval", "--gt", &gt, "--est", &short, "--out", out],
+        "one line per ground-truth frame",
+    );
+    let tum_gt = write(
+        d.path(),
+        "gt.tum",
+        "1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 0 1\n3.0 2 0 0 0 0 0 1\n",
+    );
+    let tum_est = write(
+        d.path(),
+        "est.tum",
+        "100.0 0 0 0 0 0 0 1\n101.0 1 0 0 0 0 0 1\n102.0 2 0 0 0 0 0 1\n",
+    );
+    refuses(
+        &["eval", "--gt", &tum_gt, "--est", &tum_est, "--out", out],
+        "no timestamps could be associated",
+    );
+    refuses(&["eval", "--out", out], "needs --gt FILE and --est FILE");
+    refuses(
+        &[
+            "eval",
+            "kitti",
+            "--root",
+            d.path().to_str().unwrap(),
+            "--results",
+            missing,
+        ],
+        "not a directory",
+    );
+}
