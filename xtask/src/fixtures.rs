@@ -4,10 +4,15 @@
 //! 1 m per frame around a rounded block) as ground truth, and an "estimate" of it with the
 //! errors of a monocular run: an unknown scale, a slowly growing heading drift, and per-frame
 //! noise. Written in KITTI and TUM formats.
+//!
+//! `fixtures/synth/city-loop/`: the synthetic `city-loop` at 320x240, two laps of the block at
+//! 2 m/frame (200 frames, KITTI layout with ground truth and loop ground truth), rendered by
+//! `dkslam_data::synth`; [`SYNTH_FIXTURE_ARGS`] regenerates it with `cargo xtask synth`.
 
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
+use dkslam_data::synth::{self, Layouts, Preset, Sequence, SequenceSpec};
 use dkslam_data::{format_trajectory, Trajectory, TrajectoryFormat};
 use dkslam_geom::{Se3, UnitQuaternion, Vector3};
 
@@ -114,6 +119,83 @@ pub fn demo_files() -> Result<Vec<(&'static str, String)>> {
     ])
 }
 
+/// The `cargo xtask synth` arguments that make the bundled synthetic fixture.
+pub const SYNTH_FIXTURE_ARGS: &str =
+    "--preset city-loop --size 320x240 --speed 2 --noise 1 --layout kitti";
+
+/// The spec of the bundled synthetic fixture (see [`SYNTH_FIXTURE_ARGS`]).
+pub fn synth_fixture_spec() -> SequenceSpec {
+    SequenceSpec {
+        width: 320,
+        height: 240,
+        speed: 2.0,
+        noise_sigma: 1.0,
+        ..SequenceSpec::new(Preset::CityLoop)
+    }
+}
+
+/// Relative path of the synthetic fixture under `fixtures/`.
+pub const SYNTH_FIXTURE_DIR: &str = "synth/city-loop";
+
+fn files_under(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).with_context(|| format!("listing {}", d.display()))? {
+            let p = e?.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p.strip_prefix(dir)?.to_path_buf());
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Renders the synthetic fixture into `dir`.
+pub fn write_synth_fixture(dir: &Path) -> Result<()> {
+    let seq = Sequence::new(&synth_fixture_spec())?;
+    synth::write_sequence(
+        &seq,
+        dir,
+        Layouts {
+            kitti: true,
+            euroc: false,
+        },
+        |_, _| {},
+    )?;
+    Ok(())
+}
+
+/// Renders the synthetic fixture into a temporary folder and lists the files that differ from
+/// (or are missing in) `committed`.
+pub fn check_synth_fixture(committed: &Path) -> Result<Vec<String>> {
+    let tmp = std::env::temp_dir().join(format!("dkslam-fixture-check-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    write_synth_fixture(&tmp)?;
+    let fresh = files_under(&tmp)?;
+    let mut stale = Vec::new();
+    for rel in &fresh {
+        let a = std::fs::read(tmp.join(rel))?;
+        let b = std::fs::read(committed.join(rel)).unwrap_or_default();
+        if a != b {
+            stale.push(committed.join(rel).display().to_string());
+        }
+    }
+    for rel in files_under(committed).unwrap_or_default() {
+        if !fresh.contains(&rel) {
+            stale.push(format!(
+                "{} (not made by the generator)",
+                committed.join(rel).display()
+            ));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    Ok(stale)
+}
+
 /// Writes the fixtures under `root` (or, with `check`, verifies they are up to date).
 pub fn run(root: &Path, check: bool) -> Result<()> {
     let mut stale = Vec::new();
@@ -129,6 +211,20 @@ pub fn run(root: &Path, check: bool) -> Result<()> {
                 .with_context(|| format!("writing {}", path.display()))?;
             println!("wrote {}", path.display());
         }
+    }
+    let synth_dir = root.join(SYNTH_FIXTURE_DIR);
+    if check {
+        stale.extend(check_synth_fixture(&synth_dir)?);
+    } else {
+        if synth_dir.exists() {
+            std::fs::remove_dir_all(&synth_dir)
+                .with_context(|| format!("removing {}", synth_dir.display()))?;
+        }
+        write_synth_fixture(&synth_dir)?;
+        println!(
+            "wrote {} (cargo xtask synth {SYNTH_FIXTURE_ARGS})",
+            synth_dir.display()
+        );
     }
     if !stale.is_empty() {
         bail!(

@@ -10,6 +10,7 @@
 mod eval;
 mod fixtures;
 mod plot;
+mod synth;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -41,6 +42,45 @@ enum Cmd {
     },
     /// Evaluate an estimated trajectory against ground truth (ATE, RPE, KITTI t_rel/r_rel).
     Eval(Box<EvalCmd>),
+    /// Render a synthetic sequence with ground truth (KITTI layout at --out, EuRoC under --out/mav0).
+    Synth {
+        /// Sequence: city-loop, room-orbit, pure-rotation, static, textureless-corridor,
+        /// exposure-jump, fast-motion.
+        #[arg(long)]
+        preset: String,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed of the scene, textures, path and noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Image size WIDTHxHEIGHT (default 640x480).
+        #[arg(long)]
+        size: Option<String>,
+        /// KITTI-like camera: 1226x370 with KITTI's intrinsics.
+        #[arg(long)]
+        kitti: bool,
+        /// Number of frames (default: the preset's).
+        #[arg(long)]
+        frames: Option<usize>,
+        /// Speed multiplier of the preset's path (2 = same path in half the frames).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Layouts to write: kitti, euroc or both.
+        #[arg(long, default_value = "both")]
+        layout: String,
+        /// Texture tile size in texels (power of two).
+        #[arg(long, default_value_t = 512)]
+        texture_size: usize,
+        /// Sensor noise standard deviation, gray levels.
+        #[arg(long, default_value_t = 1.5)]
+        noise: f32,
+    },
+    /// Run benchmarks (criterion, release build): `synth`, or all when no name is given.
+    Bench {
+        /// Benchmark names (e.g. synth).
+        names: Vec<String>,
+    },
     /// Regenerate the bundled fixtures in `fixtures/`.
     Fixtures {
         /// Only check that the committed fixtures are up to date.
@@ -162,6 +202,42 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Eval(cmd) => run_eval(*cmd),
+        Cmd::Synth {
+            preset,
+            out,
+            seed,
+            size,
+            kitti,
+            frames,
+            speed,
+            layout,
+            texture_size,
+            noise,
+        } => synth::run(&synth::SynthOptions {
+            preset,
+            out,
+            seed,
+            size,
+            kitti_like: kitti,
+            frames,
+            speed,
+            layout,
+            texture_size,
+            noise,
+        }),
+        Cmd::Bench { names } => {
+            let mut cmd = cargo();
+            cmd.current_dir(workspace_root())
+                .args(["bench", "--workspace"]);
+            for n in &names {
+                cmd.args(["--bench", n]);
+            }
+            let status = cmd.status().context("running cargo bench")?;
+            if !status.success() {
+                bail!("cargo bench failed ({status})");
+            }
+            Ok(())
+        }
         Cmd::Fixtures { check } => fixtures::run(&workspace_root().join("fixtures"), check),
     }
 }

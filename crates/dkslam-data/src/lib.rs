@@ -29,6 +29,7 @@
 pub mod dataset;
 mod error;
 pub mod metrics;
+pub mod synth;
 pub mod trajectory;
 
 pub use dataset::{Dataset, EurocMav, Frame, KittiOdometry, TumRgbd};

@@ -1,0 +1,108 @@
+//! `cargo xtask synth`: render a synthetic sequence (KITTI and EuRoC layouts, ground truth,
+//! loop ground truth) into a folder.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use dkslam_data::synth::{self, Layouts, Preset, Sequence, SequenceSpec};
+
+/// Options of `cargo xtask synth`.
+#[derive(Debug, Clone)]
+pub struct SynthOptions {
+    pub preset: String,
+    pub out: PathBuf,
+    pub seed: u64,
+    pub size: Option<String>,
+    pub kitti_like: bool,
+    pub frames: Option<usize>,
+    pub speed: f64,
+    pub layout: String,
+    pub texture_size: usize,
+    pub noise: f32,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--size '{s}': expected WIDTHxHEIGHT, e.g. 640x480"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .with_context(|| format!("--size '{s}': width is not a number"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .with_context(|| format!("--size '{s}': height is not a number"))?;
+    Ok((w, h))
+}
+
+/// The spec the options describe.
+pub fn spec_of(o: &SynthOptions) -> Result<SequenceSpec> {
+    let preset: Preset = o.preset.parse()?;
+    let mut spec = SequenceSpec::new(preset);
+    spec.seed = o.seed;
+    spec.frames = o.frames;
+    spec.speed = o.speed;
+    spec.texture_size = o.texture_size;
+    spec.noise_sigma = o.noise;
+    if o.kitti_like {
+        if o.size.is_some() {
+            bail!("--kitti and --size exclude each other");
+        }
+        spec = spec.kitti_like();
+    } else if let Some(s) = &o.size {
+        (spec.width, spec.height) = parse_size(s)?;
+    }
+    if !spec.texture_size.is_power_of_two() || spec.texture_size < 16 {
+        bail!(
+            "--texture-size {} must be a power of two of at least 16",
+            spec.texture_size
+        );
+    }
+    Ok(spec)
+}
+
+/// Runs `cargo xtask synth`.
+pub fn run(o: &SynthOptions) -> Result<()> {
+    let spec = spec_of(o)?;
+    let layouts = match o.layout.as_str() {
+        "kitti" => Layouts {
+            kitti: true,
+            euroc: false,
+        },
+        "euroc" => Layouts {
+            kitti: false,
+            euroc: true,
+        },
+        "both" => Layouts::default(),
+        other => bail!("--layout '{other}': expected kitti, euroc or both"),
+    };
+    let seq = Sequence::new(&spec)?;
+    println!(
+        "rendering {} ({} frames, {}x{}, seed {}) into {}",
+        spec.preset,
+        seq.len(),
+        spec.width,
+        spec.height,
+        spec.seed,
+        o.out.display()
+    );
+    let start = Instant::now();
+    let step = (seq.len() / 10).max(1);
+    let written = synth::write_sequence(&seq, &o.out, layouts, |done, total| {
+        if done % step == 0 || done == total {
+            eprintln!("  {done}/{total} frames");
+        }
+    })?;
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "wrote {} frames ({:.1} MB of PNG per layout), {} loop pairs, in {:.1} s ({:.1} frames/s including PNG encoding)",
+        written.frames,
+        written.image_bytes as f64 / 1e6,
+        written.loop_pairs,
+        secs,
+        written.frames as f64 / secs.max(1e-9)
+    );
+    Ok(())
+}
