@@ -293,3 +293,48 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_documented_fixture_command_makes_the_fixture_spec() {
+        let mut argv = vec!["xtask", "synth"];
+        argv.extend(fixtures::SYNTH_FIXTURE_ARGS.split_whitespace());
+        argv.extend(["--out", "unused"]);
+        let cli = Cli::try_parse_from(argv).unwrap();
+        let Cmd::Synth {
+            preset,
+            out,
+            seed,
+            size,
+            kitti,
+            frames,
+            speed,
+            layout,
+            texture_size,
+            noise,
+        } = cli.command
+        else {
+            panic!("not the synth command");
+        };
+        let opts = synth::SynthOptions {
+            preset,
+            out,
+            seed,
+            size,
+            kitti_like: kitti,
+            frames,
+            speed,
+            layout,
+            texture_size,
+            noise,
+        };
+        assert_eq!(
+            synth::spec_of(&opts).unwrap(),
+            fixtures::synth_fixture_spec()
+        );
+        assert_eq!(opts.layout, "kitti");
+    }
+}

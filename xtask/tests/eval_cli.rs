@@ -163,3 +163,61 @@ fn eval_refuses_bad_input_clearly() {
         "not a directory",
     );
 }
+
+#[test]
+fn synth_city_loop_loads_and_its_ground_truth_evaluates_to_zero() {
+    let d = tempfile::tempdir().unwrap();
+    let seq = d.path().join("city");
+    let seq_s = seq.to_str().unwrap();
+    let o = xtask(&[
+        "synth",
+        "--preset",
+        "city-loop",
+        "--out",
+        seq_s,
+        "--frames",
+        "30",
+        "--size",
+        "96x72",
+        "--texture-size",
+        "64",
+    ]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("wrote 30 frames"), "{stdout}");
+    for f in [
+        "calib.txt",
+        "times.txt",
+        "poses.txt",
+        "loops.txt",
+        "image_0/000029.png",
+        "mav0/cam0/data.csv",
+    ] {
+        assert!(seq.join(f).is_file(), "{f} missing");
+    }
+    let gt = seq.join("poses.txt");
+    let out = d.path().join("eval");
+    let o = xtask(&[
+        "eval",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        gt.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    for kind in ["se3", "sim3", "none"] {
+        let rmse = json["ate_m"][kind]["rmse"].as_f64().unwrap();
+        assert!(rmse < 1e-9, "{kind}: {rmse}");
+    }
+    assert!(json["rpe"]["trans_m"]["rmse"].as_f64().unwrap() < 1e-9);
+    // A bad preset is refused clearly.
+    let o = xtask(&["synth", "--preset", "city", "--out", seq_s]);
+    let (_, stderr) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("unknown preset 'city'"), "{stderr}");
+}
