@@ -1,0 +1,85 @@
+//! Descriptors from the network's coarse descriptor map.
+
+use crate::descriptor::{l2_normalize, Descriptor256, DESCRIPTOR_DIM};
+use crate::detect::CELL;
+
+/// Samples the coarse descriptor map (`[dim, hc, wc]`, channel-major) at a level pixel
+/// `(x, y)` bilinearly and L2-normalises the result into `out` (`dim` values).
+///
+/// Coarse cell `(i, j)` describes the pixels `8i..8i+8 x 8j..8j+8`, so its centre is at pixel
+/// `(8j + 3.5, 8i + 3.5)`; positions between centres interpolate, positions beyond the outer
+/// centres clamp.
+pub fn sample_descriptor(
+    desc: &[f32],
+    dim: usize,
+    hc: usize,
+    wc: usize,
+    x: f32,
+    y: f32,
+    out: &mut [f32],
+) {
+    let half = (CELL as f32 - 1.0) / 2.0;
+    let gx = ((x - half) / CELL as f32).clamp(0.0, (wc - 1) as f32);
+    let gy = ((y - half) / CELL as f32).clamp(0.0, (hc - 1) as f32);
+    let (x0, y0) = (gx.floor() as usize, gy.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(wc - 1), (y0 + 1).min(hc - 1));
+    let (fx, fy) = (gx - x0 as f32, gy - y0 as f32);
+    let w00 = (1.0 - fx) * (1.0 - fy);
+    let w10 = fx * (1.0 - fy);
+    let w01 = (1.0 - fx) * fy;
+    let w11 = fx * fy;
+    let plane = hc * wc;
+    for (c, o) in out.iter_mut().enumerate().take(dim) {
+        let base = c * plane;
+        *o = desc[base + y0 * wc + x0] * w00
+            + desc[base + y0 * wc + x1] * w10
+            + desc[base + y1 * wc + x0] * w01
+            + desc[base + y1 * wc + x1] * w11;
+    }
+    l2_normalize(&mut out[..dim]);
+}
+
+/// The float and binary descriptors at level pixels `points`.
+pub fn describe(
+    desc: &[f32],
+    hc: usize,
+    wc: usize,
+    points: &[(f32, f32)],
+) -> (Vec<f32>, Vec<Descriptor256>) {
+    let mut floats = vec![0.0f32; points.len() * DESCRIPTOR_DIM];
+    let mut bins = Vec::with_capacity(points.len());
+    for (i, &(x, y)) in points.iter().enumerate() {
+        let out = &mut floats[i * DESCRIPTOR_DIM..(i + 1) * DESCRIPTOR_DIM];
+        sample_descriptor(desc, DESCRIPTOR_DIM, hc, wc, x, y, out);
+        bins.push(Descriptor256::from_signs(out));
+    }
+    (floats, bins)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn descriptors_are_unit_and_binary_follows_signs() {
+        let (hc, wc) = (3, 4);
+        let plane = hc * wc;
+        let desc: Vec<f32> = (0..DESCRIPTOR_DIM * plane)
+            .map(|i| ((i * 7919) % 13) as f32 - 6.0)
+            .collect();
+        let pts = [(3.5, 3.5), (10.0, 12.0), (-5.0, 100.0), (31.0, 23.0)];
+        let (f, b) = describe(&desc, hc, wc, &pts);
+        for i in 0..pts.len() {
+            let v = &f[i * DESCRIPTOR_DIM..(i + 1) * DESCRIPTOR_DIM];
+            let n: f32 = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+            assert!((n - 1.0).abs() < 1e-5);
+            assert_eq!(b[i], Descriptor256::from_signs(v));
+        }
+        // At a cell centre the sample is that cell's vector (normalised).
+        let v0: Vec<f32> = (0..DESCRIPTOR_DIM).map(|c| desc[c * plane]).collect();
+        let n0 = v0.iter().map(|x| x * x).sum::<f32>().sqrt();
+        for c in 0..DESCRIPTOR_DIM {
+            assert!((f[c] - v0[c] / n0).abs() < 1e-5);
+        }
+    }
+}

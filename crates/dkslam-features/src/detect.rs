@@ -1,0 +1,282 @@
+//! From the network's detector output to keypoints: softmax over the 65 channels, dustbin
+//! removal, depth-to-space, threshold, non-maximum suppression, border removal and the even
+//! spread over a grid.
+
+/// The network's cell size: `semi` and `desc` are at 1/8 resolution.
+pub const CELL: usize = 8;
+/// Channels of the detector head: 64 positions of an 8x8 cell and the "no keypoint" dustbin.
+pub const DETECTOR_CHANNELS: usize = CELL * CELL + 1;
+
+/// How `semi` is to be read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SemiKind {
+    /// Raw logits: softmax over the 65 channels first.
+    Logits,
+    /// Probabilities already.
+    Probabilities,
+}
+
+/// A full-resolution keypoint probability map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Heatmap {
+    /// Width, pixels (`8 * coarse width`).
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Probabilities, row-major.
+    pub data: Vec<f32>,
+}
+
+/// Decodes `semi` (`[65, hc, wc]`, channel-major as the network writes it) into a heatmap of
+/// `8 hc x 8 wc` pixels.
+///
+/// Returns `None` when `semi` does not hold `65 * hc * wc` values.
+pub fn decode_semi(semi: &[f32], hc: usize, wc: usize, kind: SemiKind) -> Option<Heatmap> {
+    let plane = hc * wc;
+    if semi.len() != DETECTOR_CHANNELS * plane {
+        return None;
+    }
+    let (w, h) = (wc * CELL, hc * CELL);
+    let mut data = vec![0.0f32; w * h];
+    let mut probs = [0.0f32; DETECTOR_CHANNELS];
+    for cy in 0..hc {
+        for cx in 0..wc {
+            let idx = cy * wc + cx;
+            for (c, p) in probs.iter_mut().enumerate() {
+                *p = semi[c * plane + idx];
+            }
+            if kind == SemiKind::Logits {
+                let m = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut sum = 0.0;
+                for p in probs.iter_mut() {
+                    *p = (*p - m).exp();
+                    sum += *p;
+                }
+                for p in probs.iter_mut() {
+                    *p /= sum;
+                }
+            }
+            for dy in 0..CELL {
+                for dx in 0..CELL {
+                    data[(cy * CELL + dy) * w + cx * CELL + dx] = probs[dy * CELL + dx];
+                }
+            }
+        }
+    }
+    Some(Heatmap {
+        width: w,
+        height: h,
+        data,
+    })
+}
+
+/// A candidate keypoint at one level, in that level's pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    /// Column.
+    pub x: u32,
+    /// Row.
+    pub y: u32,
+    /// Response.
+    pub score: f32,
+}
+
+/// Candidates of a heatmap: pixels above `threshold`, inside the `valid_width x valid_height`
+/// region and at least `border` pixels from its edges.
+pub fn candidates(
+    map: &Heatmap,
+    threshold: f32,
+    border: usize,
+    valid_width: usize,
+    valid_height: usize,
+) -> Vec<Candidate> {
+    let (w, h) = (valid_width.min(map.width), valid_height.min(map.height));
+    let mut out = Vec::new();
+    if w <= 2 * border || h <= 2 * border {
+        return out;
+    }
+    for y in border..h - border {
+        for x in border..w - border {
+            let s = map.data[y * map.width + x];
+            if s > threshold {
+                out.push(Candidate {
+                    x: x as u32,
+                    y: y as u32,
+                    score: s,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Greedy non-maximum suppression: candidates in order of decreasing score, each suppressing
+/// every other within `radius` pixels (Chebyshev distance, as SuperPoint's grid NMS). Ties are
+/// broken by position, so the result does not depend on the input order.
+pub fn nms(
+    mut cands: Vec<Candidate>,
+    radius: usize,
+    width: usize,
+    height: usize,
+) -> Vec<Candidate> {
+    cands.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then(a.y.cmp(&b.y))
+            .then(a.x.cmp(&b.x))
+    });
+    let mut taken = vec![false; width * height];
+    let r = radius as i64;
+    let mut out = Vec::new();
+    for c in cands {
+        let (x, y) = (c.x as usize, c.y as usize);
+        if x >= width || y >= height || taken[y * width + x] {
+            continue;
+        }
+        out.push(c);
+        for yy in (c.y as i64 - r).max(0)..=(c.y as i64 + r).min(height as i64 - 1) {
+            for xx in (c.x as i64 - r).max(0)..=(c.x as i64 + r).min(width as i64 - 1) {
+                taken[yy as usize * width + xx as usize] = true;
+            }
+        }
+    }
+    out
+}
+
+/// Keeps at most `quota` candidates spread evenly: the image is divided into cells of
+/// `cell_px`, and candidates are taken round-robin, the best remaining one of every non-empty
+/// cell per round (in decreasing score order within a round), until the quota is met.
+pub fn distribute(
+    cands: &[Candidate],
+    quota: usize,
+    cell_px: usize,
+    width: usize,
+    height: usize,
+) -> Vec<Candidate> {
+    if cands.len() <= quota {
+        return cands.to_vec();
+    }
+    let cell = cell_px.max(1);
+    let (gw, gh) = (width.div_ceil(cell).max(1), height.div_ceil(cell).max(1));
+    let mut cells: Vec<Vec<Candidate>> = vec![Vec::new(); gw * gh];
+    for c in cands {
+        let gx = (c.x as usize / cell).min(gw - 1);
+        let gy = (c.y as usize / cell).min(gh - 1);
+        cells[gy * gw + gx].push(*c);
+    }
+    for v in &mut cells {
+        // Best last, so that pop() takes it.
+        v.sort_by(|a, b| {
+            a.score
+                .total_cmp(&b.score)
+                .then(b.y.cmp(&a.y))
+                .then(b.x.cmp(&a.x))
+        });
+    }
+    let mut out = Vec::with_capacity(quota);
+    while out.len() < quota {
+        let mut round: Vec<Candidate> = cells.iter_mut().filter_map(|v| v.pop()).collect();
+        if round.is_empty() {
+            break;
+        }
+        round.sort_by(|a, b| {
+            b.score
+                .total_cmp(&a.score)
+                .then(a.y.cmp(&b.y))
+                .then(a.x.cmp(&b.x))
+        });
+        let room = quota - out.len();
+        out.extend(round.into_iter().take(room));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decode_places_each_channel_at_its_pixel() {
+        // One cell; logits favour channel 9 = (dy 1, dx 1).
+        let mut semi = vec![0.0f32; 65];
+        semi[9] = 10.0;
+        let h = decode_semi(&semi, 1, 1, SemiKind::Logits).unwrap();
+        assert_eq!((h.width, h.height), (8, 8));
+        let best = (0..64)
+            .max_by(|&a, &b| h.data[a].total_cmp(&h.data[b]))
+            .unwrap();
+        assert_eq!(best, 8 + 1);
+        // The 64 kept probabilities are the softmax without the dustbin's share.
+        let z = 64.0 + 10.0f32.exp();
+        let sum: f32 = h.data.iter().sum();
+        assert!((sum - (63.0 + 10.0f32.exp()) / z).abs() < 1e-5, "{sum}");
+        assert!(decode_semi(&semi[..64], 1, 1, SemiKind::Logits).is_none());
+    }
+
+    #[test]
+    fn nms_keeps_local_maxima_only() {
+        let c = |x, y, s| Candidate { x, y, score: s };
+        let cands = vec![
+            c(10, 10, 0.9),
+            c(11, 10, 0.8),
+            c(14, 10, 0.7),
+            c(15, 10, 0.95),
+            c(30, 30, 0.1),
+        ];
+        let out = nms(cands, 4, 64, 64);
+        let pos: Vec<(u32, u32)> = out.iter().map(|c| (c.x, c.y)).collect();
+        // (15,10) suppresses (14,10) and (11,10); (10,10) is 5 px from (15,10), so it stays.
+        assert_eq!(pos, vec![(15, 10), (10, 10), (30, 30)]);
+        for a in &out {
+            for b in &out {
+                if a != b {
+                    assert!(a.x.abs_diff(b.x).max(a.y.abs_diff(b.y)) > 4);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn border_and_threshold_rules() {
+        let mut map = Heatmap {
+            width: 32,
+            height: 24,
+            data: vec![0.0; 32 * 24],
+        };
+        map.data[2 * 32 + 2] = 0.9; // too close to the border
+        map.data[10 * 32 + 10] = 0.9;
+        map.data[12 * 32 + 20] = 0.01; // below the threshold
+        map.data[10 * 32 + 29] = 0.9; // outside the valid width 28
+        let c = candidates(&map, 0.015, 4, 28, 24);
+        assert_eq!(c.len(), 1);
+        assert_eq!((c[0].x, c[0].y), (10, 10));
+    }
+
+    #[test]
+    fn distribution_spreads_over_cells() {
+        // 200 strong candidates crowded in one corner and 20 weak ones spread out.
+        let mut cands = Vec::new();
+        for i in 0..200u32 {
+            cands.push(Candidate {
+                x: i % 20,
+                y: i / 20,
+                score: 0.9,
+            });
+        }
+        for i in 0..20u32 {
+            cands.push(Candidate {
+                x: 40 + (i % 5) * 40,
+                y: 40 + (i / 5) * 40,
+                score: 0.1,
+            });
+        }
+        let out = distribute(&cands, 40, 32, 256, 256);
+        assert_eq!(out.len(), 40);
+        let spread = out.iter().filter(|c| c.score < 0.5).count();
+        assert_eq!(
+            spread, 20,
+            "every weak but isolated candidate gets its cell's slot"
+        );
+        assert_eq!(distribute(&cands, 1000, 32, 256, 256).len(), cands.len());
+    }
+}

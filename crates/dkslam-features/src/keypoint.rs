@@ -1,0 +1,50 @@
+//! Keypoints and the per-frame feature set.
+
+use crate::descriptor::{Descriptor256, DESCRIPTOR_DIM};
+
+/// A keypoint with its pyramid level.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Keypoint {
+    /// Position at level 0 (pixels; pixel centres at integers), x to the right.
+    pub x: f32,
+    /// Position at level 0 (pixels), y down.
+    pub y: f32,
+    /// Pyramid level it was detected on.
+    pub level: u8,
+    /// Scale of that level relative to level 0 (`scale_factor^level`).
+    pub scale: f32,
+    /// Detector response (probability for the network, FAST/Harris score for ORB).
+    pub score: f32,
+    /// Orientation in radians, where the detector gives one (ORB); `None` for the network.
+    pub angle: Option<f32>,
+}
+
+/// Keypoints of one image with their descriptors (same order).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Features {
+    /// The keypoints.
+    pub keypoints: Vec<Keypoint>,
+    /// Float descriptors, `DESCRIPTOR_DIM` per keypoint, L2-normalised; empty for extractors that
+    /// only have binary descriptors (ORB).
+    pub descriptors: Vec<f32>,
+    /// 256-bit binary descriptors, one per keypoint.
+    pub binary: Vec<Descriptor256>,
+}
+
+impl Features {
+    /// Number of keypoints.
+    pub fn len(&self) -> usize {
+        self.keypoints.len()
+    }
+
+    /// Whether there are no keypoints.
+    pub fn is_empty(&self) -> bool {
+        self.keypoints.is_empty()
+    }
+
+    /// The float descriptor of keypoint `i`, if float descriptors are present.
+    pub fn descriptor(&self, i: usize) -> Option<&[f32]> {
+        self.descriptors
+            .get(i * DESCRIPTOR_DIM..(i + 1) * DESCRIPTOR_DIM)
+    }
+}

@@ -1,0 +1,35 @@
+//! Keypoints for dkslam (DK-SLAM section III.A): image pyramids with ORB-SLAM's per-level
+//! quotas, the decoding of a SuperPoint-like network's outputs (softmax, dustbin, depth-to-space,
+//! threshold, non-maximum suppression, border removal), an even spread over a grid, float
+//! descriptors sampled from the coarse map and their 256-bit sign binarisation, and the matchers
+//! that tracking and loop closing use (brute-force Hamming, radius search, GMS).
+//!
+//! Frames and units: keypoint positions are level-0 pixels with pixel centres at integer
+//! coordinates (x right, y down); scales are `scale_factor^level`.
+//!
+//! # Example
+//!
+//! ```
+//! use dkslam_features::{match_brute_force, Descriptor256, MatchOptions};
+//!
+//! let a = vec![Descriptor256::from_signs(&[1.0; 256]), Descriptor256::from_signs(&[-1.0; 256])];
+//! let b = vec![a[1], a[0]];
+//! let m = match_brute_force(&a, &b, &MatchOptions::default());
+//! assert_eq!((m[0].query, m[0].train, m[0].distance), (0, 1, 0));
+//! ```
+
+pub mod describe;
+pub mod descriptor;
+pub mod detect;
+mod error;
+pub mod keypoint;
+pub mod matcher;
+pub mod pyramid;
+
+pub use descriptor::{BinaryDescriptor, Descriptor256, DESCRIPTOR_DIM};
+pub use error::{FeatureError, Result};
+pub use keypoint::{Features, Keypoint};
+pub use matcher::{
+    gms_filter, match_brute_force, match_in_radius, GmsOptions, GridIndex, Match, MatchOptions,
+};
+pub use pyramid::{level_quotas, ImageF32, Pyramid};

@@ -1,0 +1,170 @@
+//! Image pyramids and ORB-SLAM's per-level keypoint quotas.
+
+use image::GrayImage;
+
+/// A grayscale image of `f32` in `[0, 1]`, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageF32 {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Pixels, row-major.
+    pub data: Vec<f32>,
+}
+
+impl ImageF32 {
+    /// From an 8-bit image, scaled to `[0, 1]`.
+    pub fn from_gray(img: &GrayImage) -> Self {
+        Self {
+            width: img.width() as usize,
+            height: img.height() as usize,
+            data: img.as_raw().iter().map(|&v| f32::from(v) / 255.0).collect(),
+        }
+    }
+
+    /// Pixel `(x, y)`, clamped to the border.
+    #[inline]
+    pub fn at_clamped(&self, x: isize, y: isize) -> f32 {
+        let xc = x.clamp(0, self.width as isize - 1) as usize;
+        let yc = y.clamp(0, self.height as isize - 1) as usize;
+        self.data[yc * self.width + xc]
+    }
+
+    /// Bilinear sample at `(x, y)` (pixel centres at integers), clamped to the border.
+    pub fn bilinear(&self, x: f32, y: f32) -> f32 {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let (xi, yi) = (x0 as isize, y0 as isize);
+        let a = self.at_clamped(xi, yi);
+        let b = self.at_clamped(xi + 1, yi);
+        let c = self.at_clamped(xi, yi + 1);
+        let d = self.at_clamped(xi + 1, yi + 1);
+        (a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy
+    }
+
+    /// Resized to `width x height`; when shrinking, each output pixel averages the input over its
+    /// footprint (area resampling, so the pyramid does not alias).
+    pub fn resized(&self, width: usize, height: usize) -> Self {
+        let sx = self.width as f32 / width as f32;
+        let sy = self.height as f32 / height as f32;
+        let mut data = Vec::with_capacity(width * height);
+        for y in 0..height {
+            for x in 0..width {
+                // Centre of the output pixel in input coordinates.
+                let cx = (x as f32 + 0.5) * sx - 0.5;
+                let cy = (y as f32 + 0.5) * sy - 0.5;
+                if sx <= 1.0 && sy <= 1.0 {
+                    data.push(self.bilinear(cx, cy));
+                } else {
+                    // 2x2 bilinear taps spread over the footprint.
+                    let (dx, dy) = (0.25 * sx.max(1.0), 0.25 * sy.max(1.0));
+                    let v = self.bilinear(cx - dx, cy - dy)
+                        + self.bilinear(cx + dx, cy - dy)
+                        + self.bilinear(cx - dx, cy + dy)
+                        + self.bilinear(cx + dx, cy + dy);
+                    data.push(0.25 * v);
+                }
+            }
+        }
+        Self {
+            width,
+            height,
+            data,
+        }
+    }
+}
+
+/// An image pyramid: level `k` is level 0 scaled by `1 / scale_factor^k`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pyramid {
+    /// The levels, finest first.
+    pub levels: Vec<ImageF32>,
+    /// `scale_factor^k` for each level.
+    pub scales: Vec<f32>,
+}
+
+impl Pyramid {
+    /// Builds `levels` levels (at least 1); levels smaller than 16 pixels are dropped.
+    pub fn new(img: &ImageF32, levels: usize, scale_factor: f32) -> Self {
+        let mut out = vec![img.clone()];
+        let mut scales = vec![1.0f32];
+        for k in 1..levels.max(1) {
+            let s = scale_factor.powi(k as i32);
+            let w = (img.width as f32 / s).round() as usize;
+            let h = (img.height as f32 / s).round() as usize;
+            if w < 16 || h < 16 {
+                break;
+            }
+            let prev = &out[k - 1];
+            let next = prev.resized(w, h);
+            out.push(next);
+            scales.push(s);
+        }
+        Self {
+            levels: out,
+            scales,
+        }
+    }
+}
+
+/// ORB-SLAM's per-level quotas: `total` keypoints over `levels` levels in geometric proportion
+/// `1 / scale_factor^k` (level 0 gets the most); the last level takes the remainder.
+pub fn level_quotas(total: usize, levels: usize, scale_factor: f32) -> Vec<usize> {
+    let levels = levels.max(1);
+    let f = 1.0 / scale_factor as f64;
+    let first = if (f - 1.0).abs() < 1e-12 {
+        total as f64 / levels as f64
+    } else {
+        total as f64 * (1.0 - f) / (1.0 - f.powi(levels as i32))
+    };
+    let mut out = Vec::with_capacity(levels);
+    let mut sum = 0usize;
+    for k in 0..levels - 1 {
+        let n = (first * f.powi(k as i32)).round() as usize;
+        let n = n.min(total - sum);
+        out.push(n);
+        sum += n;
+    }
+    out.push(total - sum);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quotas_sum_and_decrease() {
+        for (total, levels, f) in [(3000, 3, 1.2), (1000, 8, 1.2), (7, 3, 2.0), (100, 1, 1.2)] {
+            let q = level_quotas(total, levels, f);
+            assert_eq!(q.len(), levels);
+            assert_eq!(q.iter().sum::<usize>(), total);
+            for w in q.windows(2).take(levels.saturating_sub(2)) {
+                assert!(w[0] >= w[1], "{q:?}");
+            }
+        }
+        // 3000 over 3 levels at 1.2: 3000 * (1 - 1/1.2) / (1 - 1/1.2^3) = 1186.8, then x 1/1.2.
+        assert_eq!(level_quotas(3000, 3, 1.2), vec![1187, 989, 824]);
+    }
+
+    #[test]
+    fn pyramid_sizes_and_mean_are_kept() {
+        let w = 100;
+        let h = 60;
+        let data: Vec<f32> = (0..w * h)
+            .map(|i| ((i % w) as f32 * 0.1).sin() * 0.5 + 0.5)
+            .collect();
+        let img = ImageF32 {
+            width: w,
+            height: h,
+            data,
+        };
+        let p = Pyramid::new(&img, 3, 1.2);
+        assert_eq!(p.levels.len(), 3);
+        assert_eq!((p.levels[1].width, p.levels[1].height), (83, 50));
+        assert_eq!((p.levels[2].width, p.levels[2].height), (69, 42));
+        let mean = |i: &ImageF32| i.data.iter().sum::<f32>() / i.data.len() as f32;
+        assert!((mean(&p.levels[0]) - mean(&p.levels[2])).abs() < 0.02);
+    }
+}
