@@ -9,6 +9,7 @@
 
 mod eval;
 mod fixtures;
+mod ort_setup;
 mod plot;
 mod synth;
 
@@ -35,6 +36,8 @@ enum Cmd {
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
     },
+    /// Install ONNX Runtime for the keypoint network under target/onnxruntime (from PyPI).
+    SetupOrt,
     /// Run the whole test suite (`cargo test --workspace`); extra arguments go to cargo test.
     Test {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
@@ -189,8 +192,15 @@ fn run(cli: Cli) -> Result<()> {
             );
             eval::run_pair(&opts)
         }
+        Cmd::SetupOrt => {
+            let lib = ort_setup::ensure_onnxruntime(&workspace_root())?;
+            println!("ONNX Runtime: {}", lib.display());
+            Ok(())
+        }
         Cmd::Test { args } => {
+            let lib = ort_setup::ensure_onnxruntime(&workspace_root())?;
             let status = cargo()
+                .env("ORT_DYLIB_PATH", &lib)
                 .current_dir(workspace_root())
                 .args(["test", "--workspace"])
                 .args(&args)

@@ -22,14 +22,20 @@ pub mod describe;
 pub mod descriptor;
 pub mod detect;
 mod error;
+pub mod extractor;
 pub mod keypoint;
 pub mod matcher;
+pub mod model;
+pub mod network;
 pub mod pyramid;
+pub mod runtime;
 
 pub use descriptor::{BinaryDescriptor, Descriptor256, DESCRIPTOR_DIM};
 pub use error::{FeatureError, Result};
+pub use extractor::{ExtractorConfig, FeatureExtractor};
 pub use keypoint::{Features, Keypoint};
 pub use matcher::{
     gms_filter, match_brute_force, match_in_radius, GmsOptions, GridIndex, Match, MatchOptions,
 };
+pub use network::{ModelSource, NetworkExtractor};
 pub use pyramid::{level_quotas, ImageF32, Pyramid};

@@ -1,0 +1,87 @@
+//! The feature extractor trait and its configuration.
+
+use image::GrayImage;
+
+use crate::{FeatureError, Features, Result};
+
+/// Anything that turns an image into keypoints with descriptors: the learned network and the
+/// handcrafted baseline implement it, so tracking, mapping and loop closing work with either.
+pub trait FeatureExtractor: Send {
+    /// Extracts keypoints and descriptors from an 8-bit grayscale image.
+    ///
+    /// # Errors
+    /// Inference errors, or an image too small for the pyramid.
+    fn extract(&mut self, image: &GrayImage) -> Result<Features>;
+
+    /// A short name for logs and reports (`network:lite`, `orb`).
+    fn name(&self) -> String;
+}
+
+/// Pyramid and keypoint-selection parameters shared by the extractors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExtractorConfig {
+    /// Pyramid levels (the paper's experiments: 3).
+    pub levels: usize,
+    /// Scale between levels.
+    pub scale_factor: f32,
+    /// Total keypoint budget over all levels (the paper: 3000).
+    pub max_keypoints: usize,
+    /// Detector probability threshold (SuperPoint: 0.015).
+    pub threshold: f32,
+    /// Non-maximum suppression radius, pixels at each level.
+    pub nms_radius: usize,
+    /// Keypoints closer than this to the image border are dropped, pixels at each level.
+    pub border: usize,
+    /// Cell size of the even spread, pixels at each level.
+    pub cell_px: usize,
+    /// Inference threads (0: all cores).
+    pub threads: usize,
+}
+
+impl Default for ExtractorConfig {
+    fn default() -> Self {
+        Self {
+            levels: 3,
+            scale_factor: 1.2,
+            max_keypoints: 3000,
+            threshold: 0.015,
+            nms_radius: 4,
+            border: 8,
+            cell_px: 32,
+            threads: 0,
+        }
+    }
+}
+
+impl ExtractorConfig {
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`FeatureError::Config`] naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad =
+            |field: &'static str, message: String| Err(FeatureError::Config { field, message });
+        if self.levels == 0 || self.levels > 16 {
+            return bad("levels", format!("{} (expected 1..=16)", self.levels));
+        }
+        if !(self.scale_factor > 1.0 && self.scale_factor <= 4.0) {
+            return bad(
+                "scale_factor",
+                format!("{} (expected > 1 and <= 4)", self.scale_factor),
+            );
+        }
+        if self.max_keypoints == 0 {
+            return bad("max_keypoints", "0 (expected at least 1)".into());
+        }
+        if !(self.threshold >= 0.0 && self.threshold < 1.0) {
+            return bad(
+                "threshold",
+                format!("{} (expected in [0, 1))", self.threshold),
+            );
+        }
+        if self.cell_px == 0 {
+            return bad("cell_px", "0 (expected at least 1)".into());
+        }
+        Ok(())
+    }
+}

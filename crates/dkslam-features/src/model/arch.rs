@@ -1,0 +1,222 @@
+//! The two architectures that share the model contract, as ONNX graphs with weights drawn from
+//! a seed (He-normal convolutions, identity BatchNorm statistics). The trainer (`dkslam-maml`)
+//! exports trained weights into the same graphs.
+//!
+//! - `superpoint-bn`: the paper's network. VGG encoder 64-64 | 64-64 | 128-128 | 128-128 (3x3
+//!   convolutions, BatchNorm + ReLU after each, 2x2 max-pool between the blocks), detector head
+//!   3x3 conv 256 + 1x1 conv 65, descriptor head 3x3 conv 256 + 1x1 conv 256, BatchNorm after
+//!   every convolution.
+//! - `lite`: designed for real time on a CPU. A stride-2 stem conv 1->32, then 32 | 64-64 | 128
+//!   with max-pools to 1/8 resolution, heads 3x3 conv 128 + 1x1 conv 65 and 3x3 conv 128 + 1x1
+//!   conv 256, BatchNorm after every convolution. About a tenth of the multiply-adds.
+//!
+//! Both take `image` `[1, 1, H, W]` (H, W multiples of 8) and return `semi` `[1, 65, H/8, W/8]`
+//! (logits) and `desc` `[1, 256, H/8, W/8]` (raw, normalised downstream).
+
+use super::onnx::{Attr, Dim, Graph};
+
+/// The architectures of the model contract.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Architecture {
+    /// The paper's SuperPoint with BatchNorm.
+    SuperPointBn,
+    /// The CPU real-time network.
+    Lite,
+}
+
+/// Version of the architecture definitions (bump when a layer changes).
+pub const ARCH_VERSION: u32 = 1;
+
+impl Architecture {
+    /// The name in manifests and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Architecture::SuperPointBn => "superpoint-bn",
+            Architecture::Lite => "lite",
+        }
+    }
+
+    /// Parses a name.
+    pub fn from_name(s: &str) -> Option<Self> {
+        match s {
+            "superpoint-bn" => Some(Self::SuperPointBn),
+            "lite" => Some(Self::Lite),
+            _ => None,
+        }
+    }
+
+    /// The encoder's 3x3 convolutions: `(name, in, out, stride, max-pool after)`; each is
+    /// followed by BatchNorm and ReLU.
+    fn encoder(self) -> &'static [(&'static str, usize, usize, usize, bool)] {
+        match self {
+            Architecture::SuperPointBn => &[
+                ("conv1a", 1, 64, 1, false),
+                ("conv1b", 64, 64, 1, true),
+                ("conv2a", 64, 64, 1, false),
+                ("conv2b", 64, 64, 1, true),
+                ("conv3a", 64, 128, 1, false),
+                ("conv3b", 128, 128, 1, true),
+                ("conv4a", 128, 128, 1, false),
+                ("conv4b", 128, 128, 1, false),
+            ],
+            Architecture::Lite => &[
+                ("stem", 1, 32, 2, false),
+                ("conv1", 32, 32, 1, true),
+                ("conv2a", 32, 64, 1, false),
+                ("conv2b", 64, 64, 1, true),
+                ("conv3", 64, 128, 1, false),
+            ],
+        }
+    }
+
+    /// Width of the two heads' 3x3 convolutions.
+    fn head_width(self) -> usize {
+        match self {
+            Architecture::SuperPointBn => 256,
+            Architecture::Lite => 128,
+        }
+    }
+}
+
+/// SplitMix64 for reproducible weights.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    fn normal(&mut self) -> f32 {
+        let u1 = ((self.next() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+        let u2 = (self.next() >> 11) as f64 / (1u64 << 53) as f64;
+        ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+    }
+}
+
+/// BatchNorm epsilon.
+const BN_EPSILON: f32 = 1e-5;
+
+struct Builder {
+    g: Graph,
+    rng: Rng,
+}
+
+impl Builder {
+    /// conv (+ BatchNorm) (+ ReLU): returns the output name.
+    #[allow(clippy::too_many_arguments)] // one layer's full description, read at the call sites
+    fn conv_bn(
+        &mut self,
+        name: &str,
+        x: &str,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        relu: bool,
+    ) -> String {
+        let w: Vec<f32> = {
+            let std = (2.0 / (cin * k * k) as f32).sqrt();
+            (0..cout * cin * k * k)
+                .map(|_| self.rng.normal() * std)
+                .collect()
+        };
+        let b = vec![0.0f32; cout];
+        let (wn, bn) = (format!("{name}.weight"), format!("{name}.bias"));
+        self.g
+            .initializer(&wn, &[cout as i64, cin as i64, k as i64, k as i64], &w);
+        self.g.initializer(&bn, &[cout as i64], &b);
+        let pad = (k / 2) as i64;
+        let conv_out = format!("{name}.conv");
+        self.g.node(
+            "Conv",
+            &format!("{name}/Conv"),
+            &[x, &wn, &bn],
+            &[&conv_out],
+            &[
+                Attr::Ints("kernel_shape", vec![k as i64, k as i64]),
+                Attr::Ints("pads", vec![pad, pad, pad, pad]),
+                Attr::Ints("strides", vec![stride as i64, stride as i64]),
+            ],
+        );
+        let names = ["scale", "bias", "mean", "var"].map(|p| format!("{name}.bn.{p}"));
+        self.g
+            .initializer(&names[0], &[cout as i64], &vec![1.0; cout]);
+        self.g
+            .initializer(&names[1], &[cout as i64], &vec![0.0; cout]);
+        self.g
+            .initializer(&names[2], &[cout as i64], &vec![0.0; cout]);
+        self.g
+            .initializer(&names[3], &[cout as i64], &vec![1.0; cout]);
+        let bn_out = format!("{name}.bn");
+        self.g.node(
+            "BatchNormalization",
+            &format!("{name}/BatchNormalization"),
+            &[&conv_out, &names[0], &names[1], &names[2], &names[3]],
+            &[&bn_out],
+            &[Attr::Float("epsilon", BN_EPSILON)],
+        );
+        if relu {
+            let r = format!("{name}.relu");
+            self.g
+                .node("Relu", &format!("{name}/Relu"), &[&bn_out], &[&r], &[]);
+            r
+        } else {
+            bn_out
+        }
+    }
+}
+
+/// A model of `arch` with weights from `seed`, with `metadata` added to the manifest keys.
+/// Returns the ONNX bytes and the number of weights.
+pub fn build_model(
+    arch: Architecture,
+    seed: u64,
+    metadata: &[(String, String)],
+) -> (Vec<u8>, usize) {
+    let mut b = Builder {
+        g: Graph::default(),
+        rng: Rng(seed ^ 0x005E_ED0F_D0C5),
+    };
+    let h = Dim::Dynamic("height");
+    let w = Dim::Dynamic("width");
+    let hc = Dim::Dynamic("height_div_8");
+    let wc = Dim::Dynamic("width_div_8");
+    b.g.input("image", &[Dim::Fixed(1), Dim::Fixed(1), h, w]);
+    let mut x = "image".to_string();
+    for &(name, cin, cout, stride, pool) in arch.encoder() {
+        x = b.conv_bn(name, &x, cin, cout, 3, stride, true);
+        if pool {
+            let p = format!("{name}.pool");
+            b.g.node(
+                "MaxPool",
+                &format!("{name}/MaxPool"),
+                &[&x],
+                &[&p],
+                &[
+                    Attr::Ints("kernel_shape", vec![2, 2]),
+                    Attr::Ints("strides", vec![2, 2]),
+                ],
+            );
+            x = p;
+        }
+    }
+    let cenc = arch.encoder().last().map_or(128, |l| l.2);
+    let hw = arch.head_width();
+    let pa = b.conv_bn("convPa", &x, cenc, hw, 3, 1, true);
+    let semi = b.conv_bn("convPb", &pa, hw, 65, 1, 1, false);
+    let da = b.conv_bn("convDa", &x, cenc, hw, 3, 1, true);
+    let desc = b.conv_bn("convDb", &da, hw, 256, 1, 1, false);
+    b.g.node("Identity", "semi/Identity", &[&semi], &["semi"], &[]);
+    b.g.node("Identity", "desc/Identity", &[&desc], &["desc"], &[]);
+    b.g.output(
+        "semi",
+        &[Dim::Fixed(1), Dim::Fixed(65), hc.clone(), wc.clone()],
+    );
+    b.g.output("desc", &[Dim::Fixed(1), Dim::Fixed(256), hc, wc]);
+    let params = b.g.parameters();
+    (b.g.to_model(arch.name(), metadata), params)
+}

@@ -1,0 +1,74 @@
+//! Models of the keypoint network: the ONNX writer, the two architectures, and the manifest
+//! (ONNX `metadata_props`) that every model carries and that is checked on load.
+
+pub mod arch;
+pub mod onnx;
+
+pub use arch::{build_model, Architecture, ARCH_VERSION};
+
+/// Manifest keys in the ONNX metadata.
+pub mod keys {
+    /// Marks a dkslam keypoint model; value [`super::MODEL_FORMAT`].
+    pub const FORMAT: &str = "dkslam.model_format";
+    /// Architecture name (`superpoint-bn` or `lite`).
+    pub const ARCHITECTURE: &str = "dkslam.architecture";
+    /// Architecture version.
+    pub const ARCH_VERSION: &str = "dkslam.architecture_version";
+    /// What `semi` holds: `logits` or `probabilities`.
+    pub const SEMI: &str = "dkslam.semi";
+    /// The training run that made the weights (or `random(seed=N)`).
+    pub const TRAINING_RUN: &str = "dkslam.training_run";
+}
+
+/// Value of the format key (version 1 of the model contract).
+pub const MODEL_FORMAT: &str = "dkslam-keypoints-v1";
+
+/// The manifest of a model.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Manifest {
+    /// The architecture.
+    pub architecture: Architecture,
+    /// Its version.
+    pub architecture_version: u32,
+    /// Whether `semi` is logits (softmax needed) or probabilities.
+    pub semi_is_logits: bool,
+    /// The training run (or how random weights were drawn).
+    pub training_run: String,
+}
+
+impl Manifest {
+    /// The metadata entries of this manifest.
+    pub fn entries(&self) -> Vec<(String, String)> {
+        vec![
+            (keys::FORMAT.into(), MODEL_FORMAT.into()),
+            (keys::ARCHITECTURE.into(), self.architecture.name().into()),
+            (
+                keys::ARCH_VERSION.into(),
+                self.architecture_version.to_string(),
+            ),
+            (
+                keys::SEMI.into(),
+                if self.semi_is_logits {
+                    "logits"
+                } else {
+                    "probabilities"
+                }
+                .into(),
+            ),
+            (keys::TRAINING_RUN.into(), self.training_run.clone()),
+        ]
+    }
+}
+
+/// A model with weights drawn from `seed` (for tests and until a trained model ships) and its
+/// manifest.
+pub fn random_model(arch: Architecture, seed: u64) -> (Vec<u8>, Manifest) {
+    let manifest = Manifest {
+        architecture: arch,
+        architecture_version: ARCH_VERSION,
+        semi_is_logits: true,
+        training_run: format!("random(seed={seed})"),
+    };
+    let (bytes, _) = build_model(arch, seed, &manifest.entries());
+    (bytes, manifest)
+}

@@ -1,0 +1,298 @@
+//! The learned keypoint extractor: a SuperPoint-like network run by ONNX Runtime on every level
+//! of the pyramid.
+
+use std::path::{Path, PathBuf};
+
+use image::GrayImage;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::Session;
+use ort::value::TensorRef;
+
+use crate::describe::describe;
+use crate::detect::{candidates, decode_semi, distribute, nms, SemiKind, CELL, DETECTOR_CHANNELS};
+use crate::extractor::{ExtractorConfig, FeatureExtractor};
+use crate::model::{keys, Architecture, Manifest, MODEL_FORMAT};
+use crate::pyramid::{level_quotas, ImageF32, Pyramid};
+use crate::{FeatureError, Features, Keypoint, Result, DESCRIPTOR_DIM};
+
+/// Where the model comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelSource {
+    /// ONNX bytes in memory (for example a model embedded in the binary); the name is used in
+    /// error messages.
+    Bytes(String, Vec<u8>),
+    /// An ONNX file.
+    File(PathBuf),
+}
+
+impl ModelSource {
+    fn label(&self) -> PathBuf {
+        match self {
+            ModelSource::Bytes(name, _) => PathBuf::from(format!("<{name}>")),
+            ModelSource::File(p) => p.clone(),
+        }
+    }
+}
+
+/// The network extractor.
+#[derive(Debug)]
+pub struct NetworkExtractor {
+    session: Session,
+    manifest: Manifest,
+    config: ExtractorConfig,
+    source: PathBuf,
+}
+
+fn model_err(path: &Path, message: impl Into<String>) -> FeatureError {
+    FeatureError::Model {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+impl NetworkExtractor {
+    /// Loads a model and checks its manifest and its inputs and outputs against the contract.
+    ///
+    /// # Errors
+    /// [`FeatureError::Runtime`] when ONNX Runtime is missing; [`FeatureError::Model`] for a
+    /// missing or corrupt file, a missing or unknown manifest, or wrong input/output names or
+    /// shapes; [`FeatureError::Config`] for a bad configuration.
+    pub fn new(source: &ModelSource, config: ExtractorConfig) -> Result<Self> {
+        config.validate()?;
+        let label = source.label();
+        let bytes = match source {
+            ModelSource::Bytes(_, b) => b.clone(),
+            ModelSource::File(p) => {
+                std::fs::read(p).map_err(|e| model_err(p, format!("cannot read: {e}")))?
+            }
+        };
+        if bytes.is_empty() {
+            return Err(model_err(&label, "the file is empty"));
+        }
+        let env = crate::runtime::environment()?;
+        let threads = if config.threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            config.threads
+        };
+        let build = || -> ort::Result<Session> {
+            let builder = Session::builder(env)?;
+            let builder = builder
+                .with_optimization_level(GraphOptimizationLevel::Level3)
+                .map_err(ort::Error::<()>::from)?;
+            let mut builder = builder
+                .with_intra_threads(threads)
+                .map_err(ort::Error::<()>::from)?;
+            builder.commit_from_memory(&bytes)
+        };
+        let session =
+            build().map_err(|e| model_err(&label, format!("ONNX Runtime cannot load it: {e}")))?;
+        let manifest = read_manifest(&session, &label)?;
+        check_io(&session, &label)?;
+        Ok(Self {
+            session,
+            manifest,
+            config,
+            source: label,
+        })
+    }
+
+    /// The model's manifest.
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ExtractorConfig {
+        &self.config
+    }
+
+    /// Runs the network on one image (`H`, `W` multiples of 8): `semi` and `desc` flattened,
+    /// with the coarse size.
+    fn infer(&mut self, img: &ImageF32) -> Result<(Vec<f32>, Vec<f32>, usize, usize)> {
+        let (h, w) = (img.height, img.width);
+        let input = ndarray::ArrayView4::from_shape((1, 1, h, w), &img.data)
+            .map_err(|e| FeatureError::Inference(e.to_string()))?;
+        let tensor = TensorRef::from_array_view(input)
+            .map_err(|e| FeatureError::Inference(e.to_string()))?;
+        let outputs = self
+            .session
+            .run(ort::inputs!["image" => tensor])
+            .map_err(|e| FeatureError::Inference(format!("{}: {e}", self.source.display())))?;
+        let (hc, wc) = (h / CELL, w / CELL);
+        let take = |name: &str, channels: usize| -> Result<Vec<f32>> {
+            let v = outputs.get(name).ok_or_else(|| {
+                FeatureError::Inference(format!("the model returned no '{name}' output"))
+            })?;
+            let (shape, data) = v
+                .try_extract_tensor::<f32>()
+                .map_err(|e| FeatureError::Inference(format!("output '{name}': {e}")))?;
+            let dims: Vec<i64> = shape.iter().copied().collect();
+            let expected = [1, channels as i64, hc as i64, wc as i64];
+            if dims != expected {
+                return Err(FeatureError::Inference(format!(
+                    "output '{name}' has shape {dims:?}, expected {expected:?} for a {w}x{h} input"
+                )));
+            }
+            Ok(data.to_vec())
+        };
+        let semi = take("semi", DETECTOR_CHANNELS)?;
+        let desc = take("desc", DESCRIPTOR_DIM)?;
+        Ok((semi, desc, hc, wc))
+    }
+}
+
+fn read_manifest(session: &Session, label: &Path) -> Result<Manifest> {
+    let meta = session
+        .metadata()
+        .map_err(|e| model_err(label, format!("cannot read its metadata: {e}")))?;
+    let get = |k: &str| meta.custom(k);
+    match get(keys::FORMAT) {
+        Some(f) if f == MODEL_FORMAT => {}
+        Some(f) => {
+            return Err(model_err(
+                label,
+                format!(
+                    "manifest {} is '{f}', expected '{MODEL_FORMAT}'",
+                    keys::FORMAT
+                ),
+            ))
+        }
+        None => {
+            return Err(model_err(
+                label,
+                format!("no dkslam manifest (metadata key {} missing)", keys::FORMAT),
+            ))
+        }
+    }
+    let arch_name = get(keys::ARCHITECTURE)
+        .ok_or_else(|| model_err(label, format!("manifest has no {}", keys::ARCHITECTURE)))?;
+    let architecture = Architecture::from_name(&arch_name).ok_or_else(|| {
+        model_err(
+            label,
+            format!(
+                "manifest {} is '{arch_name}', expected superpoint-bn or lite",
+                keys::ARCHITECTURE
+            ),
+        )
+    })?;
+    let architecture_version = get(keys::ARCH_VERSION)
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| {
+            model_err(
+                label,
+                format!("manifest {} missing or not a number", keys::ARCH_VERSION),
+            )
+        })?;
+    let semi_is_logits = match get(keys::SEMI).as_deref() {
+        Some("logits") => true,
+        Some("probabilities") => false,
+        other => {
+            return Err(model_err(
+                label,
+                format!(
+                    "manifest {} is {other:?}, expected 'logits' or 'probabilities'",
+                    keys::SEMI
+                ),
+            ))
+        }
+    };
+    Ok(Manifest {
+        architecture,
+        architecture_version,
+        semi_is_logits,
+        training_run: get(keys::TRAINING_RUN).unwrap_or_else(|| "unknown".into()),
+    })
+}
+
+fn check_io(session: &Session, label: &Path) -> Result<()> {
+    let inputs: Vec<&str> = session.inputs().iter().map(|i| i.name()).collect();
+    if inputs != ["image"] {
+        return Err(model_err(
+            label,
+            format!("inputs are {inputs:?}, expected exactly [\"image\"] ([1, 1, H, W] f32)"),
+        ));
+    }
+    let outputs: Vec<&str> = session.outputs().iter().map(|o| o.name()).collect();
+    for name in ["semi", "desc"] {
+        if !outputs.contains(&name) {
+            return Err(model_err(
+                label,
+                format!("outputs are {outputs:?}, expected 'semi' and 'desc'"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Pads an image to multiples of 8 by repeating its last row and column.
+fn pad_to_cells(img: &ImageF32) -> ImageF32 {
+    let w = img.width.div_ceil(CELL) * CELL;
+    let h = img.height.div_ceil(CELL) * CELL;
+    if (w, h) == (img.width, img.height) {
+        return img.clone();
+    }
+    let mut data = Vec::with_capacity(w * h);
+    for y in 0..h {
+        for x in 0..w {
+            data.push(img.at_clamped(x as isize, y as isize));
+        }
+    }
+    ImageF32 {
+        width: w,
+        height: h,
+        data,
+    }
+}
+
+impl FeatureExtractor for NetworkExtractor {
+    fn extract(&mut self, image: &GrayImage) -> Result<Features> {
+        let cfg = self.config;
+        let min = 2 * cfg.border + CELL;
+        if (image.width() as usize) < min || (image.height() as usize) < min {
+            return Err(FeatureError::Image(format!(
+                "{}x{} is too small (at least {min}x{min} with a border of {})",
+                image.width(),
+                image.height(),
+                cfg.border
+            )));
+        }
+        let pyramid = Pyramid::new(&ImageF32::from_gray(image), cfg.levels, cfg.scale_factor);
+        let quotas = level_quotas(cfg.max_keypoints, pyramid.levels.len(), cfg.scale_factor);
+        let kind = if self.manifest.semi_is_logits {
+            SemiKind::Logits
+        } else {
+            SemiKind::Probabilities
+        };
+        let mut out = Features::default();
+        for (level, (img, &scale)) in pyramid.levels.iter().zip(&pyramid.scales).enumerate() {
+            let padded = pad_to_cells(img);
+            let (semi, desc, hc, wc) = self.infer(&padded)?;
+            let heat = decode_semi(&semi, hc, wc, kind)
+                .ok_or_else(|| FeatureError::Inference("semi has the wrong size".into()))?;
+            let cands = candidates(&heat, cfg.threshold, cfg.border, img.width, img.height);
+            let kept = nms(cands, cfg.nms_radius, heat.width, heat.height);
+            let chosen = distribute(&kept, quotas[level], cfg.cell_px, img.width, img.height);
+            let pts: Vec<(f32, f32)> = chosen.iter().map(|c| (c.x as f32, c.y as f32)).collect();
+            let (floats, bins) = describe(&desc, hc, wc, &pts);
+            for c in &chosen {
+                out.keypoints.push(Keypoint {
+                    // Level pixel centre to level-0 pixel centre (area resampling convention).
+                    x: (c.x as f32 + 0.5) * scale - 0.5,
+                    y: (c.y as f32 + 0.5) * scale - 0.5,
+                    level: level as u8,
+                    scale,
+                    score: c.score,
+                    angle: None,
+                });
+            }
+            out.descriptors.extend(floats);
+            out.binary.extend(bins);
+        }
+        Ok(out)
+    }
+
+    fn name(&self) -> String {
+        format!("network:{}", self.manifest.architecture.name())
+    }
+}

@@ -1,0 +1,146 @@
+//! Finding and loading the ONNX Runtime shared library (ort's `load-dynamic`).
+//!
+//! Search order:
+//! 1. `ORT_DYLIB_PATH` (must name an existing file);
+//! 2. a copy provisioned under a cargo target folder, `target/onnxruntime/` (made by
+//!    `cargo xtask` on first use with `python3 -m pip install --no-deps --target
+//!    target/onnxruntime onnxruntime==1.32.0`), looked for in `CARGO_TARGET_DIR` and in the
+//!    `target` folders above the running executable and the current directory;
+//! 3. the `onnxruntime` package of the `python3` on `PATH`.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use crate::{FeatureError, Result};
+
+/// The ONNX Runtime version the project provisions.
+pub const ORT_VERSION: &str = "1.32.0";
+/// Folder (under a cargo target folder) that `cargo xtask` installs ONNX Runtime into.
+pub const PROVISIONED_DIR: &str = "onnxruntime";
+
+/// What to run when the library is missing.
+pub fn install_hint() -> String {
+    format!(
+        "run `cargo xtask setup-ort` (it runs `python3 -m pip install --no-deps --target target/{PROVISIONED_DIR} onnxruntime=={ORT_VERSION}`), \
+         or set ORT_DYLIB_PATH to a libonnxruntime.so of version >= 1.22"
+    )
+}
+
+/// The shared library inside an `onnxruntime` Python package folder (`.../onnxruntime`).
+fn lib_in_package(pkg: &Path) -> Option<PathBuf> {
+    let capi = pkg.join("capi");
+    let mut libs: Vec<PathBuf> = std::fs::read_dir(&capi)
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
+                n.starts_with("libonnxruntime.so")
+                    || n.starts_with("libonnxruntime.") && n.ends_with(".dylib")
+                    || n == "onnxruntime.dll"
+            })
+        })
+        .collect();
+    libs.sort();
+    // Prefer the fully versioned name (the wheel ships no unversioned one).
+    libs.into_iter().max_by_key(|p| p.as_os_str().len())
+}
+
+fn provisioned_in(target: &Path) -> Option<PathBuf> {
+    lib_in_package(&target.join(PROVISIONED_DIR).join("onnxruntime"))
+}
+
+fn target_dirs() -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(t) = std::env::var_os("CARGO_TARGET_DIR") {
+        dirs.push(PathBuf::from(t));
+    }
+    let mut starts = Vec::new();
+    if let Ok(exe) = std::env::current_exe() {
+        starts.push(exe);
+    }
+    if let Ok(cwd) = std::env::current_dir() {
+        starts.push(cwd);
+    }
+    for s in starts {
+        for a in s.ancestors() {
+            if a.file_name().is_some_and(|n| n == "target") {
+                dirs.push(a.to_path_buf());
+            }
+            let t = a.join("target");
+            if t.is_dir() {
+                dirs.push(t);
+            }
+        }
+    }
+    dirs
+}
+
+fn from_python() -> Option<PathBuf> {
+    let out = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import onnxruntime, os; print(os.path.dirname(onnxruntime.__file__))",
+        ])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    let dir = String::from_utf8(out.stdout).ok()?;
+    lib_in_package(Path::new(dir.trim()))
+}
+
+/// Finds the ONNX Runtime library.
+///
+/// # Errors
+/// [`FeatureError::Runtime`] saying where it looked and what to run.
+pub fn find_onnxruntime() -> Result<PathBuf> {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
+        let p = PathBuf::from(p);
+        if p.is_file() {
+            return Ok(p);
+        }
+        return Err(FeatureError::Runtime(format!(
+            "ORT_DYLIB_PATH={} does not name a file; {}",
+            p.display(),
+            install_hint()
+        )));
+    }
+    let dirs = target_dirs();
+    for d in &dirs {
+        if let Some(p) = provisioned_in(d) {
+            return Ok(p);
+        }
+    }
+    if let Some(p) = from_python() {
+        return Ok(p);
+    }
+    Err(FeatureError::Runtime(format!(
+        "libonnxruntime not found (looked at ORT_DYLIB_PATH, {} under {}, and python3's onnxruntime package); {}",
+        PROVISIONED_DIR,
+        if dirs.is_empty() { "no target folder".to_string() } else { dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ") },
+        install_hint()
+    )))
+}
+
+static ENVIRONMENT: OnceLock<std::result::Result<ort::environment::Environment, String>> =
+    OnceLock::new();
+
+/// The process-wide ONNX Runtime environment, loading the library on first use.
+///
+/// # Errors
+/// [`FeatureError::Runtime`] when the library cannot be found or loaded.
+pub fn environment() -> Result<&'static ort::environment::Environment> {
+    let env = ENVIRONMENT.get_or_init(|| {
+        let path = find_onnxruntime().map_err(|e| e.to_string())?;
+        let builder = ort::init_from(&path)
+            .map_err(|e| format!("cannot load {}: {e}; {}", path.display(), install_hint()))?;
+        builder.with_name("dkslam").build().map_err(|e| {
+            format!(
+                "cannot create the ONNX Runtime environment from {}: {e}",
+                path.display()
+            )
+        })
+    });
+    env.as_ref().map_err(|e| FeatureError::Runtime(e.clone()))
+}

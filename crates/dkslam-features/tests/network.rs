@@ -1,0 +1,252 @@
+//! The network extractor end to end on ONNX Runtime, with models of fixed random weights
+//! generated in the test: counts, spread, border rule, descriptors, and clear errors for bad
+//! models. Needs the ONNX Runtime library: `cargo xtask test` provisions it.
+
+#![allow(clippy::unwrap_used)] // Test code: a failed unwrap is a failed test.
+
+use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
+use dkslam_features::model::onnx::{Dim, Graph};
+use dkslam_features::model::{random_model, Architecture, Manifest, ARCH_VERSION};
+use dkslam_features::{
+    level_quotas, Descriptor256, ExtractorConfig, FeatureError, FeatureExtractor, ModelSource,
+    NetworkExtractor, DESCRIPTOR_DIM,
+};
+
+fn frame(w: u32, h: u32) -> image::GrayImage {
+    let spec = SequenceSpec {
+        frames: Some(1),
+        width: w,
+        height: h,
+        texture_size: 128,
+        ..SequenceSpec::new(Preset::CityLoop)
+    };
+    let seq = Sequence::new(&spec).unwrap();
+    let t = seq.textures();
+    let mut r = seq.renderer(&t);
+    seq.render_frame(&mut r, 0)
+}
+
+fn lite() -> ModelSource {
+    let (bytes, _) = random_model(Architecture::Lite, 42);
+    ModelSource::Bytes("random lite".into(), bytes)
+}
+
+#[test]
+fn extraction_respects_quotas_border_and_descriptor_rules() {
+    let cfg = ExtractorConfig {
+        max_keypoints: 500,
+        ..ExtractorConfig::default()
+    };
+    let mut ex = NetworkExtractor::new(&lite(), cfg).unwrap();
+    assert_eq!(ex.manifest().architecture, Architecture::Lite);
+    assert_eq!(ex.manifest().training_run, "random(seed=42)");
+    assert_eq!(ex.name(), "network:lite");
+    let img = frame(320, 240);
+    let f = ex.extract(&img).unwrap();
+    assert!(!f.is_empty());
+    assert!(f.len() <= 500, "{}", f.len());
+    assert_eq!(f.binary.len(), f.len());
+    assert_eq!(f.descriptors.len(), f.len() * DESCRIPTOR_DIM);
+    let quotas = level_quotas(500, 3, 1.2);
+    for (level, q) in quotas.iter().enumerate() {
+        let n = f
+            .keypoints
+            .iter()
+            .filter(|k| k.level as usize == level)
+            .count();
+        assert!(n <= *q, "level {level}: {n} > quota {q}");
+    }
+    for (i, k) in f.keypoints.iter().enumerate() {
+        let b = cfg.border as f32 * k.scale - 1.0;
+        assert!(
+            k.x >= b && k.y >= b && k.x <= 320.0 - b && k.y <= 240.0 - b,
+            "keypoint {i} at {},{} level {}",
+            k.x,
+            k.y,
+            k.level
+        );
+        let d = f.descriptor(i).unwrap();
+        let n: f32 = d.iter().map(|x| x * x).sum::<f32>().sqrt();
+        assert!((n - 1.0).abs() < 1e-4, "descriptor {i} has norm {n}");
+        assert_eq!(f.binary[i], Descriptor256::from_signs(d));
+    }
+    // Deterministic: the same image gives the same features.
+    let g = ex.extract(&img).unwrap();
+    assert_eq!(f, g);
+}
+
+#[test]
+fn superpoint_bn_runs_too() {
+    let (bytes, _) = random_model(Architecture::SuperPointBn, 1);
+    let mut ex = NetworkExtractor::new(
+        &ModelSource::Bytes("random superpoint".into(), bytes),
+        ExtractorConfig {
+            levels: 1,
+            max_keypoints: 200,
+            ..ExtractorConfig::default()
+        },
+    )
+    .unwrap();
+    let f = ex.extract(&frame(160, 120)).unwrap();
+    assert!(!f.is_empty() && f.len() <= 200);
+}
+
+fn err_of(source: &ModelSource) -> String {
+    match NetworkExtractor::new(source, ExtractorConfig::default()) {
+        Ok(_) => panic!("the model must be refused"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn bad_models_are_refused_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.onnx");
+    let e = err_of(&ModelSource::File(missing.clone()));
+    assert!(
+        e.contains("missing.onnx") && e.contains("cannot read"),
+        "{e}"
+    );
+    let corrupt = dir.path().join("corrupt.onnx");
+    std::fs::write(&corrupt, b"this is not a protobuf").unwrap();
+    let e = err_of(&ModelSource::File(corrupt));
+    assert!(
+        e.contains("corrupt.onnx") && e.contains("cannot load"),
+        "{e}"
+    );
+
+    // A valid graph without the manifest.
+    let mut g = Graph::default();
+    g.input(
+        "image",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    g.node("Identity", "id", &["image"], &["semi"], &[]);
+    g.node("Identity", "id2", &["image"], &["desc"], &[]);
+    g.output(
+        "semi",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    g.output(
+        "desc",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    let e = err_of(&ModelSource::Bytes(
+        "no manifest".into(),
+        g.to_model("x", &[]),
+    ));
+    assert!(e.contains("no dkslam manifest"), "{e}");
+
+    // The manifest but the wrong input name.
+    let manifest = Manifest {
+        architecture: Architecture::Lite,
+        architecture_version: ARCH_VERSION,
+        semi_is_logits: true,
+        training_run: "test".into(),
+    };
+    let mut g = Graph::default();
+    g.input(
+        "img",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    g.node("Identity", "id", &["img"], &["semi"], &[]);
+    g.node("Identity", "id2", &["img"], &["desc"], &[]);
+    g.output(
+        "semi",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    g.output(
+        "desc",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    let e = err_of(&ModelSource::Bytes(
+        "wrong input".into(),
+        g.to_model("x", &manifest.entries()),
+    ));
+    assert!(e.contains("expected exactly [\"image\"]"), "{e}");
+
+    // Right names, wrong output shapes: refused at the first extraction.
+    let mut g = Graph::default();
+    g.input(
+        "image",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    g.node("Identity", "id", &["image"], &["semi"], &[]);
+    g.node("Identity", "id2", &["image"], &["desc"], &[]);
+    g.output(
+        "semi",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    g.output(
+        "desc",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    let mut ex = NetworkExtractor::new(
+        &ModelSource::Bytes("wrong shapes".into(), g.to_model("x", &manifest.entries())),
+        ExtractorConfig::default(),
+    )
+    .unwrap();
+    match ex.extract(&frame(64, 48)) {
+        Err(FeatureError::Inference(m)) => assert!(
+            m.contains("output 'semi' has shape") && m.contains("expected [1, 65"),
+            "{m}"
+        ),
+        other => panic!("expected a shape error, got {other:?}"),
+    }
+
+    // A bad configuration names its field.
+    let e = NetworkExtractor::new(
+        &lite(),
+        ExtractorConfig {
+            scale_factor: 0.5,
+            ..ExtractorConfig::default()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("scale_factor"), "{e}");
+}
