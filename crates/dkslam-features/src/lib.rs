@@ -27,6 +27,7 @@ pub mod keypoint;
 pub mod matcher;
 pub mod model;
 pub mod network;
+pub mod orb;
 pub mod pyramid;
 pub mod runtime;
 
@@ -38,4 +39,5 @@ pub use matcher::{
     gms_filter, match_brute_force, match_in_radius, GmsOptions, GridIndex, Match, MatchOptions,
 };
 pub use network::{ModelSource, NetworkExtractor};
+pub use orb::OrbExtractor;
 pub use pyramid::{level_quotas, ImageF32, Pyramid};
