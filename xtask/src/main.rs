@@ -8,6 +8,7 @@
 //! - `cargo xtask fixtures [--check]`: regenerate (or verify) the bundled fixtures.
 
 mod eval;
+mod features_eval;
 mod fixtures;
 mod ort_setup;
 mod plot;
@@ -140,6 +141,16 @@ struct PairArgs {
 
 #[derive(Subcommand)]
 enum EvalSub {
+    /// Keypoint repeatability and matching score (Churchill homographies, synthetic warps) and
+    /// consecutive-frame matches on KITTI 06.
+    Features {
+        /// Extractors: orb, lite, superpoint-bn, or all (comma-separated).
+        #[arg(long, default_value = "all")]
+        extractor: String,
+        /// Output folder.
+        #[arg(long, default_value = "out/eval-features")]
+        out: PathBuf,
+    },
     /// The KITTI odometry table (t_rel/r_rel per sequence and the average).
     Kitti {
         /// KITTI odometry root holding poses/XX.txt (or dataset/poses/XX.txt, or XX.txt).
@@ -254,6 +265,16 @@ fn run(cli: Cli) -> Result<()> {
 
 fn run_eval(cmd: EvalCmd) -> Result<()> {
     match cmd {
+        EvalCmd {
+            sub: Some(EvalSub::Features { extractor, out }),
+            ..
+        } => {
+            let root = workspace_root();
+            let lib = ort_setup::ensure_onnxruntime(&root)?;
+            // The extractors load the library from the environment variable.
+            std::env::set_var("ORT_DYLIB_PATH", &lib);
+            features_eval::run(&root, &extractor, &out)
+        }
         EvalCmd {
             sub:
                 Some(EvalSub::Kitti {
