@@ -196,9 +196,30 @@ pub fn check_synth_fixture(committed: &Path) -> Result<Vec<String>> {
     Ok(stale)
 }
 
+/// The embedded default model of dkslam-features (random `lite` weights until a trained model
+/// ships) and its path relative to the workspace root.
+pub fn default_model() -> (&'static str, Vec<u8>) {
+    use dkslam_features::model::{random_model, DEFAULT_ARCHITECTURE, DEFAULT_MODEL_SEED};
+    (
+        "crates/dkslam-features/models/default.onnx",
+        random_model(DEFAULT_ARCHITECTURE, DEFAULT_MODEL_SEED).0,
+    )
+}
+
 /// Writes the fixtures under `root` (or, with `check`, verifies they are up to date).
 pub fn run(root: &Path, check: bool) -> Result<()> {
     let mut stale = Vec::new();
+    let (rel, bytes) = default_model();
+    let model_path = root.join("..").join(rel);
+    if check {
+        if std::fs::read(&model_path).unwrap_or_default() != bytes {
+            stale.push(model_path.display().to_string());
+        }
+    } else {
+        dkslam_data::write_atomic(&model_path, &bytes)
+            .with_context(|| format!("writing {}", model_path.display()))?;
+        println!("wrote {}", model_path.display());
+    }
     for (rel, text) in demo_files()? {
         let path = root.join(rel);
         if check {

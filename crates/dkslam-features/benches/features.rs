@@ -73,6 +73,26 @@ fn bench_extract(c: &mut Criterion) {
                 );
             }
         }
+        // With random weights about half of all pixels pass the default threshold (the softmax is
+        // flat); a trained model leaves most mass in the dustbin. Threshold 0.9 keeps inference,
+        // decoding and the pyramid but drops the candidate flood, to separate the two costs.
+        for arch in [Architecture::Lite, Architecture::SuperPointBn] {
+            let (bytes, _) = random_model(arch, 1);
+            let cfg = ExtractorConfig {
+                threads: 2,
+                threshold: 0.9,
+                ..ExtractorConfig::default()
+            };
+            let Ok(mut ex) =
+                NetworkExtractor::new(&ModelSource::Bytes(arch.name().into(), bytes), cfg)
+            else {
+                return;
+            };
+            group.bench_function(
+                format!("{} {size} ({kind}) 2 threads, inference only", arch.name()),
+                |b| b.iter(|| black_box(ex.extract(img).expect("extraction"))),
+            );
+        }
         let mut orb = OrbExtractor::new(ExtractorConfig::default()).expect("config");
         group.bench_function(format!("orb {size} ({kind}) 1 thread"), |b| {
             b.iter(|| black_box(orb.extract(img).expect("extraction")))

@@ -26,6 +26,14 @@ pub enum ModelSource {
 }
 
 impl ModelSource {
+    /// The model embedded in the crate ([`crate::model::DEFAULT_MODEL`]).
+    pub fn embedded_default() -> Self {
+        ModelSource::Bytes(
+            "embedded default model".into(),
+            crate::model::DEFAULT_MODEL.to_vec(),
+        )
+    }
+
     fn label(&self) -> PathBuf {
         match self {
             ModelSource::Bytes(name, _) => PathBuf::from(format!("<{name}>")),

@@ -250,3 +250,21 @@ fn bad_models_are_refused_clearly() {
     .unwrap_err();
     assert!(e.to_string().contains("scale_factor"), "{e}");
 }
+
+#[test]
+fn the_embedded_default_model_loads_with_its_manifest() {
+    let mut ex = NetworkExtractor::new(
+        &ModelSource::embedded_default(),
+        ExtractorConfig {
+            max_keypoints: 100,
+            ..ExtractorConfig::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        ex.manifest().architecture,
+        dkslam_features::model::DEFAULT_ARCHITECTURE
+    );
+    assert_eq!(ex.manifest().training_run, "random(seed=1)");
+    assert!(ex.extract(&frame(128, 96)).unwrap().len() <= 100);
+}

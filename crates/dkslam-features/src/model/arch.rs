@@ -6,9 +6,12 @@
 //!   convolutions, BatchNorm + ReLU after each, 2x2 max-pool between the blocks), detector head
 //!   3x3 conv 256 + 1x1 conv 65, descriptor head 3x3 conv 256 + 1x1 conv 256, BatchNorm after
 //!   every convolution.
-//! - `lite`: designed for real time on a CPU. A stride-2 stem conv 1->32, then 32 | 64-64 | 128
-//!   with max-pools to 1/8 resolution, heads 3x3 conv 128 + 1x1 conv 65 and 3x3 conv 128 + 1x1
-//!   conv 256, BatchNorm after every convolution. About a tenth of the multiply-adds.
+//! - `lite`: designed for real time on a CPU. Three stride-2 3x3 convolutions 1->24->32->64 reach
+//!   1/8 resolution (no max-pools), one more 3x3 conv 64->96, then the heads 3x3 conv 64 + 1x1
+//!   conv 65 and 3x3 conv 96 + 1x1 conv 256, BatchNorm after every convolution. About 1.9 G
+//!   multiply-adds for a 1226x370 image against 32 G for `superpoint-bn` (measured speed in
+//!   `docs/benchmarks.md`; a first design with full-width blocks at 1/2 and 1/4 resolution needed
+//!   5.5 G and ran at 174 ms per KITTI pyramid on 2 threads).
 //!
 //! Both take `image` `[1, 1, H, W]` (H, W multiples of 8) and return `semi` `[1, 65, H/8, W/8]`
 //! (logits) and `desc` `[1, 256, H/8, W/8]` (raw, normalised downstream).
@@ -60,20 +63,19 @@ impl Architecture {
                 ("conv4b", 128, 128, 1, false),
             ],
             Architecture::Lite => &[
-                ("stem", 1, 32, 2, false),
-                ("conv1", 32, 32, 1, true),
-                ("conv2a", 32, 64, 1, false),
-                ("conv2b", 64, 64, 1, true),
-                ("conv3", 64, 128, 1, false),
+                ("stem", 1, 24, 2, false),
+                ("conv1", 24, 32, 2, false),
+                ("conv2", 32, 64, 2, false),
+                ("conv3", 64, 96, 1, false),
             ],
         }
     }
 
-    /// Width of the two heads' 3x3 convolutions.
-    fn head_width(self) -> usize {
+    /// Widths of the detector and descriptor heads' 3x3 convolutions.
+    fn head_widths(self) -> (usize, usize) {
         match self {
-            Architecture::SuperPointBn => 256,
-            Architecture::Lite => 128,
+            Architecture::SuperPointBn => (256, 256),
+            Architecture::Lite => (64, 96),
         }
     }
 }
@@ -205,11 +207,11 @@ pub fn build_model(
         }
     }
     let cenc = arch.encoder().last().map_or(128, |l| l.2);
-    let hw = arch.head_width();
-    let pa = b.conv_bn("convPa", &x, cenc, hw, 3, 1, true);
-    let semi = b.conv_bn("convPb", &pa, hw, 65, 1, 1, false);
-    let da = b.conv_bn("convDa", &x, cenc, hw, 3, 1, true);
-    let desc = b.conv_bn("convDb", &da, hw, 256, 1, 1, false);
+    let (det_w, desc_w) = arch.head_widths();
+    let pa = b.conv_bn("convPa", &x, cenc, det_w, 3, 1, true);
+    let semi = b.conv_bn("convPb", &pa, det_w, 65, 1, 1, false);
+    let da = b.conv_bn("convDa", &x, cenc, desc_w, 3, 1, true);
+    let desc = b.conv_bn("convDb", &da, desc_w, 256, 1, 1, false);
     b.g.node("Identity", "semi/Identity", &[&semi], &["semi"], &[]);
     b.g.node("Identity", "desc/Identity", &[&desc], &["desc"], &[]);
     b.g.output(

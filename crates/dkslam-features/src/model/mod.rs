@@ -60,6 +60,18 @@ impl Manifest {
     }
 }
 
+/// The default model, embedded in the crate so that a user needs no download.
+///
+/// Until the trainer (`dkslam-maml`) ships a trained model this is the `lite` architecture with
+/// weights drawn from [`DEFAULT_MODEL_SEED`] (its manifest says `random(seed=1)`): it exercises
+/// the whole pipeline but its keypoints are not meaningful; use the ORB baseline for tracking
+/// until then. `cargo xtask fixtures` regenerates the file and `--check` verifies it.
+pub const DEFAULT_MODEL: &[u8] = include_bytes!("../../models/default.onnx");
+/// The architecture of [`DEFAULT_MODEL`].
+pub const DEFAULT_ARCHITECTURE: Architecture = Architecture::Lite;
+/// The seed of [`DEFAULT_MODEL`]'s weights.
+pub const DEFAULT_MODEL_SEED: u64 = 1;
+
 /// A model with weights drawn from `seed` (for tests and until a trained model ships) and its
 /// manifest.
 pub fn random_model(arch: Architecture, seed: u64) -> (Vec<u8>, Manifest) {
