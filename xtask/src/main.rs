@@ -201,7 +201,11 @@ fn run(cli: Cli) -> Result<()> {
             println!(
                 "dkslam demo: evaluating the bundled demo estimate against its ground truth\n"
             );
-            eval::run_pair(&opts)
+            eval::run_pair(&opts)?;
+            let lib = ort_setup::ensure_onnxruntime(&root)?;
+            std::env::set_var("ORT_DYLIB_PATH", &lib);
+            println!();
+            demo_keypoints(&root.join("fixtures").join(fixtures::SYNTH_FIXTURE_DIR))
         }
         Cmd::SetupOrt => {
             let lib = ort_setup::ensure_onnxruntime(&workspace_root())?;
@@ -261,6 +265,79 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Fixtures { check } => fixtures::run(&workspace_root().join("fixtures"), check),
     }
+}
+
+/// Frames of the bundled sequence the demo extracts keypoints from.
+const DEMO_KEYPOINT_FRAMES: usize = 20;
+
+/// The keypoint part of the demo: both extractors on the first frames of the bundled synthetic
+/// sequence, with keypoints per frame and matches between consecutive frames.
+fn demo_keypoints(seq_dir: &Path) -> Result<()> {
+    use dkslam_data::dataset::{Dataset, KittiOdometry};
+    use dkslam_features::{
+        match_brute_force, ExtractorConfig, FeatureExtractor, MatchOptions, ModelSource,
+        NetworkExtractor, OrbExtractor,
+    };
+    let seq = KittiOdometry::open(seq_dir)?;
+    let frames: Vec<_> = seq.frames().take(DEMO_KEYPOINT_FRAMES).collect();
+    let cfg = ExtractorConfig {
+        max_keypoints: 1000,
+        ..ExtractorConfig::default()
+    };
+    let mut extractors: Vec<Box<dyn FeatureExtractor>> = vec![
+        Box::new(OrbExtractor::new(cfg)?),
+        Box::new(NetworkExtractor::new(
+            &ModelSource::embedded_default(),
+            cfg,
+        )?),
+    ];
+    println!(
+        "keypoints on the bundled sequence {} ({} frames, {}x{}):",
+        seq_dir.display(),
+        frames.len(),
+        seq.camera().width,
+        seq.camera().height
+    );
+    let mut rows = Vec::new();
+    for ex in &mut extractors {
+        let start = std::time::Instant::now();
+        let (mut kps, mut matches, mut prev) = (0usize, 0usize, None::<dkslam_features::Features>);
+        for f in &frames {
+            let feats = ex.extract(&f.load_gray()?)?;
+            kps += feats.len();
+            if let Some(p) = &prev {
+                matches +=
+                    match_brute_force(&p.binary, &feats.binary, &MatchOptions::default()).len();
+            }
+            prev = Some(feats);
+        }
+        let n = frames.len().max(1);
+        rows.push(vec![
+            ex.name(),
+            format!("{:.0}", kps as f64 / n as f64),
+            format!(
+                "{:.0}",
+                matches as f64 / (n.saturating_sub(1)).max(1) as f64
+            ),
+            format!("{:.1}", start.elapsed().as_secs_f64() * 1e3 / n as f64),
+        ]);
+    }
+    println!(
+        "{}",
+        eval::text_table(
+            &[
+                "extractor",
+                "keypoints/frame",
+                "matches/consecutive pair",
+                "ms/frame"
+            ],
+            &rows
+        )
+    );
+    println!(
+        "(the embedded network model has random weights until the trainer ships one; the SLAM itself joins this demo as its crates land)"
+    );
+    Ok(())
 }
 
 fn run_eval(cmd: EvalCmd) -> Result<()> {

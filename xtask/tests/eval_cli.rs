@@ -81,6 +81,14 @@ fn demo_runs_on_the_bundled_fixtures() {
     assert!(o.status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("KITTI t_rel [%]"), "{stdout}");
     assert!(out.path().join("trajectory.png").is_file());
+    assert!(
+        stdout.contains("keypoints on the bundled sequence"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("network:lite") && stdout.contains("orb"),
+        "{stdout}"
+    );
 }
 
 fn write(dir: &Path, name: &str, body: &str) -> String {
