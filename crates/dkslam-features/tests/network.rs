@@ -91,6 +91,23 @@ fn superpoint_bn_runs_too() {
     assert!(!f.is_empty() && f.len() <= 200);
 }
 
+/// A graph whose two outputs are copies of its one input (valid ONNX, wrong shapes).
+fn identity_graph(input: &str, metadata: &[(String, String)]) -> Vec<u8> {
+    let dims = [
+        Dim::Fixed(1),
+        Dim::Fixed(1),
+        Dim::Dynamic("h"),
+        Dim::Dynamic("w"),
+    ];
+    let mut g = Graph::default();
+    g.input(input, &dims);
+    g.node("Identity", "id", &[input], &["semi"], &[]);
+    g.node("Identity", "id2", &[input], &["desc"], &[]);
+    g.output("semi", &dims);
+    g.output("desc", &dims);
+    g.to_model("x", metadata)
+}
+
 fn err_of(source: &ModelSource) -> String {
     match NetworkExtractor::new(source, ExtractorConfig::default()) {
         Ok(_) => panic!("the model must be refused"),
@@ -116,39 +133,9 @@ fn bad_models_are_refused_clearly() {
     );
 
     // A valid graph without the manifest.
-    let mut g = Graph::default();
-    g.input(
-        "image",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
-    g.node("Identity", "id", &["image"], &["semi"], &[]);
-    g.node("Identity", "id2", &["image"], &["desc"], &[]);
-    g.output(
-        "semi",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
-    g.output(
-        "desc",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
     let e = err_of(&ModelSource::Bytes(
         "no manifest".into(),
-        g.to_model("x", &[]),
+        identity_graph("image", &[]),
     ));
     assert!(e.contains("no dkslam manifest"), "{e}");
 
@@ -159,75 +146,18 @@ fn bad_models_are_refused_clearly() {
         semi_is_logits: true,
         training_run: "test".into(),
     };
-    let mut g = Graph::default();
-    g.input(
-        "img",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
-    g.node("Identity", "id", &["img"], &["semi"], &[]);
-    g.node("Identity", "id2", &["img"], &["desc"], &[]);
-    g.output(
-        "semi",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
-    g.output(
-        "desc",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
     let e = err_of(&ModelSource::Bytes(
         "wrong input".into(),
-        g.to_model("x", &manifest.entries()),
+        identity_graph("img", &manifest.entries()),
     ));
     assert!(e.contains("expected exactly [\"image\"]"), "{e}");
 
     // Right names, wrong output shapes: refused at the first extraction.
-    let mut g = Graph::default();
-    g.input(
-        "image",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
-    g.node("Identity", "id", &["image"], &["semi"], &[]);
-    g.node("Identity", "id2", &["image"], &["desc"], &[]);
-    g.output(
-        "semi",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
-    g.output(
-        "desc",
-        &[
-            Dim::Fixed(1),
-            Dim::Fixed(1),
-            Dim::Dynamic("h"),
-            Dim::Dynamic("w"),
-        ],
-    );
     let mut ex = NetworkExtractor::new(
-        &ModelSource::Bytes("wrong shapes".into(), g.to_model("x", &manifest.entries())),
+        &ModelSource::Bytes(
+            "wrong shapes".into(),
+            identity_graph("image", &manifest.entries()),
+        ),
         ExtractorConfig::default(),
     )
     .unwrap();

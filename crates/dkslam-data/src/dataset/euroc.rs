@@ -6,8 +6,7 @@ use dkslam_geom::camera::EurocCameraInfo;
 use dkslam_geom::{PinholeCamera, Se3};
 
 use super::{
-    check_image_size, check_increasing, folder_name, read_text, require_dir, require_file, Dataset,
-    Frame,
+    check_image_size, folder_name, read_text, require_dir, require_file, Dataset, Frame, FrameList,
 };
 use crate::{read_trajectory, DataError, Result, Trajectory, TrajectoryFormat};
 
@@ -169,8 +168,7 @@ impl Dataset for EurocMav {
 /// file present in `image_dir`, timestamps increasing, at least one frame.
 fn read_image_index(csv: &Path, image_dir: &Path) -> Result<Vec<Frame>> {
     let text = read_text(csv)?;
-    let mut frames: Vec<Frame> = Vec::new();
-    let mut lines = Vec::new();
+    let mut frames = FrameList::default();
     for (i, raw) in text.lines().enumerate() {
         let line_no = i + 1;
         let line = raw.trim();
@@ -206,34 +204,9 @@ fn read_image_index(csv: &Path, image_dir: &Path) -> Result<Vec<Frame>> {
                 "column 2: empty file name; expected an image file in data/",
             ));
         }
-        let path = image_dir.join(file);
-        if !path.is_file() {
-            return Err(DataError::parse(
-                csv,
-                line_no,
-                format!(
-                    "image '{file}' does not exist (expected {})",
-                    path.display()
-                ),
-            ));
-        }
-        frames.push(Frame {
-            index: frames.len(),
-            timestamp_ns,
-            path,
-        });
-        lines.push(line_no);
+        frames.push(csv, line_no, image_dir, file, timestamp_ns)?;
     }
-    if frames.is_empty() {
-        return Err(DataError::parse(
-            csv,
-            0,
-            "no frames; expected lines 'timestamp [ns],filename'",
-        ));
-    }
-    let stamps: Vec<i64> = frames.iter().map(|f| f.timestamp_ns).collect();
-    check_increasing(&stamps, csv, |k| lines[k])?;
-    Ok(frames)
+    frames.finish(csv, "timestamp [ns],filename")
 }
 
 #[cfg(test)]

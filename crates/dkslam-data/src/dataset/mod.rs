@@ -192,6 +192,71 @@ fn folder_name(dir: &Path) -> String {
         .unwrap_or_else(|| "unnamed".to_string())
 }
 
+/// Frames collected from an image list file (EuRoC `data.csv`, TUM `rgb.txt`), with the line
+/// each came from, so that errors can name it.
+#[derive(Debug, Default)]
+pub(crate) struct FrameList {
+    frames: Vec<Frame>,
+    lines: Vec<usize>,
+}
+
+impl FrameList {
+    /// Whether no frame was added yet.
+    pub(crate) fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Adds the image `file` (relative to `image_dir`) of line `line_no` of `list`.
+    ///
+    /// # Errors
+    /// [`DataError::Parse`] naming the list and line when the image does not exist.
+    pub(crate) fn push(
+        &mut self,
+        list: &Path,
+        line_no: usize,
+        image_dir: &Path,
+        file: &str,
+        timestamp_ns: i64,
+    ) -> Result<()> {
+        let path = image_dir.join(file);
+        if !path.is_file() {
+            return Err(DataError::parse(
+                list,
+                line_no,
+                format!(
+                    "image '{file}' does not exist (expected {})",
+                    path.display()
+                ),
+            ));
+        }
+        self.frames.push(Frame {
+            index: self.frames.len(),
+            timestamp_ns,
+            path,
+        });
+        self.lines.push(line_no);
+        Ok(())
+    }
+
+    /// The frames, checked to be non-empty and in increasing time order; `expected` describes a
+    /// line of the list for the error message.
+    ///
+    /// # Errors
+    /// [`DataError::Parse`] naming the list (and the line of a timestamp out of order).
+    pub(crate) fn finish(self, list: &Path, expected: &str) -> Result<Vec<Frame>> {
+        if self.frames.is_empty() {
+            return Err(DataError::parse(
+                list,
+                0,
+                format!("no frames; expected lines '{expected}'"),
+            ));
+        }
+        let stamps: Vec<i64> = self.frames.iter().map(|f| f.timestamp_ns).collect();
+        check_increasing(&stamps, list, |k| self.lines[k])?;
+        Ok(self.frames)
+    }
+}
+
 /// Fails unless timestamps strictly increase; `line_of(i)` gives the line of entry `i`.
 fn check_increasing(
     timestamps_ns: &[i64],

@@ -5,8 +5,7 @@ use std::path::{Path, PathBuf};
 use dkslam_geom::{Distortion, PinholeCamera};
 
 use super::{
-    check_image_size, check_increasing, folder_name, read_text, require_dir, require_file, Dataset,
-    Frame,
+    check_image_size, folder_name, read_text, require_dir, require_file, Dataset, Frame, FrameList,
 };
 use crate::trajectory::parse_seconds_to_ns;
 use crate::{read_trajectory, DataError, Result, Trajectory, TrajectoryFormat};
@@ -180,8 +179,7 @@ impl Dataset for TumRgbd {
 /// increasing, at least one frame.
 fn read_rgb_list(list: &Path, dir: &Path) -> Result<Vec<Frame>> {
     let text = read_text(list)?;
-    let mut frames: Vec<Frame> = Vec::new();
-    let mut lines = Vec::new();
+    let mut frames = FrameList::default();
     for (i, raw) in text.lines().enumerate() {
         let line_no = i + 1;
         let line = raw.trim();
@@ -206,34 +204,9 @@ fn read_rgb_list(list: &Path, dir: &Path) -> Result<Vec<Frame>> {
                 format!("column 1: '{stamp}' is not a timestamp in seconds"),
             )
         })?;
-        let path = dir.join(file);
-        if !path.is_file() {
-            return Err(DataError::parse(
-                list,
-                line_no,
-                format!(
-                    "image '{file}' does not exist (expected {})",
-                    path.display()
-                ),
-            ));
-        }
-        frames.push(Frame {
-            index: frames.len(),
-            timestamp_ns,
-            path,
-        });
-        lines.push(line_no);
+        frames.push(list, line_no, dir, file, timestamp_ns)?;
     }
-    if frames.is_empty() {
-        return Err(DataError::parse(
-            list,
-            0,
-            "no frames; expected lines 'timestamp filename'",
-        ));
-    }
-    let stamps: Vec<i64> = frames.iter().map(|f| f.timestamp_ns).collect();
-    check_increasing(&stamps, list, |k| lines[k])?;
-    Ok(frames)
+    frames.finish(list, "timestamp filename")
 }
 
 #[cfg(test)]
