@@ -101,6 +101,14 @@ fn bench_extract(c: &mut Criterion) {
     group.finish();
 }
 
+fn bench_pyramid(c: &mut Criterion) {
+    let (img, kind) = frame("kitti/06-first51/image_0/000000.png", 1226, 370);
+    let base = dkslam_features::ImageF32::from_gray(&img);
+    c.bench_function(&format!("pyramid 3 levels kitti 1226x370 ({kind})"), |b| {
+        b.iter(|| black_box(dkslam_features::Pyramid::new(&base, 3, 1.2)))
+    });
+}
+
 fn bench_match(c: &mut Criterion) {
     let mut s = 1u64;
     let mut next = move || {
@@ -130,5 +138,5 @@ fn bench_match(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_extract, bench_match);
+criterion_group!(benches, bench_extract, bench_pyramid, bench_match);
 criterion_main!(benches);

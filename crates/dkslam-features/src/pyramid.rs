@@ -44,26 +44,31 @@ impl ImageF32 {
     }
 
     /// Resized to `width x height`; when shrinking, each output pixel averages the input over its
-    /// footprint (area resampling, so the pyramid does not alias).
+    /// footprint (area resampling, so the pyramid does not alias): the mean of bilinear samples at
+    /// `+-s/4` around the pixel centre along each axis. Separable, with precomputed taps.
     pub fn resized(&self, width: usize, height: usize) -> Self {
         let sx = self.width as f32 / width as f32;
         let sy = self.height as f32 / height as f32;
-        let mut data = Vec::with_capacity(width * height);
-        for y in 0..height {
-            for x in 0..width {
-                // Centre of the output pixel in input coordinates.
-                let cx = (x as f32 + 0.5) * sx - 0.5;
-                let cy = (y as f32 + 0.5) * sy - 0.5;
-                if sx <= 1.0 && sy <= 1.0 {
-                    data.push(self.bilinear(cx, cy));
-                } else {
-                    // 2x2 bilinear taps spread over the footprint.
-                    let (dx, dy) = (0.25 * sx.max(1.0), 0.25 * sy.max(1.0));
-                    let v = self.bilinear(cx - dx, cy - dy)
-                        + self.bilinear(cx + dx, cy - dy)
-                        + self.bilinear(cx - dx, cy + dy)
-                        + self.bilinear(cx + dx, cy + dy);
-                    data.push(0.25 * v);
+        let shrink = sx > 1.0 || sy > 1.0;
+        let tx = resample_taps(width, self.width, sx, shrink);
+        let ty = resample_taps(height, self.height, sy, shrink);
+        // Horizontal pass over every input row, then the vertical pass.
+        let mut tmp = vec![0.0f32; width * self.height];
+        for (row_in, row_out) in self
+            .data
+            .chunks_exact(self.width)
+            .zip(tmp.chunks_exact_mut(width))
+        {
+            for (o, taps) in row_out.iter_mut().zip(&tx) {
+                *o = taps.iter().map(|&(i, w)| row_in[i] * w).sum();
+            }
+        }
+        let mut data = vec![0.0f32; width * height];
+        for (row_out, taps) in data.chunks_exact_mut(width).zip(&ty) {
+            for &(i, w) in taps {
+                let src = &tmp[i * width..(i + 1) * width];
+                for (o, v) in row_out.iter_mut().zip(src) {
+                    *o += v * w;
                 }
             }
         }
@@ -73,6 +78,30 @@ impl ImageF32 {
             data,
         }
     }
+}
+
+/// Taps `(input index, weight)` of each output sample along one axis: one bilinear sample at the
+/// pixel centre, or (`area`) the mean of two at `+-max(s, 1)/4` around it; indices clamped.
+fn resample_taps(out_len: usize, in_len: usize, s: f32, area: bool) -> Vec<Vec<(usize, f32)>> {
+    let last = in_len.saturating_sub(1) as isize;
+    (0..out_len)
+        .map(|i| {
+            let c = (i as f32 + 0.5) * s - 0.5;
+            let offsets: &[f32] = if area { &[-0.25, 0.25] } else { &[0.0] };
+            let n = offsets.len() as f32;
+            let mut taps = Vec::with_capacity(2 * offsets.len());
+            for o in offsets {
+                let p = c + o * s.max(1.0);
+                let p0 = p.floor();
+                let f = p - p0;
+                let i0 = (p0 as isize).clamp(0, last) as usize;
+                let i1 = (p0 as isize + 1).clamp(0, last) as usize;
+                taps.push((i0, (1.0 - f) / n));
+                taps.push((i1, f / n));
+            }
+            taps
+        })
+        .collect()
 }
 
 /// An image pyramid: level `k` is level 0 scaled by `1 / scale_factor^k`.
@@ -146,6 +175,42 @@ mod tests {
         }
         // 3000 over 3 levels at 1.2: 3000 * (1 - 1/1.2) / (1 - 1/1.2^3) = 1186.8, then x 1/1.2.
         assert_eq!(level_quotas(3000, 3, 1.2), vec![1187, 989, 824]);
+    }
+
+    #[test]
+    fn separable_resize_equals_four_bilinear_taps() {
+        let (w, h) = (37usize, 23usize);
+        let data: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 101) as f32 / 100.0)
+            .collect();
+        let img = ImageF32 {
+            width: w,
+            height: h,
+            data,
+        };
+        for (ow, oh) in [(30usize, 19usize), (18, 11), (37, 23), (50, 30)] {
+            let r = img.resized(ow, oh);
+            let (sx, sy) = (w as f32 / ow as f32, h as f32 / oh as f32);
+            for y in 0..oh {
+                for x in 0..ow {
+                    let cx = (x as f32 + 0.5) * sx - 0.5;
+                    let cy = (y as f32 + 0.5) * sy - 0.5;
+                    let want = if sx <= 1.0 && sy <= 1.0 {
+                        img.bilinear(cx, cy)
+                    } else {
+                        let (dx, dy) = (0.25 * sx.max(1.0), 0.25 * sy.max(1.0));
+                        0.25 * (img.bilinear(cx - dx, cy - dy)
+                            + img.bilinear(cx + dx, cy - dy)
+                            + img.bilinear(cx - dx, cy + dy)
+                            + img.bilinear(cx + dx, cy + dy))
+                    };
+                    assert!(
+                        (r.data[y * ow + x] - want).abs() < 1e-5,
+                        "{ow}x{oh} at {x},{y}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -6,12 +6,12 @@
 //!   convolutions, BatchNorm + ReLU after each, 2x2 max-pool between the blocks), detector head
 //!   3x3 conv 256 + 1x1 conv 65, descriptor head 3x3 conv 256 + 1x1 conv 256, BatchNorm after
 //!   every convolution.
-//! - `lite`: designed for real time on a CPU. Three stride-2 3x3 convolutions 1->24->32->64 reach
-//!   1/8 resolution (no max-pools), one more 3x3 conv 64->96, then the heads 3x3 conv 64 + 1x1
-//!   conv 65 and 3x3 conv 96 + 1x1 conv 256, BatchNorm after every convolution. About 1.9 G
-//!   multiply-adds for a 1226x370 image against 32 G for `superpoint-bn` (measured speed in
-//!   `docs/benchmarks.md`; a first design with full-width blocks at 1/2 and 1/4 resolution needed
-//!   5.5 G and ran at 174 ms per KITTI pyramid on 2 threads).
+//! - `lite`: designed for real time on a CPU. Three stride-2 3x3 convolutions 1->16->32->64 reach
+//!   1/8 resolution (no max-pools), one more 3x3 conv 64->64, then the heads 3x3 conv 48 + 1x1
+//!   conv 65 and 3x3 conv 64 + 1x1 conv 256, BatchNorm after every convolution: about 1.1 G
+//!   multiply-adds for a 1226x370 image against 32 G for `superpoint-bn`. Measured before the
+//!   choice (`docs/benchmarks.md`): a first design with full-width blocks at 1/2 and 1/4
+//!   resolution (5.5 G) ran at 174 ms per KITTI pyramid on 2 threads.
 //!
 //! Both take `image` `[1, 1, H, W]` (H, W multiples of 8) and return `semi` `[1, 65, H/8, W/8]`
 //! (logits) and `desc` `[1, 256, H/8, W/8]` (raw, normalised downstream).
@@ -63,10 +63,10 @@ impl Architecture {
                 ("conv4b", 128, 128, 1, false),
             ],
             Architecture::Lite => &[
-                ("stem", 1, 24, 2, false),
-                ("conv1", 24, 32, 2, false),
+                ("stem", 1, 16, 2, false),
+                ("conv1", 16, 32, 2, false),
                 ("conv2", 32, 64, 2, false),
-                ("conv3", 64, 96, 1, false),
+                ("conv3", 64, 64, 1, false),
             ],
         }
     }
@@ -75,7 +75,7 @@ impl Architecture {
     fn head_widths(self) -> (usize, usize) {
         match self {
             Architecture::SuperPointBn => (256, 256),
-            Architecture::Lite => (64, 96),
+            Architecture::Lite => (48, 64),
         }
     }
 }
