@@ -38,10 +38,14 @@ impl Default for MatchOptions {
     }
 }
 
-/// Best and second-best train index and distance for one query.
-fn best_two(q: &Descriptor256, train: &[Descriptor256]) -> (usize, u32, u32) {
+/// Best and second-best candidate index and distance for one query (`usize::MAX` / `u32::MAX`
+/// when there is none).
+fn best_two<'a>(
+    q: &Descriptor256,
+    candidates: impl IntoIterator<Item = (usize, &'a Descriptor256)>,
+) -> (usize, u32, u32) {
     let (mut bi, mut bd, mut sd) = (usize::MAX, u32::MAX, u32::MAX);
-    for (j, t) in train.iter().enumerate() {
+    for (j, t) in candidates {
         let d = q.hamming(t);
         if d < bd {
             sd = bd;
@@ -71,10 +75,16 @@ pub fn match_brute_force(
     if query.is_empty() || train.is_empty() {
         return Vec::new();
     }
-    let forward: Vec<(usize, u32, u32)> = query.par_iter().map(|q| best_two(q, train)).collect();
-    let backward: Option<Vec<usize>> = opts
-        .cross_check
-        .then(|| train.par_iter().map(|t| best_two(t, query).0).collect());
+    let forward: Vec<(usize, u32, u32)> = query
+        .par_iter()
+        .map(|q| best_two(q, train.iter().enumerate()))
+        .collect();
+    let backward: Option<Vec<usize>> = opts.cross_check.then(|| {
+        train
+            .par_iter()
+            .map(|t| best_two(t, query.iter().enumerate()).0)
+            .collect()
+    });
     forward
         .iter()
         .enumerate()
@@ -169,18 +179,12 @@ pub fn match_in_radius(
 ) -> Vec<Match> {
     let mut best_for_train: Vec<Option<Match>> = vec![None; train.len()];
     for (i, (&(x, y), q)) in predicted.iter().zip(query).enumerate() {
-        let (mut bj, mut bd, mut sd) = (usize::MAX, u32::MAX, u32::MAX);
-        for j in index.within(x, y, radius) {
-            let Some(t) = train.get(j) else { continue };
-            let d = q.hamming(t);
-            if d < bd {
-                sd = bd;
-                bd = d;
-                bj = j;
-            } else if d < sd {
-                sd = d;
-            }
-        }
+        let near = index.within(x, y, radius);
+        let (bj, bd, sd) = best_two(
+            q,
+            near.into_iter()
+                .filter_map(|j| train.get(j).map(|t| (j, t))),
+        );
         if bj == usize::MAX || bd > opts.max_distance || !passes_ratio(bd, sd, opts.ratio) {
             continue;
         }
