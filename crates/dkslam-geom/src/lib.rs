@@ -27,6 +27,7 @@
 pub mod align;
 pub mod camera;
 mod error;
+pub mod homography;
 pub mod se3;
 pub mod sim3;
 pub mod so3;

@@ -1,0 +1,20 @@
+//! The training side of DK-SLAM's keypoint network (paper section III.A, Algorithm 1).
+//!
+//! This first part holds the data the self-supervised training needs and that do not depend on
+//! the learning framework: SuperPoint-style homography sampling ([`homography`]) and a seeded
+//! generator ([`rng`]). The synthetic shapes with exact corner labels, the losses, first-order
+//! MAML on burn, checkpoints and ONNX export follow (issue 5).
+//!
+//! # Example
+//!
+//! ```
+//! use dkslam_maml::homography::{sample_homography, HomographyParams};
+//! use dkslam_maml::rng::Rng;
+//!
+//! let s = sample_homography(320, 240, &HomographyParams::default(), &mut Rng::new(7)).unwrap();
+//! // Every corner of the sampled quad lies inside the source image.
+//! assert!(s.quad.iter().all(|c| c.x >= 0.0 && c.x <= 320.0 && c.y >= 0.0 && c.y <= 240.0));
+//! ```
+
+pub mod homography;
+pub mod rng;
