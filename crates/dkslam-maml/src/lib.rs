@@ -1,9 +1,9 @@
 //! The training side of DK-SLAM's keypoint network (paper section III.A, Algorithm 1).
 //!
 //! This first part holds the data the self-supervised training needs and that do not depend on
-//! the learning framework: SuperPoint-style homography sampling ([`homography`]) and a seeded
-//! generator ([`rng`]). The synthetic shapes with exact corner labels, the losses, first-order
-//! MAML on burn, checkpoints and ONNX export follow (issue 5).
+//! the learning framework: synthetic shapes with exact corner labels ([`shapes`]),
+//! SuperPoint-style homography sampling ([`homography`]) and a seeded generator ([`rng`]). The
+//! losses, first-order MAML on burn, checkpoints and ONNX export follow (issue 5).
 //!
 //! # Example
 //!
@@ -18,3 +18,4 @@
 
 pub mod homography;
 pub mod rng;
+pub mod shapes;
