@@ -1,6 +1,7 @@
 //! `cargo xtask eval features`: repeatability and matching score (HPatches-style, with a pixel
 //! threshold) on the real Churchill homography set and on synthetic homography warps of rendered
-//! frames, and the number of matches between consecutive frames of KITTI 06.
+//! frames (SuperPoint-style homographies from `dkslam_maml::homography`, default bounds), and
+//! the number of matches between consecutive frames of KITTI 06.
 
 use std::path::{Path, PathBuf};
 
@@ -11,6 +12,9 @@ use dkslam_features::{
     match_brute_force, ExtractorConfig, FeatureExtractor, Features, MatchOptions, ModelSource,
     NetworkExtractor, OrbExtractor,
 };
+use dkslam_maml::adaptation::Map;
+use dkslam_maml::homography::{sample_homography, HomographyParams};
+use dkslam_maml::rng::Rng;
 use image::GrayImage;
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
@@ -153,55 +157,21 @@ fn load_gray(path: &Path) -> Result<GrayImage> {
 
 /// Warps `img` by `h` (output pixel q samples input at h^-1 q), bilinear, border 0.
 fn warp_image(img: &GrayImage, h: &Matrix3<f64>) -> Option<GrayImage> {
-    let hinv = h.try_inverse()?;
-    let (w, hh) = img.dimensions();
-    Some(GrayImage::from_fn(w, hh, |x, y| {
-        let Some((u, v)) = warp_point(&hinv, x as f64, y as f64) else {
-            return image::Luma([0]);
-        };
-        if u < 0.0 || v < 0.0 || u > (w - 1) as f64 || v > (hh - 1) as f64 {
-            return image::Luma([0]);
-        }
-        let (x0, y0) = (u.floor() as u32, v.floor() as u32);
-        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(hh - 1));
-        let (fx, fy) = (u - x0 as f64, v - y0 as f64);
-        let p = |x, y| img.get_pixel(x, y).0[0] as f64;
-        let val = (p(x0, y0) * (1.0 - fx) + p(x1, y0) * fx) * (1.0 - fy)
-            + (p(x0, y1) * (1.0 - fx) + p(x1, y1) * fx) * fy;
-        image::Luma([val.round() as u8])
-    }))
-}
-
-/// A random homography of SuperPoint's kind for a `w x h` image: scale, rotation, perspective
-/// and translation within bounds, about the image centre.
-fn random_homography(w: u32, h: u32, seed: u64) -> Matrix3<f64> {
-    let mut s = seed;
-    let mut u = move || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    let map = Map {
+        width: img.width() as usize,
+        height: img.height() as usize,
+        data: img.as_raw().iter().map(|&v| f32::from(v)).collect(),
     };
-    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
-    let scale = 1.0 + 0.15 * u();
-    let angle = 0.25 * u();
-    let (px, py) = (2e-4 * u(), 2e-4 * u());
-    let (tx, ty) = (0.05 * w as f64 * u(), 0.05 * h as f64 * u());
-    let to_c = Matrix3::new(1.0, 0.0, -cx, 0.0, 1.0, -cy, 0.0, 0.0, 1.0);
-    let from_c = Matrix3::new(1.0, 0.0, cx + tx, 0.0, 1.0, cy + ty, 0.0, 0.0, 1.0);
-    let (sn, cs) = angle.sin_cos();
-    let rs = Matrix3::new(
-        scale * cs,
-        -scale * sn,
-        0.0,
-        scale * sn,
-        scale * cs,
-        0.0,
-        px,
-        py,
-        1.0,
-    );
-    from_c * rs * to_c
+    let warped = map.warped(h)?;
+    GrayImage::from_raw(
+        img.width(),
+        img.height(),
+        warped
+            .data
+            .iter()
+            .map(|v| v.round().clamp(0.0, 255.0) as u8)
+            .collect(),
+    )
 }
 
 /// The extractors under test.
@@ -254,7 +224,15 @@ pub fn run(root: &Path, which: &str, out_dir: &Path) -> Result<()> {
         let mut r = seq.renderer(&t);
         for i in 0..4 {
             let img = seq.render_frame(&mut r, i * 15);
-            let h = random_homography(img.width(), img.height(), WARP_SEED + (k * 10 + i) as u64);
+            let mut rng = Rng::new(WARP_SEED + (k * 10 + i) as u64);
+            let h = sample_homography(
+                img.width(),
+                img.height(),
+                &HomographyParams::default(),
+                &mut rng,
+            )
+            .context("homography sampling")?
+            .h;
             let warped = warp_image(&img, &h).context("degenerate homography")?;
             synth_pairs.push((img, warped, h));
         }

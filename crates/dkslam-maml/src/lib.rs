@@ -2,7 +2,8 @@
 //!
 //! This first part holds the data the self-supervised training needs and that do not depend on
 //! the learning framework: synthetic shapes with exact corner labels ([`shapes`]),
-//! SuperPoint-style homography sampling ([`homography`]) and a seeded generator ([`rng`]). The
+//! SuperPoint-style homography sampling ([`homography`]), homographic adaptation for
+//! pseudo-labels ([`adaptation`]) and a seeded generator ([`rng`]). The
 //! losses, first-order MAML on burn, checkpoints and ONNX export follow (issue 5).
 //!
 //! # Example
@@ -16,6 +17,7 @@
 //! assert!(s.quad.iter().all(|c| c.x >= 0.0 && c.x <= 320.0 && c.y >= 0.0 && c.y <= 240.0));
 //! ```
 
+pub mod adaptation;
 pub mod homography;
 pub mod rng;
 pub mod shapes;
