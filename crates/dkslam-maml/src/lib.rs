@@ -3,8 +3,9 @@
 //! This first part holds the data the self-supervised training needs and that do not depend on
 //! the learning framework: synthetic shapes with exact corner labels ([`shapes`]),
 //! SuperPoint-style homography sampling ([`homography`]), homographic adaptation for
-//! pseudo-labels ([`adaptation`]) and a seeded generator ([`rng`]). The
-//! losses, first-order MAML on burn, checkpoints and ONNX export follow (issue 5).
+//! pseudo-labels ([`adaptation`]) and a seeded generator ([`rng`]); and both architectures as
+//! burn modules built from the model contract's layer tables ([`model`]). The losses,
+//! first-order MAML, checkpoints and ONNX export follow (issue 5).
 //!
 //! # Example
 //!
@@ -19,5 +20,6 @@
 
 pub mod adaptation;
 pub mod homography;
+pub mod model;
 pub mod rng;
 pub mod shapes;

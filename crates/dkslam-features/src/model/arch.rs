@@ -50,7 +50,7 @@ impl Architecture {
 
     /// The encoder's 3x3 convolutions: `(name, in, out, stride, max-pool after)`; each is
     /// followed by BatchNorm and ReLU.
-    fn encoder(self) -> &'static [(&'static str, usize, usize, usize, bool)] {
+    pub fn encoder(self) -> &'static [(&'static str, usize, usize, usize, bool)] {
         match self {
             Architecture::SuperPointBn => &[
                 ("conv1a", 1, 64, 1, false),
@@ -72,7 +72,7 @@ impl Architecture {
     }
 
     /// Widths of the detector and descriptor heads' 3x3 convolutions.
-    fn head_widths(self) -> (usize, usize) {
+    pub fn head_widths(self) -> (usize, usize) {
         match self {
             Architecture::SuperPointBn => (256, 256),
             Architecture::Lite => (48, 64),
