@@ -47,39 +47,7 @@ enum Cmd {
     /// Evaluate an estimated trajectory against ground truth (ATE, RPE, KITTI t_rel/r_rel).
     Eval(Box<EvalCmd>),
     /// Render a synthetic sequence with ground truth (KITTI layout at --out, EuRoC under --out/mav0).
-    Synth {
-        /// Sequence: city-loop, room-orbit, pure-rotation, static, textureless-corridor,
-        /// exposure-jump, fast-motion.
-        #[arg(long)]
-        preset: String,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Seed of the scene, textures, path and noise.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Image size WIDTHxHEIGHT (default 640x480).
-        #[arg(long)]
-        size: Option<String>,
-        /// KITTI-like camera: 1226x370 with KITTI's intrinsics.
-        #[arg(long)]
-        kitti: bool,
-        /// Number of frames (default: the preset's).
-        #[arg(long)]
-        frames: Option<usize>,
-        /// Speed multiplier of the preset's path (2 = same path in half the frames).
-        #[arg(long, default_value_t = 1.0)]
-        speed: f64,
-        /// Layouts to write: kitti, euroc or both.
-        #[arg(long, default_value = "both")]
-        layout: String,
-        /// Texture tile size in texels (power of two).
-        #[arg(long, default_value_t = 512)]
-        texture_size: usize,
-        /// Sensor noise standard deviation, gray levels.
-        #[arg(long, default_value_t = 1.5)]
-        noise: f32,
-    },
+    Synth(synth::SynthOptions),
     /// Run benchmarks (criterion, release build): `synth`, or all when no name is given.
     Bench {
         /// Benchmark names (e.g. synth).
@@ -227,29 +195,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Eval(cmd) => run_eval(*cmd),
-        Cmd::Synth {
-            preset,
-            out,
-            seed,
-            size,
-            kitti,
-            frames,
-            speed,
-            layout,
-            texture_size,
-            noise,
-        } => synth::run(&synth::SynthOptions {
-            preset,
-            out,
-            seed,
-            size,
-            kitti_like: kitti,
-            frames,
-            speed,
-            layout,
-            texture_size,
-            noise,
-        }),
+        Cmd::Synth(opts) => synth::run(&opts),
         Cmd::Bench { names } => {
             let mut cmd = cargo();
             cmd.current_dir(workspace_root())
@@ -412,32 +358,8 @@ mod tests {
         argv.extend(fixtures::SYNTH_FIXTURE_ARGS.split_whitespace());
         argv.extend(["--out", "unused"]);
         let cli = Cli::try_parse_from(argv).unwrap();
-        let Cmd::Synth {
-            preset,
-            out,
-            seed,
-            size,
-            kitti,
-            frames,
-            speed,
-            layout,
-            texture_size,
-            noise,
-        } = cli.command
-        else {
+        let Cmd::Synth(opts) = cli.command else {
             panic!("not the synth command");
-        };
-        let opts = synth::SynthOptions {
-            preset,
-            out,
-            seed,
-            size,
-            kitti_like: kitti,
-            frames,
-            speed,
-            layout,
-            texture_size,
-            noise,
         };
         assert_eq!(
             synth::spec_of(&opts).unwrap(),

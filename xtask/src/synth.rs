@@ -8,17 +8,38 @@ use anyhow::{bail, Context, Result};
 use dkslam_data::synth::{self, Layouts, Preset, Sequence, SequenceSpec};
 
 /// Options of `cargo xtask synth`.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, clap::Args)]
 pub struct SynthOptions {
+    /// Sequence: city-loop, room-orbit, pure-rotation, static, textureless-corridor,
+    /// exposure-jump, fast-motion.
+    #[arg(long)]
     pub preset: String,
+    /// Output folder.
+    #[arg(long)]
     pub out: PathBuf,
+    /// Seed of the scene, textures, path and noise.
+    #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Image size WIDTHxHEIGHT (default 640x480).
+    #[arg(long)]
     pub size: Option<String>,
+    /// KITTI-like camera: 1226x370 with KITTI's intrinsics.
+    #[arg(long = "kitti")]
     pub kitti_like: bool,
+    /// Number of frames (default: the preset's).
+    #[arg(long)]
     pub frames: Option<usize>,
+    /// Speed multiplier of the preset's path (2 = same path in half the frames).
+    #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
+    /// Layouts to write: kitti, euroc or both.
+    #[arg(long, default_value = "both")]
     pub layout: String,
+    /// Texture tile size in texels (power of two).
+    #[arg(long, default_value_t = 512)]
     pub texture_size: usize,
+    /// Sensor noise standard deviation, gray levels.
+    #[arg(long, default_value_t = 1.5)]
     pub noise: f32,
 }
 
