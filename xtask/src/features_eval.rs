@@ -184,6 +184,7 @@ fn extractors(
         match name {
             "orb" => out.push((Box::new(OrbExtractor::new(cfg)?), "handcrafted".into())),
             "lite" | "superpoint-bn" => {
+                // Random weights of the architecture: the floor a trained model must beat.
                 let arch = Architecture::from_name(name).context("architecture")?;
                 let (bytes, m) = random_model(arch, 1);
                 out.push((
@@ -194,8 +195,20 @@ fn extractors(
                     m.training_run,
                 ));
             }
-            "all" => out.extend(extractors("orb,lite,superpoint-bn", cfg)?),
-            other => bail!("unknown extractor '{other}': expected orb, lite, superpoint-bn or all"),
+            "default" => {
+                let ex = NetworkExtractor::new(&ModelSource::embedded_default(), cfg)?;
+                let run = format!("default: {}", ex.manifest().training_run);
+                out.push((Box::new(ex), run));
+            }
+            path if path.ends_with(".onnx") => {
+                let ex = NetworkExtractor::new(&ModelSource::File(PathBuf::from(path)), cfg)?;
+                let run = ex.manifest().training_run.clone();
+                out.push((Box::new(ex), run));
+            }
+            "all" => out.extend(extractors("orb,default,lite", cfg)?),
+            other => bail!(
+                "unknown extractor '{other}': expected orb, default, lite, superpoint-bn, a .onnx file or all"
+            ),
         }
     }
     Ok(out)

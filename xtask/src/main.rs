@@ -53,6 +53,19 @@ enum Cmd {
         /// Benchmark names (e.g. synth).
         names: Vec<String>,
     },
+    /// Train the keypoint network: runs one training configuration (release build of
+    /// `dkslam-train`); see training/README.md.
+    Train {
+        /// The training configuration (TOML).
+        #[arg(long)]
+        config: PathBuf,
+        /// Continue from the newest checkpoint of the run.
+        #[arg(long)]
+        resume: bool,
+        /// Stop after this step (checkpointed), to resume later.
+        #[arg(long)]
+        until: Option<usize>,
+    },
     /// Regenerate the bundled fixtures in `fixtures/`.
     Fixtures {
         /// Only check that the committed fixtures are up to date.
@@ -112,7 +125,8 @@ enum EvalSub {
     /// Keypoint repeatability and matching score (Churchill homographies, synthetic warps) and
     /// consecutive-frame matches on KITTI 06.
     Features {
-        /// Extractors: orb, lite, superpoint-bn, or all (comma-separated).
+        /// Extractors, comma-separated: orb, default (the embedded model), lite or superpoint-bn
+        /// (random weights), paths to .onnx models, or all (orb,default,lite).
         #[arg(long, default_value = "all")]
         extractor: String,
         /// Output folder.
@@ -206,6 +220,39 @@ fn run(cli: Cli) -> Result<()> {
             let status = cmd.status().context("running cargo bench")?;
             if !status.success() {
                 bail!("cargo bench failed ({status})");
+            }
+            Ok(())
+        }
+        Cmd::Train {
+            config,
+            resume,
+            until,
+        } => {
+            // The configuration is read relative to the caller's folder; check it here so a
+            // typo fails before the release build.
+            dkslam_maml::config::TrainConfig::load(&config)?;
+            let config = config.canonicalize().unwrap_or(config);
+            let mut cmd = cargo();
+            cmd.current_dir(workspace_root()).args([
+                "run",
+                "--release",
+                "-p",
+                "dkslam-maml",
+                "--bin",
+                "dkslam-train",
+                "--",
+                "--config",
+            ]);
+            cmd.arg(&config);
+            if resume {
+                cmd.arg("--resume");
+            }
+            if let Some(u) = until {
+                cmd.args(["--until", &u.to_string()]);
+            }
+            let status = cmd.status().context("running dkslam-train")?;
+            if !status.success() {
+                bail!("training failed ({status})");
             }
             Ok(())
         }

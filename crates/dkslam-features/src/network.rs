@@ -115,9 +115,12 @@ impl NetworkExtractor {
         &self.config
     }
 
-    /// Runs the network on one image (`H`, `W` multiples of 8): `semi` and `desc` flattened,
-    /// with the coarse size.
-    fn infer(&mut self, img: &ImageF32) -> Result<(Vec<f32>, Vec<f32>, usize, usize)> {
+    /// Runs the network on one image (`H`, `W` multiples of 8): the raw `semi` and `desc`
+    /// outputs (channel-major, flattened) and the coarse size `(hc, wc)`.
+    ///
+    /// # Errors
+    /// [`FeatureError::Inference`] when the runtime fails or an output has the wrong shape.
+    pub fn infer(&mut self, img: &ImageF32) -> Result<(Vec<f32>, Vec<f32>, usize, usize)> {
         let (h, w) = (img.height, img.width);
         let input = ndarray::ArrayView4::from_shape((1, 1, h, w), &img.data)
             .map_err(|e| FeatureError::Inference(e.to_string()))?;

@@ -1,11 +1,14 @@
 //! The training side of DK-SLAM's keypoint network (paper section III.A, Algorithm 1).
 //!
-//! This first part holds the data the self-supervised training needs and that do not depend on
-//! the learning framework: synthetic shapes with exact corner labels ([`shapes`]),
-//! SuperPoint-style homography sampling ([`homography`]), homographic adaptation for
-//! pseudo-labels ([`adaptation`]) and a seeded generator ([`rng`]); and both architectures as
-//! burn modules built from the model contract's layer tables ([`model`]). The losses,
-//! first-order MAML, checkpoints and ONNX export follow (issue 5).
+//! * data: synthetic shapes with exact corner labels ([`shapes`]), SuperPoint-style homography
+//!   sampling ([`homography`]), homographic adaptation for pseudo-labels ([`adaptation`]),
+//!   image sources, pools and homographic pairs ([`data`]), a seeded generator ([`rng`]);
+//! * the network: both architectures as burn modules built from the model contract's layer
+//!   tables ([`model`]), and the ONNX export into that contract ([`export`]);
+//! * training: the losses of eqs. 6-9 ([`loss`]), first-order MAML as Algorithm 1 and the
+//!   plain step ([`maml`]), runs with checkpoints, resume, CSV log and loss plot ([`train`]),
+//!   configured by one TOML file ([`config`]). The `dkslam-train` binary (and
+//!   `cargo xtask train --config FILE`) runs a configuration.
 //!
 //! # Example
 //!
@@ -19,7 +22,65 @@
 //! ```
 
 pub mod adaptation;
+pub mod config;
+pub mod data;
+pub mod export;
 pub mod homography;
+pub mod loss;
+pub mod maml;
 pub mod model;
+pub mod plot;
 pub mod rng;
 pub mod shapes;
+pub mod train;
+
+use std::path::{Path, PathBuf};
+
+/// Errors of training runs.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The configuration.
+    #[error(transparent)]
+    Config(#[from] config::ConfigError),
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A malformed line of a data or state file.
+    #[error("{path}: line {line}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// Weights or optimiser state could not be saved or loaded.
+    #[error("checkpoint: {0}")]
+    Store(String),
+    /// Data or setup problems, with the file or value named in the message.
+    #[error("{0}")]
+    Data(String),
+    /// The loss became NaN or infinite.
+    #[error("training diverged at step {step}: {terms}")]
+    Diverged {
+        /// The step.
+        step: usize,
+        /// The loss terms.
+        terms: String,
+    },
+}
+
+impl TrainError {
+    fn io(path: &Path, source: std::io::Error) -> Self {
+        Self::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}

@@ -102,12 +102,49 @@ impl Rng {
 /// BatchNorm epsilon.
 const BN_EPSILON: f32 = 1e-5;
 
-struct Builder {
-    g: Graph,
-    rng: Rng,
+/// The weights of one convolution + BatchNorm layer, as the ONNX graph stores them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LayerWeights {
+    /// Convolution kernel, `[cout, cin, k, k]` row-major.
+    pub conv_weight: Vec<f32>,
+    /// Convolution bias, `cout` values.
+    pub conv_bias: Vec<f32>,
+    /// BatchNorm scale (gamma).
+    pub bn_scale: Vec<f32>,
+    /// BatchNorm shift (beta).
+    pub bn_bias: Vec<f32>,
+    /// BatchNorm running mean.
+    pub bn_mean: Vec<f32>,
+    /// BatchNorm running variance.
+    pub bn_var: Vec<f32>,
 }
 
-impl Builder {
+/// The shape of one layer: name, input and output channels, kernel side.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LayerShape<'a> {
+    /// The layer's name in the graph (`conv1a`, ..., `convPa`, `convPb`, `convDa`, `convDb`).
+    pub name: &'a str,
+    /// Input channels.
+    pub cin: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Kernel side.
+    pub kernel: usize,
+}
+
+/// Where the builder takes weights from.
+enum Weights<'a> {
+    Random(Rng),
+    Given(&'a mut dyn FnMut(LayerShape<'_>) -> Option<LayerWeights>),
+}
+
+struct Builder<'a> {
+    g: Graph,
+    weights: Weights<'a>,
+    error: Option<String>,
+}
+
+impl Builder<'_> {
     /// conv (+ BatchNorm) (+ ReLU): returns the output name.
     #[allow(clippy::too_many_arguments)] // one layer's full description, read at the call sites
     fn conv_bn(
@@ -120,17 +157,55 @@ impl Builder {
         stride: usize,
         relu: bool,
     ) -> String {
-        let w: Vec<f32> = {
-            let std = (2.0 / (cin * k * k) as f32).sqrt();
-            (0..cout * cin * k * k)
-                .map(|_| self.rng.normal() * std)
-                .collect()
+        let lw = match &mut self.weights {
+            Weights::Random(rng) => {
+                let std = (2.0 / (cin * k * k) as f32).sqrt();
+                LayerWeights {
+                    conv_weight: (0..cout * cin * k * k)
+                        .map(|_| rng.normal() * std)
+                        .collect(),
+                    conv_bias: vec![0.0; cout],
+                    bn_scale: vec![1.0; cout],
+                    bn_bias: vec![0.0; cout],
+                    bn_mean: vec![0.0; cout],
+                    bn_var: vec![1.0; cout],
+                }
+            }
+            Weights::Given(f) => {
+                let shape = LayerShape {
+                    name,
+                    cin,
+                    cout,
+                    kernel: k,
+                };
+                let lw = f(shape);
+                let ok = lw.as_ref().is_some_and(|w| {
+                    w.conv_weight.len() == cout * cin * k * k
+                        && [&w.conv_bias, &w.bn_scale, &w.bn_bias, &w.bn_mean, &w.bn_var]
+                            .iter()
+                            .all(|v| v.len() == cout)
+                });
+                if !ok && self.error.is_none() {
+                    self.error = Some(format!(
+                        "layer {name}: no weights, or weights of the wrong size for \
+                         {cout}x{cin}x{k}x{k}"
+                    ));
+                }
+                lw.filter(|_| ok).unwrap_or(LayerWeights {
+                    conv_weight: vec![0.0; cout * cin * k * k],
+                    conv_bias: vec![0.0; cout],
+                    bn_scale: vec![1.0; cout],
+                    bn_bias: vec![0.0; cout],
+                    bn_mean: vec![0.0; cout],
+                    bn_var: vec![1.0; cout],
+                })
+            }
         };
-        let b = vec![0.0f32; cout];
+        let (w, b) = (&lw.conv_weight, &lw.conv_bias);
         let (wn, bn) = (format!("{name}.weight"), format!("{name}.bias"));
         self.g
-            .initializer(&wn, &[cout as i64, cin as i64, k as i64, k as i64], &w);
-        self.g.initializer(&bn, &[cout as i64], &b);
+            .initializer(&wn, &[cout as i64, cin as i64, k as i64, k as i64], w);
+        self.g.initializer(&bn, &[cout as i64], b);
         let pad = (k / 2) as i64;
         let conv_out = format!("{name}.conv");
         self.g.node(
@@ -145,14 +220,10 @@ impl Builder {
             ],
         );
         let names = ["scale", "bias", "mean", "var"].map(|p| format!("{name}.bn.{p}"));
-        self.g
-            .initializer(&names[0], &[cout as i64], &vec![1.0; cout]);
-        self.g
-            .initializer(&names[1], &[cout as i64], &vec![0.0; cout]);
-        self.g
-            .initializer(&names[2], &[cout as i64], &vec![0.0; cout]);
-        self.g
-            .initializer(&names[3], &[cout as i64], &vec![1.0; cout]);
+        self.g.initializer(&names[0], &[cout as i64], &lw.bn_scale);
+        self.g.initializer(&names[1], &[cout as i64], &lw.bn_bias);
+        self.g.initializer(&names[2], &[cout as i64], &lw.bn_mean);
+        self.g.initializer(&names[3], &[cout as i64], &lw.bn_var);
         let bn_out = format!("{name}.bn");
         self.g.node(
             "BatchNormalization",
@@ -181,8 +252,40 @@ pub fn build_model(
 ) -> (Vec<u8>, usize) {
     let mut b = Builder {
         g: Graph::default(),
-        rng: Rng(seed ^ 0x005E_ED0F_D0C5),
+        weights: Weights::Random(Rng(seed ^ 0x005E_ED0F_D0C5)),
+        error: None,
     };
+    build_inner(&mut b, arch, metadata)
+}
+
+/// A model of `arch` whose layers take their weights from `weights` (called once per layer,
+/// in graph order, with the layer's name and shape), with `metadata` added to the manifest
+/// keys. This is how a trainer exports its weights into the model contract.
+///
+/// # Errors
+/// The first layer for which `weights` gives nothing or weights of the wrong size.
+pub fn build_model_with_weights(
+    arch: Architecture,
+    weights: &mut dyn FnMut(LayerShape<'_>) -> Option<LayerWeights>,
+    metadata: &[(String, String)],
+) -> Result<(Vec<u8>, usize), String> {
+    let mut b = Builder {
+        g: Graph::default(),
+        weights: Weights::Given(weights),
+        error: None,
+    };
+    let out = build_inner(&mut b, arch, metadata);
+    match b.error {
+        Some(e) => Err(e),
+        None => Ok(out),
+    }
+}
+
+fn build_inner(
+    b: &mut Builder<'_>,
+    arch: Architecture,
+    metadata: &[(String, String)],
+) -> (Vec<u8>, usize) {
     let h = Dim::Dynamic("height");
     let w = Dim::Dynamic("width");
     let hc = Dim::Dynamic("height_div_8");

@@ -4,7 +4,9 @@
 pub mod arch;
 pub mod onnx;
 
-pub use arch::{build_model, Architecture, ARCH_VERSION};
+pub use arch::{
+    build_model, build_model_with_weights, Architecture, LayerShape, LayerWeights, ARCH_VERSION,
+};
 
 /// Manifest keys in the ONNX metadata.
 pub mod keys {
