@@ -196,20 +196,27 @@ pub fn check_synth_fixture(committed: &Path) -> Result<Vec<String>> {
     Ok(stale)
 }
 
-/// The embedded default model of dkslam-features (random `lite` weights until a trained model
-/// ships) and its path relative to the workspace root.
-pub fn default_model() -> (&'static str, Vec<u8>) {
-    use dkslam_features::model::{random_model, DEFAULT_ARCHITECTURE, DEFAULT_MODEL_SEED};
-    (
-        "crates/dkslam-features/models/default.onnx",
-        random_model(DEFAULT_ARCHITECTURE, DEFAULT_MODEL_SEED).0,
-    )
+/// The embedded default model of dkslam-features (a copy of the shipped training run's
+/// exported model) and its path relative to the workspace root.
+pub fn default_model() -> Result<(&'static str, Vec<u8>)> {
+    use dkslam_features::model::DEFAULT_MODEL_RUN;
+    let run = crate::workspace_root()
+        .join("training/runs")
+        .join(DEFAULT_MODEL_RUN)
+        .join("model.onnx");
+    let bytes = std::fs::read(&run).with_context(|| {
+        format!(
+            "reading {} (the shipped training run's model; see training/README.md)",
+            run.display()
+        )
+    })?;
+    Ok(("crates/dkslam-features/models/default.onnx", bytes))
 }
 
 /// Writes the fixtures under `root` (or, with `check`, verifies they are up to date).
 pub fn run(root: &Path, check: bool) -> Result<()> {
     let mut stale = Vec::new();
-    let (rel, bytes) = default_model();
+    let (rel, bytes) = default_model()?;
     let model_path = root.join("..").join(rel);
     if check {
         if std::fs::read(&model_path).unwrap_or_default() != bytes {

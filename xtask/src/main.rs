@@ -65,6 +65,12 @@ enum Cmd {
         /// Stop after this step (checkpointed), to resume later.
         #[arg(long)]
         until: Option<usize>,
+        /// Compute device: cpu, cuda, cuda:N or wgpu (GPU devices need `--features`).
+        #[arg(long, default_value = "cpu")]
+        device: String,
+        /// Cargo features of dkslam-maml to build with (for example `cuda`).
+        #[arg(long)]
+        features: Option<String>,
     },
     /// Regenerate the bundled fixtures in `fixtures/`.
     Fixtures {
@@ -227,6 +233,8 @@ fn run(cli: Cli) -> Result<()> {
             config,
             resume,
             until,
+            device,
+            features,
         } => {
             // The configuration is read relative to the caller's folder; check it here so a
             // typo fails before the release build.
@@ -240,9 +248,11 @@ fn run(cli: Cli) -> Result<()> {
                 "dkslam-maml",
                 "--bin",
                 "dkslam-train",
-                "--",
-                "--config",
             ]);
+            if let Some(f) = &features {
+                cmd.args(["--features", f]);
+            }
+            cmd.args(["--", "--device", &device, "--config"]);
             cmd.arg(&config);
             if resume {
                 cmd.arg("--resume");

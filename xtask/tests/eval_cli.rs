@@ -229,3 +229,44 @@ fn synth_city_loop_loads_and_its_ground_truth_evaluates_to_zero() {
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("unknown preset 'city'"), "{stderr}");
 }
+
+#[test]
+fn the_shipped_model_beats_random_weights_on_churchill() {
+    // The held-out real homography set (never used in training).
+    let churchill =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/homography/churchill");
+    if !churchill.is_dir() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI is set but {} is missing",
+            churchill.display()
+        );
+        eprintln!("SKIPPED: {} not found", churchill.display());
+        return;
+    }
+    let out = tempfile::tempdir().unwrap();
+    let o = xtask(&[
+        "eval",
+        "features",
+        "--extractor",
+        "default,lite",
+        "--out",
+        out.path().to_str().unwrap(),
+    ]);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.path().join("features.json")).unwrap())
+            .unwrap();
+    let score = |i: usize, k: &str| json[i]["churchill"][k].as_f64().unwrap();
+    let (trained, random) = (score(0, "repeatability"), score(1, "repeatability"));
+    assert!(
+        json[0]["weights"].as_str().unwrap().starts_with("default: lite-3"),
+        "{json}"
+    );
+    assert!(trained > random + 0.15, "repeatability {trained} vs random {random}");
+    assert!(
+        score(0, "matching_score") > 2.0 * score(1, "matching_score"),
+        "{json}"
+    );
+}

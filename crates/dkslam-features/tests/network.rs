@@ -195,6 +195,11 @@ fn the_embedded_default_model_loads_with_its_manifest() {
         ex.manifest().architecture,
         dkslam_features::model::DEFAULT_ARCHITECTURE
     );
-    assert_eq!(ex.manifest().training_run, "random(seed=1)");
+    // The shipped model is a trained one, not random weights.
+    let run = &ex.manifest().training_run;
+    assert!(
+        run.starts_with(dkslam_features::model::DEFAULT_MODEL_RUN),
+        "{run}"
+    );
     assert!(ex.extract(&frame(128, 96)).unwrap().len() <= 100);
 }

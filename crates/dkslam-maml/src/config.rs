@@ -463,7 +463,7 @@ impl TrainConfig {
             ));
         }
         let d = &self.data;
-        if d.width < 16 || d.height < 16 || d.width % 8 != 0 || d.height % 8 != 0 {
+        if d.width < 16 || d.height < 16 || !d.width.is_multiple_of(8) || !d.height.is_multiple_of(8) {
             return Err(bad(
                 "data.width",
                 format!(
@@ -472,12 +472,12 @@ impl TrainConfig {
                 ),
             ));
         }
-        let source_ok = match (&self.stage, &d.source) {
-            (Stage::Detector, DataSource::Shapes { .. }) => true,
-            (Stage::Label, DataSource::Synth { .. } | DataSource::Folder { .. }) => true,
-            (Stage::Joint, DataSource::Pool { .. }) => true,
-            _ => false,
-        };
+        let source_ok = matches!(
+            (&self.stage, &d.source),
+            (Stage::Detector, DataSource::Shapes { .. })
+                | (Stage::Label, DataSource::Synth { .. } | DataSource::Folder { .. })
+                | (Stage::Joint, DataSource::Pool { .. })
+        );
         if !source_ok {
             return Err(bad(
                 "data.source.kind",
@@ -527,7 +527,7 @@ impl TrainConfig {
                 }
                 if let (Stage::Joint, Some(m)) = (self.stage, &self.maml) {
                     if m.enabled {
-                        if s.batch % 2 != 0 || m.tasks == 0 || (s.batch / 2) % m.tasks != 0 {
+                        if !s.batch.is_multiple_of(2) || m.tasks == 0 || !(s.batch / 2).is_multiple_of(m.tasks) {
                             return Err(bad(
                                 "maml.tasks",
                                 format!(

@@ -32,7 +32,8 @@ pub fn plot_losses(path: &Path, title: &str, rows: &[LogRow]) -> Result<(), Stri
         return Err("no log rows yet".into());
     }
     register_font()?;
-    let series: [(&str, RGBColor, fn(&LogRow) -> f32); 4] = [
+    type Series = (&'static str, RGBColor, fn(&LogRow) -> f32);
+    let series: [Series; 4] = [
         ("total", BLACK, |r| r.terms.total),
         ("L_p", RGBColor(31, 119, 180), |r| r.terms.lp),
         ("L_wp", RGBColor(255, 127, 14), |r| r.terms.lwp),

@@ -371,7 +371,7 @@ impl Trainer {
             }
             self.window.push(terms);
             self.step += 1;
-            if self.step % s.log_every == 0 || self.step == end {
+            if self.step.is_multiple_of(s.log_every) || self.step == end {
                 let n = self.window.len().max(1);
                 let row = LogRow {
                     step: self.step,
@@ -384,7 +384,7 @@ impl Trainer {
                 self.log.push(row);
                 self.progress(&row, end, first, started);
             }
-            if self.step % s.checkpoint_every == 0 || self.step == end {
+            if self.step.is_multiple_of(s.checkpoint_every) || self.step == end {
                 self.checkpoint()?;
             }
         }
@@ -748,6 +748,51 @@ pub fn keypoints_of(
         .collect()
 }
 
+/// The compute device named `name`: `cpu` (burn's flex backend, always built), `cuda` or
+/// `cuda:N` (the `cuda` cargo feature), `wgpu` (the `wgpu` cargo feature, the best adapter).
+///
+/// # Errors
+/// An unknown name, or a GPU backend this build does not include.
+pub fn compute_device(name: &str) -> Result<Device, TrainError> {
+    let missing = |feature: &str| {
+        TrainError::Data(format!(
+            "device {name:?}: this build has no {feature} backend; rebuild dkslam-maml with \
+             `--features {feature}`"
+        ))
+    };
+    match name {
+        "cpu" => Ok(Device::flex()),
+        n if n == "cuda" || n.starts_with("cuda:") => {
+            let index: usize = n
+                .strip_prefix("cuda:")
+                .map_or(Ok(0), str::parse)
+                .map_err(|_| TrainError::Data(format!("device {name:?}: bad GPU index")))?;
+            #[cfg(feature = "cuda")]
+            {
+                Ok(Device::cuda(index))
+            }
+            #[cfg(not(feature = "cuda"))]
+            {
+                let _ = index;
+                Err(missing("cuda"))
+            }
+        }
+        "wgpu" => {
+            #[cfg(feature = "wgpu")]
+            {
+                Ok(Device::wgpu(Default::default()))
+            }
+            #[cfg(not(feature = "wgpu"))]
+            {
+                Err(missing("wgpu"))
+            }
+        }
+        other => Err(TrainError::Data(format!(
+            "unknown device {other:?}: expected cpu, cuda, cuda:N or wgpu"
+        ))),
+    }
+}
+
 /// Summary of a label run.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LabelSummary {
@@ -765,6 +810,14 @@ pub struct LabelSummary {
 /// # Errors
 /// A wrong stage, an unreadable teacher or source, or failing writes.
 pub fn label(cfg: &TrainConfig) -> Result<LabelSummary, TrainError> {
+    label_on(cfg, &Device::flex())
+}
+
+/// [`label`] on `device` (a device without autodiff).
+///
+/// # Errors
+/// As [`label`].
+pub fn label_on(cfg: &TrainConfig, device: &Device) -> Result<LabelSummary, TrainError> {
     let Some(lc) = &cfg.label else {
         return Err(TrainError::Data(
             "the configuration has no [label] table".into(),
@@ -786,8 +839,7 @@ pub fn label(cfg: &TrainConfig) -> Result<LabelSummary, TrainError> {
             cfg.output.display()
         )));
     }
-    let device = Device::flex();
-    let teacher = load_weights(KeypointNet::new(cfg.arch(), &device), &lc.teacher)?.valid();
+    let teacher = load_weights(KeypointNet::new(cfg.arch(), device), &lc.teacher)?.valid();
     let mut rng = Rng::new(cfg.seed ^ 0x1abe1);
     let params = cfg.homography.params();
     let started = Instant::now();
@@ -796,7 +848,7 @@ pub fn label(cfg: &TrainConfig) -> Result<LabelSummary, TrainError> {
     for i in 0..lc.images {
         let image = source.sample(w, h, &mut rng)?;
         let agg = homographic_adaptation(&image, lc.warps, &params, &mut rng, |m| {
-            heatmap(&teacher, m, &device)
+            heatmap(&teacher, m, device)
         });
         let keypoints = keypoints_of(&agg, lc.threshold, lc.nms_radius, lc.max_keypoints);
         total += keypoints.len();

@@ -64,15 +64,18 @@ impl Manifest {
 
 /// The default model, embedded in the crate so that a user needs no download.
 ///
-/// Until the trainer (`dkslam-maml`) ships a trained model this is the `lite` architecture with
-/// weights drawn from [`DEFAULT_MODEL_SEED`] (its manifest says `random(seed=1)`): it exercises
-/// the whole pipeline but its keypoints are not meaningful; use the ORB baseline for tracking
-/// until then. `cargo xtask fixtures` regenerates the file and `--check` verifies it.
+/// The `lite` architecture trained by `dkslam-maml` on this project's own synthetic data
+/// (MagicPoint on synthetic shapes, homographic adaptation, then joint detector/descriptor
+/// training with first-order MAML): the run [`DEFAULT_MODEL_RUN`] under `training/runs/`, whose
+/// configuration and log are in the repository (`training/configs/`, report in
+/// `docs/training.md`). `cargo xtask fixtures` copies the run's `model.onnx` here and `--check`
+/// verifies the copy.
 pub const DEFAULT_MODEL: &[u8] = include_bytes!("../../models/default.onnx");
 /// The architecture of [`DEFAULT_MODEL`].
 pub const DEFAULT_ARCHITECTURE: Architecture = Architecture::Lite;
-/// The seed of [`DEFAULT_MODEL`]'s weights.
-pub const DEFAULT_MODEL_SEED: u64 = 1;
+/// The training run (`training/runs/<run>/model.onnx`) that [`DEFAULT_MODEL`] is a copy of;
+/// its manifest's training run starts with this name.
+pub const DEFAULT_MODEL_RUN: &str = "lite-3-joint-maml";
 
 /// A model with weights drawn from `seed` (for tests and until a trained model ships) and its
 /// manifest.

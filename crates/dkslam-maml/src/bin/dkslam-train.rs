@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use dkslam_maml::config::{Stage, TrainConfig};
-use dkslam_maml::train::{label, Trainer};
+use dkslam_maml::train::{compute_device, label_on, Trainer};
 use dkslam_maml::TrainError;
 
 /// Train dkslam's keypoint network (DK-SLAM section III.A).
@@ -25,13 +25,17 @@ struct Cli {
     /// Stop after this step (checkpointed), to be resumed later.
     #[arg(long)]
     until: Option<usize>,
+    /// Compute device: cpu, cuda, cuda:N (cargo feature `cuda`) or wgpu (feature `wgpu`).
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 fn run(cli: &Cli) -> Result<(), TrainError> {
     let cfg = TrainConfig::load(&cli.config)?;
+    let device = compute_device(&cli.device)?;
     match cfg.stage {
         Stage::Label => {
-            let s = label(&cfg)?;
+            let s = label_on(&cfg, &device)?;
             println!(
                 "{}: labelled {} images, {:.1} keypoints per image, {:.0} s; pool at {}",
                 cfg.name,
@@ -42,7 +46,7 @@ fn run(cli: &Cli) -> Result<(), TrainError> {
             );
         }
         Stage::Detector | Stage::Joint => {
-            let mut t = Trainer::new(cfg, cli.resume)?;
+            let mut t = Trainer::with_device(cfg, cli.resume, device.autodiff())?;
             let from = t.step();
             t.train(cli.until)?;
             let out = &t.config().output;
