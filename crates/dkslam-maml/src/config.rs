@@ -463,7 +463,11 @@ impl TrainConfig {
             ));
         }
         let d = &self.data;
-        if d.width < 16 || d.height < 16 || !d.width.is_multiple_of(8) || !d.height.is_multiple_of(8) {
+        if d.width < 16
+            || d.height < 16
+            || !d.width.is_multiple_of(8)
+            || !d.height.is_multiple_of(8)
+        {
             return Err(bad(
                 "data.width",
                 format!(
@@ -475,7 +479,10 @@ impl TrainConfig {
         let source_ok = matches!(
             (&self.stage, &d.source),
             (Stage::Detector, DataSource::Shapes { .. })
-                | (Stage::Label, DataSource::Synth { .. } | DataSource::Folder { .. })
+                | (
+                    Stage::Label,
+                    DataSource::Synth { .. } | DataSource::Folder { .. }
+                )
                 | (Stage::Joint, DataSource::Pool { .. })
         );
         if !source_ok {
@@ -527,7 +534,10 @@ impl TrainConfig {
                 }
                 if let (Stage::Joint, Some(m)) = (self.stage, &self.maml) {
                     if m.enabled {
-                        if !s.batch.is_multiple_of(2) || m.tasks == 0 || !(s.batch / 2).is_multiple_of(m.tasks) {
+                        if !s.batch.is_multiple_of(2)
+                            || m.tasks == 0
+                            || !(s.batch / 2).is_multiple_of(m.tasks)
+                        {
                             return Err(bad(
                                 "maml.tasks",
                                 format!(

@@ -443,8 +443,25 @@ mod tests {
         let sub = dir.path().join("a/b");
         fs::create_dir_all(&sub).unwrap();
         GrayImage::new(40, 30).save(sub.join("x.PNG")).unwrap();
+        let jpeg = GrayImage::from_fn(64, 48, |x, y| image::Luma([(x * 4 + y) as u8]));
+        jpeg.save(dir.path().join("y.jpg")).unwrap();
         let src = ImageSource::folder(dir.path()).unwrap();
-        let m = src.sample(16, 16, &mut Rng::new(1)).unwrap();
-        assert_eq!((m.width, m.height), (16, 16));
+        let ImageSource::Folder(files) = &src else {
+            panic!("a folder source")
+        };
+        assert_eq!(files.len(), 2);
+        let mut rng = Rng::new(1);
+        for _ in 0..6 {
+            let m = src.sample(16, 16, &mut rng).unwrap();
+            assert_eq!((m.width, m.height), (16, 16));
+        }
+        // A file that is not an image is named in the error.
+        std::fs::write(dir.path().join("z.jpeg"), b"not a jpeg").unwrap();
+        let src = ImageSource::folder(dir.path()).unwrap();
+        let e = (0..40)
+            .find_map(|_| src.sample(16, 16, &mut rng).err())
+            .unwrap()
+            .to_string();
+        assert!(e.contains("z.jpeg"), "{e}");
     }
 }
