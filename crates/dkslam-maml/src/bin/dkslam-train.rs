@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! dkslam-train --config training/configs/lite-1-magicpoint.toml [--resume] [--until STEP]
+//! dkslam-train --export run/checkpoints/step-0001000.safetensors --architecture lite --out m.onnx
 //! ```
 
 use std::path::PathBuf;
@@ -9,7 +10,12 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use dkslam_maml::config::{Stage, TrainConfig};
-use dkslam_maml::train::{compute_device, label_on, Trainer};
+use burn::module::Module;
+use burn::tensor::Device;
+use dkslam_features::model::Architecture;
+use dkslam_maml::export::export_onnx;
+use dkslam_maml::model::KeypointNet;
+use dkslam_maml::train::{compute_device, label_on, load_weights, Trainer};
 use dkslam_maml::TrainError;
 
 /// Train dkslam's keypoint network (DK-SLAM section III.A).
@@ -17,8 +23,18 @@ use dkslam_maml::TrainError;
 #[command(name = "dkslam-train", version)]
 struct Cli {
     /// The training configuration (TOML).
+    #[arg(long, required_unless_present = "export")]
+    config: Option<PathBuf>,
+    /// Instead of training: export these weights (a `.safetensors` checkpoint) as an ONNX
+    /// model for dkslam-features.
+    #[arg(long, conflicts_with = "config", requires = "out")]
+    export: Option<PathBuf>,
+    /// Architecture of the exported weights.
+    #[arg(long, default_value = "lite")]
+    architecture: String,
+    /// The exported model file.
     #[arg(long)]
-    config: PathBuf,
+    out: Option<PathBuf>,
     /// Continue from the newest checkpoint in the run's output folder.
     #[arg(long)]
     resume: bool,
@@ -30,8 +46,30 @@ struct Cli {
     device: String,
 }
 
+fn export(cli: &Cli, weights: &std::path::Path) -> Result<(), TrainError> {
+    let arch = Architecture::from_name(&cli.architecture).ok_or_else(|| {
+        TrainError::Data(format!(
+            "unknown architecture {:?} (expected lite or superpoint-bn)",
+            cli.architecture
+        ))
+    })?;
+    let net = load_weights(KeypointNet::new(arch, &Device::flex()), weights)?;
+    let run = format!("export({})", weights.display());
+    let (bytes, _) = export_onnx(&net.valid(), arch, &run).map_err(TrainError::Data)?;
+    let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("model.onnx"));
+    dkslam_data::write_atomic(&out, &bytes).map_err(|e| TrainError::Data(e.to_string()))?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
 fn run(cli: &Cli) -> Result<(), TrainError> {
-    let cfg = TrainConfig::load(&cli.config)?;
+    if let Some(w) = &cli.export {
+        return export(cli, w);
+    }
+    let Some(config) = &cli.config else {
+        return Err(TrainError::Data("give --config FILE (or --export)".into()));
+    };
+    let cfg = TrainConfig::load(config)?;
     let device = compute_device(&cli.device)?;
     match cfg.stage {
         Stage::Label => {
