@@ -261,10 +261,16 @@ fn the_shipped_model_beats_random_weights_on_churchill() {
     let score = |i: usize, k: &str| json[i]["churchill"][k].as_f64().unwrap();
     let (trained, random) = (score(0, "repeatability"), score(1, "repeatability"));
     assert!(
-        json[0]["weights"].as_str().unwrap().starts_with("default: lite-3"),
+        json[0]["weights"]
+            .as_str()
+            .unwrap()
+            .starts_with("default: lite-3"),
         "{json}"
     );
-    assert!(trained > random + 0.15, "repeatability {trained} vs random {random}");
+    assert!(
+        trained > random + 0.15,
+        "repeatability {trained} vs random {random}"
+    );
     assert!(
         score(0, "matching_score") > 2.0 * score(1, "matching_score"),
         "{json}"
