@@ -338,7 +338,9 @@ fn demo_keypoints(seq_dir: &Path) -> Result<()> {
         )
     );
     println!(
-        "(the embedded network model has random weights until the trainer ships one; the SLAM itself joins this demo as its crates land)"
+        "(network:lite is the embedded default model, training run {}; docs/training.md has its \
+         quality against ORB; the SLAM itself joins this demo as its crates land)",
+        dkslam_features::model::DEFAULT_MODEL_RUN
     );
     Ok(())
 }

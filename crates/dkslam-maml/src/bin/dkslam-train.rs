@@ -8,11 +8,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::Parser;
-use dkslam_maml::config::{Stage, TrainConfig};
 use burn::module::Module;
 use burn::tensor::Device;
+use clap::Parser;
 use dkslam_features::model::Architecture;
+use dkslam_maml::config::{Stage, TrainConfig};
 use dkslam_maml::export::export_onnx;
 use dkslam_maml::model::KeypointNet;
 use dkslam_maml::train::{compute_device, label_on, load_weights, Trainer};
@@ -56,7 +56,10 @@ fn export(cli: &Cli, weights: &std::path::Path) -> Result<(), TrainError> {
     let net = load_weights(KeypointNet::new(arch, &Device::flex()), weights)?;
     let run = format!("export({})", weights.display());
     let (bytes, _) = export_onnx(&net.valid(), arch, &run).map_err(TrainError::Data)?;
-    let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("model.onnx"));
+    let out = cli
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("model.onnx"));
     dkslam_data::write_atomic(&out, &bytes).map_err(|e| TrainError::Data(e.to_string()))?;
     println!("wrote {}", out.display());
     Ok(())
