@@ -77,8 +77,8 @@ pub const DEFAULT_ARCHITECTURE: Architecture = Architecture::Lite;
 /// its manifest's training run starts with this name.
 pub const DEFAULT_MODEL_RUN: &str = "lite-3-joint-maml";
 
-/// A model with weights drawn from `seed` (for tests and until a trained model ships) and its
-/// manifest.
+/// A model with weights drawn from `seed` and its manifest (for tests, and as the
+/// random-weights floor in evaluations).
 pub fn random_model(arch: Architecture, seed: u64) -> (Vec<u8>, Manifest) {
     let manifest = Manifest {
         architecture: arch,
