@@ -28,6 +28,7 @@ pub mod align;
 pub mod camera;
 mod error;
 pub mod homography;
+pub mod rng;
 pub mod se3;
 pub mod sim3;
 pub mod so3;
