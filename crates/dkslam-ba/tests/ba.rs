@@ -53,20 +53,47 @@ fn a_synthetic_problem_recovers_the_true_cameras_and_points_to_noise_level() {
         1.0 - n / m
     );
     assert!(report.initial_cost > 3.0 * truth_cost, "{report:?}");
-    for (c, t) in s.problem.cameras.iter().zip(&s.truth.cameras) {
-        assert!((c.center_in_world() - t.center_in_world()).norm() < 0.02);
-        assert!(rotation_error(&c.cam_from_world, &t.cam_from_world) < 2e-3);
+    // The gauge (two fixed cameras 0.5 m apart, points 6-14 m away) lets the error grow
+    // towards the far end: bound the mean and the worst camera.
+    let mut sum = 0.0;
+    for (i, (c, t)) in s.problem.cameras.iter().zip(&s.truth.cameras).enumerate() {
+        let dc = (c.center_in_world() - t.center_in_world()).norm();
+        let dr = rotation_error(&c.cam_from_world, &t.cam_from_world);
+        sum += dc;
+        assert!(dc < 0.06, "camera {i}: centre error {dc} m");
+        assert!(dr < 3e-3, "camera {i}: rotation error {dr} rad");
     }
-    let rms = (s
+    let mean = sum / s.problem.cameras.len() as f64;
+    assert!(mean < 0.02, "mean centre error {mean} m");
+    // Points: the error relative to each point's own triangulation uncertainty (information
+    // J^T J of its observations at the truth, 1 px noise) is chi-square with 3 degrees of
+    // freedom when only the point is uncertain; camera errors add a little.
+    let mut info = vec![nalgebra::Matrix3::<f64>::zeros(); s.truth.points.len()];
+    for o in &s.truth.observations {
+        let j = dkslam_ba::reprojection_jacobians(
+            &s.truth.cameras[o.camera.0],
+            &s.truth.points[o.point.0].point_in_world,
+            &o.pixel,
+        )
+        .expect("projectable");
+        info[o.point.0] += j.point.transpose() * j.point;
+    }
+    let mahalanobis = s
         .problem
         .points
         .iter()
         .zip(&s.truth.points)
-        .map(|(a, b)| (a.point_in_world - b.point_in_world).norm_squared())
+        .zip(&info)
+        .map(|((a, b), w)| {
+            let e = a.point_in_world - b.point_in_world;
+            (e.transpose() * w * e)[0]
+        })
         .sum::<f64>()
-        / s.problem.points.len() as f64)
-        .sqrt();
-    assert!(rms < 0.1, "point RMS error {rms} m");
+        / s.problem.points.len() as f64;
+    assert!(
+        mahalanobis < 6.0,
+        "mean squared Mahalanobis point error {mahalanobis}"
+    );
 }
 
 #[test]
