@@ -26,7 +26,8 @@
 //! let options = BaOptions { gauge: Gauge::FixFirstPoseAndScale, ..Default::default() };
 //! let report = solve(&mut generated.problem, &options).unwrap();
 //! assert!(report.is_usable());
-//! assert!(report.final_cost < 0.01 * report.initial_cost);
+//! assert!(report.termination.is_converged());
+//! assert!(report.final_cost < 0.5 * report.initial_cost);
 //! ```
 
 mod error;

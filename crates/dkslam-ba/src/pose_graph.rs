@@ -169,6 +169,24 @@ impl Default for PoseGraphOptions {
     }
 }
 
+/// Relative tolerance of the positive semi-definiteness check of an information matrix.
+const PSD_TOLERANCE: f64 = 1e-9;
+
+/// Symmetric, and positive definite after adding a tiny multiple of the identity.
+pub(crate) fn is_positive_semi_definite<const D: usize>(m: &SMatrix<f64, D, D>) -> bool {
+    let scale = m.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    if scale == 0.0 {
+        return true;
+    }
+    let symmetric = (m - m.transpose())
+        .iter()
+        .all(|v| v.abs() <= PSD_TOLERANCE * scale);
+    symmetric
+        && (m + SMatrix::<f64, D, D>::identity() * (PSD_TOLERANCE * scale))
+            .cholesky()
+            .is_some()
+}
+
 /// Lower and upper bounds of the trust-region radius.
 const MIN_RADIUS: f64 = 1e-32;
 const MAX_RADIUS: f64 = 1e16;
@@ -270,6 +288,12 @@ impl<G: PoseGraphGroup<D>, const D: usize> PoseGraph<G, D> {
             if !e.from_from_to.is_valid() || !e.information.iter().all(|v| v.is_finite()) {
                 return Err(BaError::InvalidProblem(format!(
                     "pose graph edge {k}: measurement or information is not finite"
+                )));
+            }
+            if !is_positive_semi_definite(&e.information) {
+                return Err(BaError::InvalidProblem(format!(
+                    "pose graph edge {k} ({} -> {}): information matrix is not symmetric positive semi-definite",
+                    e.from, e.to
                 )));
             }
         }
@@ -630,5 +654,11 @@ mod tests {
         g.edges[0].to = 0;
         let e = g.validate().expect_err("self loop").to_string();
         assert!(e.contains("edge 0"), "{e}");
+        g.add_node(Se3::identity());
+        g.edges[0].to = 1;
+        g.validate().expect("valid again");
+        g.edges[0].information[(2, 2)] = -1.0;
+        let e = g.validate().expect_err("indefinite").to_string();
+        assert!(e.contains("positive semi-definite"), "{e}");
     }
 }

@@ -9,7 +9,6 @@
 //! Parallelism (rayon) is over observations, points, cameras and the reduced system's blocks;
 //! every sum is taken in a fixed order, so results are bit-identical for any thread count.
 
-use std::collections::BTreeMap;
 use std::time::Instant;
 
 use dkslam_geom::{Se3, Vector6};
@@ -19,7 +18,7 @@ use rayon::prelude::*;
 use crate::error::{BaError, Result};
 use crate::linear::BlockSystem;
 use crate::options::{BaOptions, BaReport, Gauge, Termination, Timings};
-use crate::problem::{reprojection_jacobians, BaProblem, Camera, Intrinsics};
+use crate::problem::{reprojection_jacobians, BaProblem, Camera, Intrinsics, Observation};
 use crate::trust_region::TrustRegion;
 
 /// Minimum number of items per rayon task (keeps task overhead small on small problems).
@@ -117,8 +116,22 @@ impl Groups {
     }
 }
 
+/// One term `S[slot] -= Y_a W_b^T` of the reduced camera system (observation positions).
+#[derive(Clone, Copy)]
+struct Term {
+    a: u32,
+    b: u32,
+    slot: u32,
+}
+
 /// Everything about the structure that stays the same for the whole solve.
+///
+/// Observations are kept internally in point-major order (`order[pos]` is the problem's
+/// observation index), so that a point's observations are contiguous and the Schur complement
+/// streams through memory.
 struct Structure {
+    /// observations in internal order
+    obs: Vec<Observation>,
     /// reduced index of each camera, if variable
     cam_var: Vec<Option<usize>>,
     /// problem camera of each reduced camera
@@ -128,14 +141,15 @@ struct Structure {
     /// variable index of each point, if variable
     pt_var: Vec<Option<usize>>,
     var_pts: Vec<usize>,
-    /// observations of each variable point (all cameras)
-    obs_of_point: Groups,
-    /// observations of each variable camera (all points)
+    /// observations (positions) of variable point p: point_offsets[p]..point_offsets[p + 1]
+    point_offsets: Vec<usize>,
+    /// observations (positions) of each variable camera
     obs_of_cam: Groups,
-    /// blocks (i >= j) of the reduced system, and for each the (obs_i, obs_j) pairs
+    /// blocks (i >= j) of the reduced system
     blocks: Vec<(usize, usize)>,
-    block_terms: Groups,
-    term_pairs: Vec<(usize, usize)>,
+    /// terms of block `slot`: term_offsets[slot]..term_offsets[slot + 1], in point order
+    term_offsets: Vec<usize>,
+    terms: Vec<Term>,
 }
 
 fn build_structure<const CD: usize>(problem: &BaProblem, pose_fixed: &[bool]) -> Structure {
@@ -170,60 +184,94 @@ fn build_structure<const CD: usize>(problem: &BaProblem, pose_fixed: &[bool]) ->
             var_pts.push(i);
         }
     }
-    let obs = &problem.observations;
-    let obs_of_point = Groups::new(
-        var_pts.len(),
-        obs.iter()
-            .enumerate()
-            .filter_map(|(k, o)| pt_var[o.point.0].map(|p| (p, k))),
-    );
+    // Point-major order: variable points first (in order), then the rest; by camera within.
+    let mut order: Vec<usize> = (0..problem.observations.len()).collect();
+    let key = |k: usize| {
+        let o = &problem.observations[k];
+        (
+            pt_var[o.point.0].unwrap_or(usize::MAX),
+            o.point.0,
+            o.camera.0,
+            k,
+        )
+    };
+    order.par_sort_unstable_by_key(|&k| key(k));
+    let obs: Vec<Observation> = order.iter().map(|&k| problem.observations[k]).collect();
+    let mut point_offsets = vec![0usize; var_pts.len() + 1];
+    for o in &obs {
+        if let Some(p) = pt_var[o.point.0] {
+            point_offsets[p + 1] += 1;
+        }
+    }
+    for p in 0..var_pts.len() {
+        point_offsets[p + 1] += point_offsets[p];
+    }
     let obs_of_cam = Groups::new(
         var_cams.len(),
         obs.iter()
             .enumerate()
             .filter_map(|(k, o)| cam_var[o.camera.0].map(|c| (c, k))),
     );
-    let mut block_map: BTreeMap<(usize, usize), Vec<(usize, usize)>> = BTreeMap::new();
-    for c in 0..var_cams.len() {
-        block_map.entry((c, c)).or_default();
-    }
-    for p in 0..var_pts.len() {
-        let list = obs_of_point.get(p);
-        for &a in list {
+    // Blocks: every diagonal and every camera pair sharing a variable point.
+    let pairs_of = |p: usize| {
+        let range = point_offsets[p]..point_offsets[p + 1];
+        let mut out = Vec::new();
+        for a in range.clone() {
             let Some(ca) = cam_var[obs[a].camera.0] else {
                 continue;
             };
-            for &b in list {
+            for b in range.clone() {
                 let Some(cb) = cam_var[obs[b].camera.0] else {
                     continue;
                 };
                 if ca >= cb {
-                    block_map.entry((ca, cb)).or_default().push((a, b));
+                    out.push((ca, cb, a, b));
                 }
             }
         }
+        out
+    };
+    let per_point: Vec<Vec<(usize, usize, usize, usize)>> =
+        (0..var_pts.len()).into_par_iter().map(pairs_of).collect();
+    let mut blocks: Vec<(usize, usize)> = (0..var_cams.len()).map(|c| (c, c)).collect();
+    for list in &per_point {
+        blocks.extend(list.iter().map(|&(ca, cb, _, _)| (ca, cb)));
     }
-    let blocks: Vec<(usize, usize)> = block_map.keys().copied().collect();
-    let mut term_pairs = Vec::new();
-    let mut pairs = Vec::new();
-    for (slot, terms) in block_map.values().enumerate() {
-        for &t in terms {
-            pairs.push((slot, term_pairs.len()));
-            term_pairs.push(t);
+    blocks.par_sort_unstable();
+    blocks.dedup();
+    let mut terms = Vec::new();
+    for list in &per_point {
+        for &(ca, cb, a, b) in list {
+            let slot = blocks.binary_search(&(ca, cb)).unwrap_or(0);
+            terms.push(Term {
+                a: a as u32,
+                b: b as u32,
+                slot: slot as u32,
+            });
         }
     }
-    let block_terms = Groups::new(blocks.len(), pairs.into_iter());
+    // Group by block, keeping point order within a block (positions increase): each block
+    // streams through the point-major Y and W arrays.
+    terms.par_sort_by_key(|t| (t.slot, t.a, t.b));
+    let mut term_offsets = vec![0usize; blocks.len() + 1];
+    for t in &terms {
+        term_offsets[t.slot as usize + 1] += 1;
+    }
+    for k in 0..blocks.len() {
+        term_offsets[k + 1] += term_offsets[k];
+    }
     Structure {
+        obs,
         cam_var,
         var_cams,
         locked,
         pt_var,
         var_pts,
-        obs_of_point,
+        point_offsets,
         obs_of_cam,
         blocks,
-        block_terms,
-        term_pairs,
+        term_offsets,
+        terms,
     }
 }
 
@@ -267,7 +315,7 @@ fn apply_gauge(
             pose_fixed[0] = true;
             let d = (problem.cameras[1].center_in_world() - problem.cameras[0].center_in_world())
                 .norm();
-            if !(d > MIN_SCALE_BASELINE) {
+            if d.is_nan() || d <= MIN_SCALE_BASELINE {
                 return Err(BaError::InvalidProblem(
                     "gauge FixFirstPoseAndScale: cameras 0 and 1 share their centre".into(),
                 ));
@@ -289,31 +337,49 @@ fn clamp_diag<const N: usize>(
     out
 }
 
+/// Residuals, Jacobians (locked camera dimensions zeroed), IRLS weights and the
+/// camera-point blocks `W = Jc^T w Jp`, in one pass over the observations.
 fn linearize<const CD: usize>(
     problem: &BaProblem,
+    st: &Structure,
     kernel: &crate::RobustKernel,
     lin: &mut [Lin<CD>],
+    w_obs: &mut [SMatrix<f64, CD, 3>],
 ) {
-    let obs = &problem.observations;
     lin.par_iter_mut()
         .with_min_len(MIN_PAR_LEN)
-        .zip(obs.par_iter())
-        .for_each(|(l, o)| {
+        .zip(w_obs.par_iter_mut())
+        .zip(st.obs.par_iter())
+        .for_each(|((l, w), o)| {
             let cam = &problem.cameras[o.camera.0];
             let pt = &problem.points[o.point.0].point_in_world;
-            *l = match reprojection_jacobians(cam, pt, &o.pixel) {
+            match reprojection_jacobians(cam, pt, &o.pixel) {
                 Some(j) => {
                     let chi2 = o.information * j.residual.norm_squared();
-                    Lin {
-                        residual: j.residual,
-                        jc: j.camera.fixed_view::<2, CD>(0, 0).into_owned(),
-                        jp: j.point,
-                        weight: o.information * kernel.weight(chi2),
-                        valid: true,
+                    let mut jc: SMatrix<f64, 2, CD> =
+                        j.camera.fixed_view::<2, CD>(0, 0).into_owned();
+                    if let Some(c) = st.cam_var[o.camera.0] {
+                        for d in 0..CD {
+                            if st.locked[c][d] {
+                                jc.column_mut(d).fill(0.0);
+                            }
+                        }
                     }
+                    let weight = o.information * kernel.weight(chi2);
+                    *w = jc.transpose() * (j.point * weight);
+                    *l = Lin {
+                        residual: j.residual,
+                        jc,
+                        jp: j.point,
+                        weight,
+                        valid: true,
+                    };
                 }
-                None => Lin::invalid(),
-            };
+                None => {
+                    *l = Lin::invalid();
+                    *w = SMatrix::zeros();
+                }
+            }
         });
 }
 
@@ -321,7 +387,7 @@ fn linearize<const CD: usize>(
 fn evaluate(
     cameras: &[Camera],
     points: &[Vector3<f64>],
-    problem: &BaProblem,
+    obs: &[Observation],
     kernel: &crate::RobustKernel,
     cost_terms: &mut [f64],
     valid: &mut [bool],
@@ -330,7 +396,7 @@ fn evaluate(
         .par_iter_mut()
         .with_min_len(MIN_PAR_LEN)
         .zip(valid.par_iter_mut())
-        .zip(problem.observations.par_iter())
+        .zip(obs.par_iter())
         .for_each(|((c, v), o)| {
             match crate::problem::reprojection_residual(
                 &cameras[o.camera.0],
@@ -368,7 +434,7 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
     let initial_cost = evaluate(
         &problem.cameras,
         &points_now,
-        problem,
+        &st.obs,
         &kernel,
         &mut cost_terms,
         &mut valid,
@@ -391,7 +457,7 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
         return Ok(report);
     }
     if n_cams == 0 && n_pts == 0 {
-        finish(problem, options, &mut report, &mut valid, t_start);
+        finish(problem, options, &mut report, t_start);
         return Ok(report);
     }
     let mut system = if n_cams > 0 {
@@ -422,26 +488,12 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
     let mut relinearize = true;
     let mut consecutive_failures = 0;
     report.termination = Termination::MaxIterations;
-    let obs = &problem.observations;
+    let obs = &st.obs;
 
     while report.iterations < options.max_iterations {
         if relinearize {
             let t = Instant::now();
-            linearize::<CD>(problem, &kernel, &mut lin);
-            // lock dimensions
-            let cam_var = &st.cam_var;
-            lin.par_iter_mut()
-                .with_min_len(MIN_PAR_LEN)
-                .zip(obs.par_iter())
-                .for_each(|(l, o)| {
-                    if let Some(c) = cam_var[o.camera.0] {
-                        for d in 0..CD {
-                            if st.locked[c][d] {
-                                l.jc.column_mut(d).fill(0.0);
-                            }
-                        }
-                    }
-                });
+            linearize::<CD>(problem, &st, &kernel, &mut lin, &mut w_obs);
             u_blocks
                 .par_iter_mut()
                 .zip(g_c.par_iter_mut())
@@ -472,8 +524,7 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
                 .for_each(|(p, (v, g))| {
                     let mut vv = Matrix3::zeros();
                     let mut gg = Vector3::zeros();
-                    for &k in st.obs_of_point.get(p) {
-                        let l = &lin[k];
+                    for l in &lin[st.point_offsets[p]..st.point_offsets[p + 1]] {
                         if l.valid {
                             let jtw = l.jp.transpose() * l.weight;
                             vv += jtw * l.jp;
@@ -482,17 +533,6 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
                     }
                     *v = vv;
                     *g = gg;
-                });
-            w_obs
-                .par_iter_mut()
-                .with_min_len(MIN_PAR_LEN)
-                .zip(lin.par_iter())
-                .for_each(|(w, l)| {
-                    *w = if l.valid {
-                        l.jc.transpose() * (l.jp * l.weight)
-                    } else {
-                        SMatrix::zeros()
-                    };
                 });
             timings.linearize += t.elapsed();
             relinearize = false;
@@ -513,36 +553,44 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
         report.iterations += 1;
         let lambda = 1.0 / tr.radius();
 
-        // Schur complement.
+        // Schur complement: invert each damped point block and form Y = W V^-1 for its
+        // observations (parallel over points), then each block of the reduced camera system
+        // sums its -Y W^T terms (parallel over blocks, fixed order within a block).
         let t = Instant::now();
         let point_ok = v_inv
             .par_iter_mut()
             .zip(v_blocks.par_iter())
+            .enumerate()
             .map(
-                |(vi, v)| match clamp_diag(v, lambda, options).try_inverse() {
+                |(p, (vi, v))| match clamp_diag(v, lambda, options).try_inverse() {
                     Some(inv) if inv.iter().all(|x| x.is_finite()) => {
                         *vi = inv;
                         true
                     }
-                    _ => false,
+                    _ => {
+                        let _ = p;
+                        false
+                    }
                 },
             )
             .reduce(|| true, |a, b| a && b);
         let mut solved = point_ok;
         if point_ok {
-            // y = W V^-1, per observation of each variable point
-            let pt_var = &st.pt_var;
-            y_obs
+            let n_var_obs = st.point_offsets[n_pts];
+            let (y_var, _) = y_obs.split_at_mut(n_var_obs);
+            let offsets = &st.point_offsets;
+            // split Y by point ranges: positions are point-major
+            y_var
                 .par_iter_mut()
                 .with_min_len(MIN_PAR_LEN)
-                .zip(w_obs.par_iter())
-                .zip(obs.par_iter())
+                .zip(w_obs[..n_var_obs].par_iter())
+                .zip(obs[..n_var_obs].par_iter())
                 .for_each(|((y, w), o)| {
-                    *y = match pt_var[o.point.0] {
-                        Some(p) => w * v_inv[p],
-                        None => SMatrix::zeros(),
-                    };
+                    if let Some(p) = st.pt_var[o.point.0] {
+                        *y = w * v_inv[p];
+                    }
                 });
+            let _ = offsets;
             if let Some(system) = system.as_mut() {
                 block_values
                     .par_chunks_mut(CD * CD)
@@ -554,12 +602,12 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
                         } else {
                             SMatrix::<f64, CD, CD>::zeros()
                         };
-                        for &t in st.block_terms.get(slot) {
-                            let (a, b) = st.term_pairs[t];
-                            m -= y_obs[a] * w_obs[b].transpose();
+                        for t in &st.terms[st.term_offsets[slot]..st.term_offsets[slot + 1]] {
+                            m -= y_obs[t.a as usize] * w_obs[t.b as usize].transpose();
                         }
                         out.copy_from_slice(m.as_slice());
                     });
+                let pt_var = &st.pt_var;
                 rhs.par_chunks_mut(CD).enumerate().for_each(|(c, out)| {
                     let mut b = -g_c[c];
                     for &k in st.obs_of_cam.get(c) {
@@ -596,7 +644,7 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
         let cam_var = &st.cam_var;
         dp.par_iter_mut().enumerate().for_each(|(p, d)| {
             let mut b = -g_p[p];
-            for &k in st.obs_of_point.get(p) {
+            for k in st.point_offsets[p]..st.point_offsets[p + 1] {
                 if let Some(c) = cam_var[obs[k].camera.0] {
                     let dcc = SVector::<f64, CD>::from_column_slice(&dc[c * CD..(c + 1) * CD]);
                     b -= w_obs[k].transpose() * dcc;
@@ -668,7 +716,7 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
         let new_cost = evaluate(
             &cand_cams,
             &cand_pts,
-            problem,
+            &st.obs,
             &kernel,
             &mut cost_terms,
             &mut cand_valid,
@@ -702,7 +750,7 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
         }
     }
     report.timings = timings;
-    finish(problem, options, &mut report, &mut valid, t_start);
+    finish(problem, options, &mut report, t_start);
     Ok(report)
 }
 
@@ -717,7 +765,7 @@ fn points_norm2(problem: &BaProblem) -> f64 {
 fn normalise_scale(cams: &mut [Camera], pts: &mut [Vector3<f64>], a: usize, b: usize, d0: f64) {
     let ca = cams[a].center_in_world();
     let d = (cams[b].center_in_world() - ca).norm();
-    if !(d > MIN_SCALE_BASELINE) {
+    if d.is_nan() || d <= MIN_SCALE_BASELINE {
         return;
     }
     let s = d0 / d;
@@ -735,13 +783,7 @@ fn normalise_scale(cams: &mut [Camera], pts: &mut [Vector3<f64>], a: usize, b: u
 }
 
 /// Final cost, outliers and timing.
-fn finish(
-    problem: &BaProblem,
-    options: &BaOptions,
-    report: &mut BaReport,
-    valid: &mut [bool],
-    t_start: Instant,
-) {
+fn finish(problem: &BaProblem, options: &BaOptions, report: &mut BaReport, t_start: Instant) {
     let kernel = options.kernel;
     let mut cost = 0.0;
     let mut invalid = 0;
@@ -758,11 +800,9 @@ fn finish(
                 if options.outlier_chi2.is_some_and(|t| chi2 > t) {
                     outliers.push(k);
                 }
-                valid[k] = true;
             }
             None => {
                 invalid += 1;
-                valid[k] = false;
             }
         }
     }

@@ -57,7 +57,7 @@ fn quat(t: &mut Tokens<'_>) -> Result<UnitQuaternion<f64>> {
     let qz = t.f64("qz")?;
     let qw = t.f64("qw")?;
     let q = Quaternion::new(qw, qx, qy, qz);
-    if !(q.norm() > 1e-9) {
+    if q.norm().is_nan() || q.norm() <= 1e-9 {
         return Err(t.error("quaternion has zero norm"));
     }
     Ok(UnitQuaternion::from_quaternion(q))
