@@ -48,9 +48,11 @@ enum Cmd {
     Eval(Box<EvalCmd>),
     /// Render a synthetic sequence with ground truth (KITTI layout at --out, EuRoC under --out/mav0).
     Synth(synth::SynthOptions),
-    /// Run benchmarks (criterion, release build): `synth`, or all when no name is given.
+    /// Run benchmarks (criterion, release build): `synth`, `features`, `ba`, or all when no name
+    /// is given. `ba` first prints the BAL/synthetic/pose-graph table of
+    /// `crates/dkslam-ba/examples/bench_ba.rs` (1 and 2 threads), then runs its criterion benches.
     Bench {
-        /// Benchmark names (e.g. synth).
+        /// Benchmark names (synth, features, ba).
         names: Vec<String>,
     },
     /// Train the keypoint network: runs one training configuration (release build of
@@ -217,6 +219,23 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Eval(cmd) => run_eval(*cmd),
         Cmd::Synth(opts) => synth::run(&opts),
         Cmd::Bench { names } => {
+            if names.is_empty() || names.iter().any(|n| n == "ba") {
+                let status = cargo()
+                    .current_dir(workspace_root())
+                    .args([
+                        "run",
+                        "--release",
+                        "-p",
+                        "dkslam-ba",
+                        "--example",
+                        "bench_ba",
+                    ])
+                    .status()
+                    .context("running the BA table (bench_ba)")?;
+                if !status.success() {
+                    bail!("bench_ba failed ({status})");
+                }
+            }
             let mut cmd = cargo();
             cmd.current_dir(workspace_root())
                 .args(["bench", "--workspace"]);

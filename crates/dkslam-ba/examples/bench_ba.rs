@@ -78,13 +78,15 @@ fn print_row(name: &str, problem: &BaProblem, threads: usize, r: &BaReport) {
 fn main() {
     let mut data = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data"));
     let mut repeat = 3;
+    let mut export: Option<PathBuf> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--data" => data = args.next().map(PathBuf::from).unwrap_or(data),
             "--repeat" => repeat = args.next().and_then(|v| v.parse().ok()).unwrap_or(repeat),
+            "--export" => export = args.next().map(PathBuf::from),
             other => {
-                eprintln!("unknown argument `{other}` (use --data DIR, --repeat N)");
+                eprintln!("unknown argument `{other}` (use --data DIR, --repeat N, --export DIR)");
                 std::process::exit(2);
             }
         }
@@ -107,10 +109,35 @@ fn main() {
             seed: 42,
             ..Default::default()
         };
-        problems.push((
-            format!("synthetic BAL-model {cams}/{pts}"),
-            generate(&spec).problem,
-        ));
+        let problem = generate(&spec).problem;
+        if let Some(dir) = &export {
+            let path = dir.join(format!("synthetic-{cams}-{pts}.txt"));
+            let written = std::fs::create_dir_all(dir)
+                .map_err(|e| e.to_string())
+                .and_then(|_| io::write_bal(&problem, &path).map_err(|e| e.to_string()));
+            if let Err(e) = written {
+                eprintln!("cannot export {}: {e}", path.display());
+                std::process::exit(1);
+            }
+            println!("wrote {}", path.display());
+        }
+        problems.push((format!("synthetic BAL-model {cams}/{pts}"), problem));
+    }
+    if export.is_some() {
+        return;
+    }
+    {
+        // The SLAM's local BA: pinhole, 10 keyframes, 2000 points, the two oldest fixed.
+        let mut local = generate(&SyntheticSpec {
+            cameras: 10,
+            points: 2000,
+            seed: 3,
+            ..Default::default()
+        })
+        .problem;
+        local.cameras[0].pose_fixed = true;
+        local.cameras[1].pose_fixed = true;
+        problems.push(("local BA (pinhole, 2 fixed)".into(), local));
     }
     for (name, p) in &problems {
         let (one, two, identical) = run_pair(name, p, repeat);
@@ -123,6 +150,39 @@ fn main() {
             one.time_per_iteration().as_secs_f64() / two.time_per_iteration().as_secs_f64()
         );
     }
+
+    // How well this machine runs two threads right now: a trivially parallel floating-point
+    // loop, timed like the solves (interleaved, best of `repeat`).
+    let kernel = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .ok()?;
+        let t = std::time::Instant::now();
+        let v: f64 = pool.install(|| {
+            use rayon::prelude::*;
+            (0..20_000_000usize)
+                .into_par_iter()
+                .with_min_len(10_000)
+                .map(|i| ((i as f64) * 1e-7).sin().abs().sqrt())
+                .sum()
+        });
+        Some((t.elapsed(), v))
+    };
+    let mut best = [Duration::MAX; 2];
+    for _ in 0..repeat {
+        for (k, threads) in [1, 2].into_iter().enumerate() {
+            if let Some((d, _)) = kernel(threads) {
+                best[k] = best[k].min(d);
+            }
+        }
+    }
+    println!(
+        "\nMachine reference (trivially parallel loop, best of {repeat}): 1 thread {:.1} ms, 2 threads {:.1} ms, speed-up {:.2}x",
+        ms(best[0]),
+        ms(best[1]),
+        best[0].as_secs_f64() / best[1].as_secs_f64()
+    );
 
     println!("\nPose graphs (SE(3), LM defaults: max 100 iterations, function tolerance 1e-9)\n");
     println!("| graph | nodes/edges | initial cost | final cost | cost at ground truth | iterations | termination | wall ms |");
