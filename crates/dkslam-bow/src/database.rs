@@ -1,0 +1,362 @@
+//! The image database: BoW vectors, inverted index, scoring, islands and loop candidates.
+//!
+//! [`BowDatabase::add_image`] does what iBoW-LCD does per image: look every descriptor up in the
+//! vocabulary (a match merges into its word, an unmatched descriptor becomes a new word), build
+//! the image's tf-idf vector, score it against the older images through the inverted index
+//! (skipping the `recent_window` newest), group the candidates above `min_score` into temporal
+//! islands, check the best island for temporal consistency with the previous images, and then
+//! add the image. Scores are `sum_i min(q_i, v_i)` for L1-normalised vectors, which equals
+//! `1 - |q - v|_1 / 2` (DBoW's L1 score), in [0, 1].
+
+use crate::error::Result;
+use crate::index::{BinaryIndex, WordId};
+use crate::params::BowParams;
+
+/// The index of an image in its database (insertion order, from 0).
+pub type ImageId = u32;
+
+/// A loop candidate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub struct LoopCandidate {
+    /// The best-scoring image of the best island.
+    pub image: ImageId,
+    /// Its score.
+    pub score: f64,
+    /// First and last image of the island.
+    pub island: (ImageId, ImageId),
+    /// Sum of the island's scores.
+    pub island_score: f64,
+}
+
+/// Why an image closed no loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum NoLoopReason {
+    /// Fewer images than the recent window: nothing to compare with yet.
+    NotEnoughImages {
+        /// Images before this one.
+        images: usize,
+        /// Images needed (`recent_window + 1`).
+        needed: usize,
+    },
+    /// No older image shares a word with this one.
+    NoCandidate,
+    /// The best older image scores below `min_score`.
+    ScoreTooLow {
+        /// The best score found.
+        best: f64,
+        /// The threshold.
+        min_score: f64,
+    },
+    /// An island was found but has not been consistent for long enough.
+    NotConsistentYet {
+        /// The island found now.
+        candidate: LoopCandidate,
+        /// Consecutive consistent images so far (this one included).
+        consecutive: usize,
+        /// Needed (`consistent_images`).
+        needed: usize,
+    },
+}
+
+/// The loop outcome of one image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+pub enum LoopResult {
+    /// A temporally consistent loop candidate.
+    Loop(LoopCandidate),
+    /// No loop, and why.
+    NoLoop(NoLoopReason),
+}
+
+impl LoopResult {
+    /// The candidate, if a loop was detected.
+    pub fn candidate(&self) -> Option<&LoopCandidate> {
+        match self {
+            Self::Loop(c) => Some(c),
+            Self::NoLoop(_) => None,
+        }
+    }
+}
+
+/// What [`BowDatabase::add_image`] returns.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AddOutcome {
+    /// The new image's id.
+    pub image: ImageId,
+    /// The word of each input descriptor (matched or new).
+    pub words: Vec<WordId>,
+    /// How many descriptors matched an existing word.
+    pub matched: usize,
+    /// Words purged after this image.
+    pub purged: usize,
+    /// The loop outcome.
+    pub result: LoopResult,
+}
+
+/// One scored image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scored {
+    /// The image.
+    pub image: ImageId,
+    /// Its L1 similarity to the query, in [0, 1].
+    pub score: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct ImageEntry {
+    /// (word, weight) sorted by word, L1-normalised
+    pub(crate) bow: Vec<(WordId, f32)>,
+}
+
+/// The online vocabulary plus the images (see the module docs).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BowDatabase<const W: usize> {
+    pub(crate) params: BowParams,
+    pub(crate) index: BinaryIndex<W>,
+    pub(crate) images: Vec<ImageEntry>,
+    /// per word: (image, weight), images ascending
+    pub(crate) inverted: Vec<Vec<(ImageId, f32)>>,
+    /// the previous image's best island and the consistency count
+    pub(crate) last_island: Option<(ImageId, ImageId)>,
+    pub(crate) consecutive: usize,
+}
+
+impl<const W: usize> BowDatabase<W> {
+    /// An empty database; the parameters are validated.
+    pub fn new(params: BowParams) -> Result<Self> {
+        params.validate()?;
+        Ok(Self {
+            params,
+            index: BinaryIndex::new(params),
+            images: Vec::new(),
+            inverted: Vec::new(),
+            last_island: None,
+            consecutive: 0,
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &BowParams {
+        &self.params
+    }
+
+    /// The vocabulary.
+    pub fn index(&self) -> &BinaryIndex<W> {
+        &self.index
+    }
+
+    /// Number of images added.
+    pub fn len(&self) -> usize {
+        self.images.len()
+    }
+
+    /// True before the first image.
+    pub fn is_empty(&self) -> bool {
+        self.images.is_empty()
+    }
+
+    /// The BoW vector of an image: `(word, weight)` sorted by word, weights summing to 1.
+    pub fn bow_vector(&self, image: ImageId) -> Option<&[(WordId, f32)]> {
+        self.images.get(image as usize).map(|e| e.bow.as_slice())
+    }
+
+    fn matched_word(&self, d: &[u64; W]) -> Option<WordId> {
+        let n = self.index.search(d)?;
+        let (w, best) = n.best;
+        if best > self.params.max_match_distance {
+            return None;
+        }
+        match n.second {
+            Some(second) if f64::from(best) >= self.params.ratio * f64::from(second) => None,
+            _ => Some(w),
+        }
+    }
+
+    /// tf-idf vector of a list of words, L1-normalised, with document frequencies as they are
+    /// (plus one for the image itself when `self_included`).
+    fn vector(&self, words: &[WordId], self_included: bool) -> Vec<(WordId, f32)> {
+        let mut sorted: Vec<WordId> = words.to_vec();
+        sorted.sort_unstable();
+        let n_images = (self.images.len() + usize::from(self_included)) as f64;
+        let mut v: Vec<(WordId, f32)> = Vec::new();
+        let total = sorted.len().max(1) as f64;
+        let mut i = 0;
+        while i < sorted.len() {
+            let w = sorted[i];
+            let mut j = i;
+            while j < sorted.len() && sorted[j] == w {
+                j += 1;
+            }
+            let df = self.inverted.get(w as usize).map_or(0, |l| l.len()) as f64
+                + f64::from(u8::from(self_included));
+            let idf = (n_images / df.max(1.0)).ln().max(0.0) + f64::EPSILON;
+            v.push((w, ((j - i) as f64 / total * idf) as f32));
+            i = j;
+        }
+        let sum: f32 = v.iter().map(|x| x.1).sum();
+        if sum > 0.0 {
+            for x in v.iter_mut() {
+                x.1 /= sum;
+            }
+        }
+        v
+    }
+
+    /// Scores of the images `0..=last` sharing words with `v`, sorted by image.
+    fn score(&self, v: &[(WordId, f32)], last: Option<ImageId>) -> Vec<Scored> {
+        let Some(last) = last else {
+            return Vec::new();
+        };
+        let mut acc: Vec<(ImageId, f32)> = Vec::new();
+        for &(w, q) in v {
+            if let Some(list) = self.inverted.get(w as usize) {
+                for &(img, x) in list {
+                    if img <= last {
+                        acc.push((img, q.min(x)));
+                    }
+                }
+            }
+        }
+        acc.sort_unstable_by_key(|a| a.0);
+        let mut out: Vec<Scored> = Vec::new();
+        for (img, s) in acc {
+            match out.last_mut() {
+                Some(last) if last.image == img => last.score += f64::from(s),
+                _ => out.push(Scored {
+                    image: img,
+                    score: f64::from(s),
+                }),
+            }
+        }
+        out
+    }
+
+    /// Looks descriptors up without changing anything: the images most similar to them
+    /// (all images, best first, at most `max_results`). For relocalisation.
+    pub fn query(&self, descriptors: &[[u64; W]], max_results: usize) -> Vec<Scored> {
+        let words: Vec<WordId> = descriptors
+            .iter()
+            .filter_map(|d| self.matched_word(d))
+            .collect();
+        let v = self.vector(&words, false);
+        let last = self.images.len().checked_sub(1).map(|l| l as ImageId);
+        let mut s = self.score(&v, last);
+        s.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.image.cmp(&b.image)));
+        s.truncate(max_results);
+        s
+    }
+
+    /// Adds an image's descriptors (see the module docs) and reports its loop outcome.
+    pub fn add_image(&mut self, descriptors: &[[u64; W]]) -> AddOutcome {
+        let image = self.images.len() as ImageId;
+        let mut words = Vec::with_capacity(descriptors.len());
+        let mut matched = 0;
+        for d in descriptors {
+            let w = match self.matched_word(d) {
+                Some(w) => {
+                    self.index.merge(w, d);
+                    matched += 1;
+                    w
+                }
+                None => self.index.add_word(*d, image),
+            };
+            self.index.seen_in(w, image);
+            words.push(w);
+        }
+        self.index.maybe_rebuild();
+        let v = self.vector(&words, true);
+        let result = self.detect(image, &v);
+        if self.inverted.len() < self.index.ids_issued() {
+            self.inverted.resize(self.index.ids_issued(), Vec::new());
+        }
+        for &(w, x) in &v {
+            self.inverted[w as usize].push((image, x));
+        }
+        self.images.push(ImageEntry { bow: v });
+        let purged = self.index.purge(image);
+        AddOutcome {
+            image,
+            words,
+            matched,
+            purged,
+            result,
+        }
+    }
+
+    fn detect(&mut self, image: ImageId, v: &[(WordId, f32)]) -> LoopResult {
+        let p = self.params;
+        let n = image as usize;
+        if n <= p.recent_window {
+            self.last_island = None;
+            self.consecutive = 0;
+            return LoopResult::NoLoop(NoLoopReason::NotEnoughImages {
+                images: n,
+                needed: p.recent_window + 1,
+            });
+        }
+        let last = (n - p.recent_window - 1) as ImageId;
+        let scored = self.score(v, Some(last));
+        if scored.is_empty() {
+            self.last_island = None;
+            self.consecutive = 0;
+            return LoopResult::NoLoop(NoLoopReason::NoCandidate);
+        }
+        let good: Vec<&Scored> = scored.iter().filter(|s| s.score >= p.min_score).collect();
+        if good.is_empty() {
+            self.last_island = None;
+            self.consecutive = 0;
+            let best = scored.iter().map(|s| s.score).fold(0.0, f64::max);
+            return LoopResult::NoLoop(NoLoopReason::ScoreTooLow {
+                best,
+                min_score: p.min_score,
+            });
+        }
+        // Islands: runs of candidates at most island_gap apart (scored is sorted by image).
+        let mut best_island: Option<LoopCandidate> = None;
+        let mut k = 0;
+        while k < good.len() {
+            let mut e = k;
+            while e + 1 < good.len() && (good[e + 1].image - good[e].image) as usize <= p.island_gap
+            {
+                e += 1;
+            }
+            let members = &good[k..=e];
+            let island_score: f64 = members.iter().map(|s| s.score).sum();
+            let top = members
+                .iter()
+                .max_by(|a, b| a.score.total_cmp(&b.score).then(b.image.cmp(&a.image)))
+                .map_or(members[0], |s| *s);
+            let cand = LoopCandidate {
+                image: top.image,
+                score: top.score,
+                island: (members[0].image, members[members.len() - 1].image),
+                island_score,
+            };
+            if best_island.is_none_or(|b| cand.island_score > b.island_score) {
+                best_island = Some(cand);
+            }
+            k = e + 1;
+        }
+        let Some(cand) = best_island else {
+            return LoopResult::NoLoop(NoLoopReason::NoCandidate);
+        };
+        let tol = p.consistency_tolerance as i64;
+        let consistent = self.last_island.is_some_and(|(s, e)| {
+            let (a, b) = (i64::from(cand.island.0), i64::from(cand.island.1));
+            a <= i64::from(e) + tol && b + tol >= i64::from(s)
+        });
+        self.consecutive = if consistent { self.consecutive + 1 } else { 1 };
+        self.last_island = Some(cand.island);
+        if self.consecutive >= p.consistent_images {
+            LoopResult::Loop(cand)
+        } else {
+            LoopResult::NoLoop(NoLoopReason::NotConsistentYet {
+                candidate: cand,
+                consecutive: self.consecutive,
+                needed: p.consistent_images,
+            })
+        }
+    }
+}

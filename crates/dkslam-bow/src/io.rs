@@ -1,0 +1,480 @@
+//! Saving and loading a whole database (vocabulary, trees, images, detection state).
+//!
+//! Layout (little-endian): the magic `DKBOWIDX`, the format version (u32), the descriptor
+//! width in 64-bit words (u32), the payload length (u64), the payload, and the FNV-1a 64-bit hash
+//! of the payload. A wrong magic, version or width, a short file or a hash mismatch is an error;
+//! nothing is half-loaded. Saving writes a temporary sibling and renames it over the target.
+
+use std::collections::VecDeque;
+use std::path::Path;
+
+use crate::database::{BowDatabase, ImageEntry};
+use crate::error::{BowError, Result};
+use crate::hamming::Rng;
+use crate::index::{BinaryIndex, Node, Tree, Word};
+use crate::params::{BowParams, MergePolicy};
+
+const MAGIC: &[u8; 8] = b"DKBOWIDX";
+/// The format version this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+struct Writer(Vec<u8>);
+
+impl Writer {
+    fn u8(&mut self, v: u8) {
+        self.0.push(v);
+    }
+    fn u32(&mut self, v: u32) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f32(&mut self, v: f32) {
+        self.u32(v.to_bits());
+    }
+    fn f64(&mut self, v: f64) {
+        self.u64(v.to_bits());
+    }
+    fn len(&mut self, n: usize) {
+        self.u64(n as u64);
+    }
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+    path: &'a Path,
+}
+
+impl<'a> Reader<'a> {
+    fn err(&self, message: impl Into<String>) -> BowError {
+        BowError::Format {
+            path: self.path.to_path_buf(),
+            message: message.into(),
+        }
+    }
+    fn take(&mut self, n: usize) -> Result<&'a [u8]> {
+        if self.bytes.len() - self.pos < n {
+            return Err(self.err(format!("truncated at byte {}", self.pos)));
+        }
+        let s = &self.bytes[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+    fn u8(&mut self) -> Result<u8> {
+        Ok(self.take(1)?[0])
+    }
+    fn u32(&mut self) -> Result<u32> {
+        let b = self.take(4)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+    fn u64(&mut self) -> Result<u64> {
+        let b = self.take(8)?;
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        Ok(u64::from_le_bytes(a))
+    }
+    fn f32(&mut self) -> Result<f32> {
+        Ok(f32::from_bits(self.u32()?))
+    }
+    fn f64(&mut self) -> Result<f64> {
+        Ok(f64::from_bits(self.u64()?))
+    }
+    /// A length, checked against the bytes left (each element takes at least `min_size`).
+    fn len(&mut self, min_size: usize) -> Result<usize> {
+        let n = self.u64()?;
+        let left = (self.bytes.len() - self.pos) as u64;
+        if n > left / (min_size.max(1) as u64) {
+            return Err(self.err(format!("length {n} at byte {} exceeds the file", self.pos)));
+        }
+        Ok(n as usize)
+    }
+}
+
+fn write_params(w: &mut Writer, p: &BowParams) {
+    for v in [p.branching, p.leaf_size, p.trees, p.max_checks] {
+        w.len(v);
+    }
+    w.f64(p.ratio);
+    w.u32(p.max_match_distance);
+    w.u8(match p.merge_policy {
+        MergePolicy::Majority => 0,
+        MergePolicy::And => 1,
+        MergePolicy::Keep => 2,
+    });
+    w.f64(p.rebuild_factor);
+    w.u32(p.min_word_images);
+    w.u32(p.purge_age);
+    for v in [p.recent_window, p.island_gap] {
+        w.len(v);
+    }
+    w.f64(p.min_score);
+    w.len(p.consistent_images);
+    w.len(p.consistency_tolerance);
+    w.u64(p.seed);
+}
+
+fn read_params(r: &mut Reader<'_>) -> Result<BowParams> {
+    let branching = r.u64()? as usize;
+    let leaf_size = r.u64()? as usize;
+    let trees = r.u64()? as usize;
+    let max_checks = r.u64()? as usize;
+    let ratio = r.f64()?;
+    let max_match_distance = r.u32()?;
+    let merge_policy = match r.u8()? {
+        0 => MergePolicy::Majority,
+        1 => MergePolicy::And,
+        2 => MergePolicy::Keep,
+        other => return Err(r.err(format!("unknown merge policy {other}"))),
+    };
+    let p = BowParams {
+        branching,
+        leaf_size,
+        trees,
+        max_checks,
+        ratio,
+        max_match_distance,
+        merge_policy,
+        rebuild_factor: r.f64()?,
+        min_word_images: r.u32()?,
+        purge_age: r.u32()?,
+        recent_window: r.u64()? as usize,
+        island_gap: r.u64()? as usize,
+        min_score: r.f64()?,
+        consistent_images: r.u64()? as usize,
+        consistency_tolerance: r.u64()? as usize,
+        seed: r.u64()?,
+    };
+    p.validate()
+        .map_err(|e| r.err(format!("stored parameters: {e}")))?;
+    Ok(p)
+}
+
+impl<const W: usize> BowDatabase<W> {
+    /// The database as bytes (see the module docs).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut w = Writer(Vec::new());
+        write_params(&mut w, &self.params);
+        let ix = &self.index;
+        w.len(ix.words.len());
+        for word in &ix.words {
+            for v in word.desc {
+                w.u64(v);
+            }
+            match &word.counts {
+                Some(c) => {
+                    w.u8(1);
+                    w.0.extend_from_slice(c);
+                }
+                None => w.u8(0),
+            }
+            w.u32(word.members);
+            w.u32(word.images);
+            w.u32(word.last_image);
+            w.u8(u8::from(word.alive));
+        }
+        w.len(ix.trees.len());
+        for t in &ix.trees {
+            w.len(t.nodes.len());
+            for n in &t.nodes {
+                match n {
+                    Node::Internal { centers, children } => {
+                        w.u8(0);
+                        w.len(centers.len());
+                        for (c, &ch) in centers.iter().zip(children) {
+                            for v in c {
+                                w.u64(*v);
+                            }
+                            w.u32(ch);
+                        }
+                    }
+                    Node::Leaf { words } => {
+                        w.u8(1);
+                        w.len(words.len());
+                        for &x in words {
+                            w.u32(x);
+                        }
+                    }
+                }
+            }
+        }
+        w.len(ix.word_leaf.len());
+        for &l in &ix.word_leaf {
+            w.u32(l);
+        }
+        w.len(ix.live);
+        w.len(ix.built_at);
+        w.u64(ix.rng.0);
+        w.u32(ix.rebuilds);
+        w.len(ix.pending.len());
+        for &(due, word) in &ix.pending {
+            w.u32(due);
+            w.u32(word);
+        }
+        w.len(self.images.len());
+        for img in &self.images {
+            w.len(img.bow.len());
+            for &(word, x) in &img.bow {
+                w.u32(word);
+                w.f32(x);
+            }
+        }
+        match self.last_island {
+            Some((a, b)) => {
+                w.u8(1);
+                w.u32(a);
+                w.u32(b);
+            }
+            None => w.u8(0),
+        }
+        w.len(self.consecutive);
+
+        let payload = w.0;
+        let mut out = Vec::with_capacity(payload.len() + 32);
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&(W as u32).to_le_bytes());
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&payload);
+        out.extend_from_slice(&fnv1a(&payload).to_le_bytes());
+        out
+    }
+
+    /// Reads a database written by [`BowDatabase::to_bytes`]; `path` names the source in errors.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
+        let mut r = Reader {
+            bytes,
+            pos: 0,
+            path,
+        };
+        if r.take(8)
+            .map_err(|_| r.err("not a dkslam BoW file (too short)"))?
+            != MAGIC
+        {
+            return Err(r.err("not a dkslam BoW file (wrong magic)"));
+        }
+        let version = r.u32()?;
+        if version != FORMAT_VERSION {
+            return Err(r.err(format!(
+                "format version {version}, this build reads version {FORMAT_VERSION}"
+            )));
+        }
+        let width = r.u32()?;
+        if width as usize != W {
+            return Err(r.err(format!(
+                "descriptors of {} bits, expected {}",
+                width * 64,
+                W * 64
+            )));
+        }
+        let len = r.u64()?;
+        if len != (bytes.len() as u64).saturating_sub(r.pos as u64 + 8) {
+            return Err(r.err(format!(
+                "payload of {len} bytes announced, {} present (truncated or extended file)",
+                (bytes.len() as u64).saturating_sub(r.pos as u64 + 8)
+            )));
+        }
+        let payload = &bytes[r.pos..r.pos + len as usize];
+        let stored = {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(&bytes[r.pos + len as usize..]);
+            u64::from_le_bytes(a)
+        };
+        if fnv1a(payload) != stored {
+            return Err(r.err("checksum mismatch (corrupt file)"));
+        }
+        let mut r = Reader {
+            bytes: payload,
+            pos: 0,
+            path,
+        };
+        let params = read_params(&mut r)?;
+        let n_words = r.len(8 * W + 14)?;
+        let mut words = Vec::with_capacity(n_words);
+        for _ in 0..n_words {
+            let mut desc = [0u64; W];
+            for v in desc.iter_mut() {
+                *v = r.u64()?;
+            }
+            let counts = match r.u8()? {
+                0 => None,
+                1 => Some(r.take(W * 64)?.to_vec()),
+                other => return Err(r.err(format!("bad counts flag {other}"))),
+            };
+            words.push(Word {
+                desc,
+                counts,
+                members: r.u32()?,
+                images: r.u32()?,
+                last_image: r.u32()?,
+                alive: r.u8()? != 0,
+            });
+        }
+        let n_trees = r.len(8)?;
+        if n_trees != params.trees {
+            return Err(r.err(format!(
+                "{n_trees} trees stored, parameters say {}",
+                params.trees
+            )));
+        }
+        let mut trees = Vec::with_capacity(n_trees);
+        for _ in 0..n_trees {
+            let n_nodes = r.len(9)?;
+            let mut nodes = Vec::with_capacity(n_nodes);
+            for idx in 0..n_nodes {
+                match r.u8()? {
+                    0 => {
+                        let k = r.len(8 * W + 4)?;
+                        if k == 0 {
+                            return Err(
+                                r.err(format!("node {idx}: an internal node without children"))
+                            );
+                        }
+                        let mut centers = Vec::with_capacity(k);
+                        let mut children = Vec::with_capacity(k);
+                        for _ in 0..k {
+                            let mut c = [0u64; W];
+                            for v in c.iter_mut() {
+                                *v = r.u64()?;
+                            }
+                            centers.push(c);
+                            let ch = r.u32()?;
+                            // children are always stored after their parent: no cycles
+                            if ch as usize >= n_nodes || ch as usize <= idx {
+                                return Err(
+                                    r.err(format!("node {idx}: child node {ch} out of range"))
+                                );
+                            }
+                            children.push(ch);
+                        }
+                        nodes.push(Node::Internal { centers, children });
+                    }
+                    1 => {
+                        let k = r.len(4)?;
+                        let mut ws = Vec::with_capacity(k);
+                        for _ in 0..k {
+                            let x = r.u32()?;
+                            if x as usize >= n_words {
+                                return Err(r.err(format!("word {x} out of range")));
+                            }
+                            ws.push(x);
+                        }
+                        nodes.push(Node::Leaf { words: ws });
+                    }
+                    other => return Err(r.err(format!("bad node tag {other}"))),
+                }
+            }
+            if nodes.is_empty() {
+                return Err(r.err("a tree without nodes"));
+            }
+            trees.push(Tree { nodes });
+        }
+        let n_leaf = r.len(4)?;
+        if n_leaf != n_words * n_trees {
+            return Err(r.err("word-to-leaf table has the wrong size"));
+        }
+        let mut word_leaf = Vec::with_capacity(n_leaf);
+        for _ in 0..n_leaf {
+            word_leaf.push(r.u32()?);
+        }
+        let live = r.u64()? as usize;
+        let built_at = r.u64()? as usize;
+        let rng = Rng(r.u64()?);
+        let rebuilds = r.u32()?;
+        let n_pending = r.len(8)?;
+        let mut pending = VecDeque::with_capacity(n_pending);
+        for _ in 0..n_pending {
+            let due = r.u32()?;
+            let w = r.u32()?;
+            if w as usize >= n_words {
+                return Err(r.err(format!("pending word {w} out of range")));
+            }
+            pending.push_back((due, w));
+        }
+        let n_images = r.len(8)?;
+        let mut images = Vec::with_capacity(n_images);
+        let mut inverted: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n_words];
+        for i in 0..n_images {
+            let k = r.len(8)?;
+            let mut bow = Vec::with_capacity(k);
+            for _ in 0..k {
+                let w = r.u32()?;
+                let x = r.f32()?;
+                if w as usize >= n_words {
+                    return Err(r.err(format!("image {i}: word {w} out of range")));
+                }
+                bow.push((w, x));
+                inverted[w as usize].push((i as u32, x));
+            }
+            images.push(ImageEntry { bow });
+        }
+        let last_island = match r.u8()? {
+            0 => None,
+            _ => Some((r.u32()?, r.u32()?)),
+        };
+        let consecutive = r.u64()? as usize;
+        if r.pos != payload.len() {
+            return Err(r.err("unexpected bytes after the database"));
+        }
+        if live != words.iter().filter(|w| w.alive).count() {
+            return Err(r.err("live word count does not match the words"));
+        }
+        Ok(Self {
+            params,
+            index: BinaryIndex {
+                params,
+                words,
+                trees,
+                word_leaf,
+                live,
+                built_at,
+                rng,
+                rebuilds,
+                pending,
+            },
+            images,
+            inverted,
+            last_island,
+            consecutive,
+        })
+    }
+
+    /// Saves to `path` (temporary file and rename: a failed save leaves the old file).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let io = |source| BowError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let name = path
+            .file_name()
+            .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
+        let mut tmp_name = std::ffi::OsString::from(".");
+        tmp_name.push(name);
+        tmp_name.push(".tmp");
+        let tmp = path.with_file_name(tmp_name);
+        std::fs::write(&tmp, self.to_bytes()).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io(e)
+        })
+    }
+
+    /// Loads a database saved by [`BowDatabase::save`].
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|source| BowError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, path)
+    }
+}

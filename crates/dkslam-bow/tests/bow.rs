@@ -1,0 +1,279 @@
+//! The online BoW: search against brute force, merging, purging, the recent window, loop
+//! detection on a stream with revisits, determinism and save/load.
+
+use dkslam_bow::synthetic::{Stream, StreamSpec};
+use dkslam_bow::{
+    hamming, BinaryIndex, BowDatabase, BowParams, LoopResult, MergePolicy, NoLoopReason,
+};
+
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> u64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        self.0 ^ (self.0 >> 29)
+    }
+    fn desc(&mut self) -> [u64; 4] {
+        [self.next(), self.next(), self.next(), self.next()]
+    }
+    fn flip(&mut self, d: &[u64; 4], n: u32) -> [u64; 4] {
+        let mut o = *d;
+        for _ in 0..n {
+            let b = (self.next() % 256) as usize;
+            o[b / 64] ^= 1 << (b % 64);
+        }
+        o
+    }
+}
+
+fn brute_force(words: &[[u64; 4]], q: &[u64; 4]) -> (u32, u32) {
+    let mut best = (u32::MAX, 0);
+    for (i, w) in words.iter().enumerate() {
+        let d = hamming(q, w);
+        if d < best.0 {
+            best = (d, i as u32);
+        }
+    }
+    (best.1, best.0)
+}
+
+#[test]
+fn exhaustive_search_equals_brute_force_and_default_search_finds_near_copies() {
+    let mut rng = Lcg(3);
+    let words: Vec<[u64; 4]> = (0..3000).map(|_| rng.desc()).collect();
+    let exhaustive = BowParams {
+        max_checks: usize::MAX,
+        ..Default::default()
+    };
+    let mut full = BinaryIndex::<4>::new(exhaustive);
+    let mut fast = BinaryIndex::<4>::new(BowParams::default());
+    for w in &words {
+        full.add_word(*w, 0);
+        fast.add_word(*w, 0);
+    }
+    assert_eq!(full.len(), 3000);
+    let mut found = 0;
+    for k in 0..500 {
+        let q = if k % 2 == 0 {
+            rng.flip(&words[k * 5], 10)
+        } else {
+            rng.desc()
+        };
+        let n = full.search(&q).expect("non-empty");
+        let (bw, bd) = brute_force(&words, &q);
+        assert_eq!(n.best.1, bd, "query {k}");
+        if bd < hamming(&q, &words[n.best.0 as usize]) || n.best.0 != bw {
+            // ties: another word at the same distance is as good
+            assert_eq!(hamming(&q, &words[n.best.0 as usize]), bd);
+        }
+        if k % 2 == 0 {
+            let f = fast.search(&q).expect("non-empty");
+            found += usize::from(f.best.0 as usize == k * 5);
+        }
+    }
+    // near copies (10 of 256 bits flipped) among 3000 random words: nearly always found
+    assert!(found >= 220, "found {found} of 250");
+}
+
+#[test]
+fn majority_merge_takes_the_bitwise_majority() {
+    let params = BowParams {
+        recent_window: 0,
+        ..Default::default()
+    };
+    let mut db = BowDatabase::<4>::new(params).expect("valid");
+    let base = [0u64; 4];
+    db.add_image(&[base]);
+    // Two more members: one sets bits 0-9, one sets bits 5-14; majority of 3 sets 5-9 only.
+    let a = [0x3FFu64, 0, 0, 0];
+    let b = [0x7FE0u64, 0, 0, 0];
+    let o1 = db.add_image(&[a]);
+    let o2 = db.add_image(&[b]);
+    assert_eq!((o1.matched, o2.matched), (1, 1));
+    assert_eq!(db.index().word(0), Some(&[0x3E0u64, 0, 0, 0]));
+
+    let and = BowParams {
+        merge_policy: MergePolicy::And,
+        ..params
+    };
+    let mut db = BowDatabase::<4>::new(and).expect("valid");
+    db.add_image(&[[0xFFu64, 1, 0, 0]]);
+    db.add_image(&[[0x0Fu64, 1, 0, 0]]);
+    assert_eq!(db.index().word(0), Some(&[0x0Fu64, 1, 0, 0]));
+}
+
+#[test]
+fn rarely_seen_words_are_purged_once_old() {
+    let params = BowParams {
+        min_word_images: 2,
+        purge_age: 3,
+        recent_window: 1,
+        ..Default::default()
+    };
+    let mut db = BowDatabase::<4>::new(params).expect("valid");
+    let mut rng = Lcg(9);
+    let stable: Vec<[u64; 4]> = (0..50).map(|_| rng.desc()).collect();
+    let mut purged = 0;
+    for _ in 0..10 {
+        let mut img = stable.clone();
+        img.extend((0..50).map(|_| rng.desc()));
+        purged += db.add_image(&img).purged;
+    }
+    // Each image adds 50 one-off words; after purge_age images they go; the stable 50 stay.
+    assert!(purged >= 50 * 6, "purged {purged}");
+    for w in 0..50 {
+        assert!(db.index().word(w).is_some(), "stable word {w} purged");
+        assert_eq!(db.index().word_images(w), 10);
+    }
+    assert!(db.index().len() < 50 + 50 * 5);
+}
+
+#[test]
+fn loops_are_found_on_revisits_and_never_inside_the_recent_window() {
+    let spec = StreamSpec {
+        descriptors: 300,
+        revisits: Some((120, 30)),
+        ..Default::default()
+    };
+    let params = BowParams {
+        recent_window: 30,
+        ..Default::default()
+    };
+    let mut db = BowDatabase::<4>::new(params).expect("valid");
+    let mut true_loops = 0;
+    let mut detected = 0;
+    let mut stream = Stream::new(spec);
+    for i in 0..400 {
+        let img = stream.next().expect("endless");
+        let out = db.add_image(&img);
+        if i <= params.recent_window {
+            assert!(matches!(
+                out.result,
+                LoopResult::NoLoop(NoLoopReason::NotEnoughImages { .. })
+            ));
+        }
+        let truth = Stream::revisit_of(&spec, i);
+        if let LoopResult::Loop(c) = out.result {
+            assert!(
+                (c.image as usize) + params.recent_window < i,
+                "image {i}: candidate {} inside the recent window",
+                c.image
+            );
+            // correct when the two images really share content (the stream's ground truth)
+            let shared = stream.shared_fraction(i, c.image as usize);
+            assert!(
+                shared >= 0.05,
+                "image {i}: false loop with {} (shares {shared})",
+                c.image
+            );
+            detected += usize::from(truth.is_some());
+        }
+        true_loops += usize::from(truth.is_some());
+    }
+    assert!(true_loops > 0);
+    // the first image of each revisit only starts the consistency count
+    assert!(
+        detected as f64 >= 0.8 * true_loops as f64,
+        "{detected} of {true_loops}"
+    );
+}
+
+#[test]
+fn the_same_input_gives_the_same_output() {
+    let spec = StreamSpec {
+        descriptors: 200,
+        revisits: Some((80, 20)),
+        ..Default::default()
+    };
+    let params = BowParams {
+        recent_window: 20,
+        ..Default::default()
+    };
+    let run = || {
+        let mut db = BowDatabase::<4>::new(params).expect("valid");
+        let outs: Vec<_> = Stream::new(spec)
+            .take(200)
+            .map(|img| db.add_image(&img))
+            .collect();
+        (outs, db.to_bytes())
+    };
+    let (a, ab) = run();
+    let (b, bb) = run();
+    assert_eq!(a, b);
+    assert_eq!(ab, bb);
+}
+
+#[test]
+fn a_saved_database_loads_and_answers_identically() {
+    let spec = StreamSpec {
+        descriptors: 200,
+        revisits: Some((80, 20)),
+        ..Default::default()
+    };
+    let params = BowParams {
+        recent_window: 20,
+        ..Default::default()
+    };
+    let images: Vec<Vec<[u64; 4]>> = Stream::new(spec).take(260).collect();
+    let mut db = BowDatabase::<4>::new(params).expect("valid");
+    for img in &images[..150] {
+        db.add_image(img);
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("bow.bin");
+    db.save(&path).expect("save");
+    let mut loaded = BowDatabase::<4>::load(&path).expect("load");
+    assert_eq!(loaded, db);
+    assert_eq!(
+        loaded.query(&images[170], 5),
+        db.query(&images[170], 5),
+        "queries"
+    );
+    for img in &images[150..] {
+        assert_eq!(loaded.add_image(img), db.add_image(img));
+    }
+
+    // Damaged files are errors, never panics or half-loaded databases.
+    let bytes = std::fs::read(&path).expect("read");
+    let mut corrupt = bytes.clone();
+    let mid = corrupt.len() / 2;
+    corrupt[mid] ^= 0x40;
+    let e = BowDatabase::<4>::from_bytes(&corrupt, &path)
+        .expect_err("corrupt")
+        .to_string();
+    assert!(e.contains("checksum"), "{e}");
+    let e = BowDatabase::<4>::from_bytes(&bytes[..bytes.len() - 100], &path)
+        .expect_err("truncated")
+        .to_string();
+    assert!(e.contains("truncated") || e.contains("payload"), "{e}");
+    let e = BowDatabase::<4>::from_bytes(b"not a database", &path)
+        .expect_err("magic")
+        .to_string();
+    assert!(e.contains("magic"), "{e}");
+    let e = BowDatabase::<8>::from_bytes(&bytes, &path)
+        .expect_err("width")
+        .to_string();
+    assert!(e.contains("256"), "{e}");
+    let e = BowDatabase::<4>::load(&dir.path().join("missing.bin"))
+        .expect_err("missing")
+        .to_string();
+    assert!(e.contains("missing.bin"), "{e}");
+}
+
+#[test]
+fn invalid_parameters_name_the_field() {
+    let e = BowDatabase::<4>::new(BowParams {
+        ratio: 1.5,
+        ..Default::default()
+    })
+    .expect_err("ratio")
+    .to_string();
+    assert!(e.contains("ratio"), "{e}");
+    assert!(BowDatabase::<4>::new(BowParams {
+        leaf_size: 2,
+        ..Default::default()
+    })
+    .is_err());
+}
