@@ -315,13 +315,8 @@ impl<const W: usize> BinaryIndex<W> {
     fn insert_into_tree(&mut self, t: usize, w: WordId) {
         let desc = self.words[w as usize].desc;
         let mut node = 0u32;
-        loop {
-            match &self.trees[t].nodes[node as usize] {
-                Node::Internal { centers, children } => {
-                    node = children[nearest(centers, &desc)];
-                }
-                Node::Leaf { .. } => break,
-            }
+        while let Node::Internal { centers, children } = &self.trees[t].nodes[node as usize] {
+            node = children[nearest(centers, &desc)];
         }
         let n_trees = self.trees.len();
         self.word_leaf[w as usize * n_trees + t] = node;
@@ -365,8 +360,8 @@ impl<const W: usize> BinaryIndex<W> {
         match policy {
             MergePolicy::Keep => {}
             MergePolicy::And => {
-                for i in 0..W {
-                    word.desc[i] &= desc[i];
+                for (a, b) in word.desc.iter_mut().zip(desc) {
+                    *a &= b;
                 }
             }
             MergePolicy::Majority => {
