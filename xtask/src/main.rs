@@ -48,11 +48,12 @@ enum Cmd {
     Eval(Box<EvalCmd>),
     /// Render a synthetic sequence with ground truth (KITTI layout at --out, EuRoC under --out/mav0).
     Synth(synth::SynthOptions),
-    /// Run benchmarks (criterion, release build): `synth`, `features`, `ba`, or all when no name
-    /// is given. `ba` first prints the BAL/synthetic/pose-graph table of
-    /// `crates/dkslam-ba/examples/bench_ba.rs` (1 and 2 threads), then runs its criterion benches.
+    /// Run benchmarks (criterion, release build): `synth`, `features`, `ba`, `bow`, or all when
+    /// no name is given. `ba` first prints the BAL/synthetic/pose-graph table of
+    /// `crates/dkslam-ba/examples/bench_ba.rs` (1 and 2 threads), `bow` the growth table of
+    /// `crates/dkslam-bow/examples/bench_bow.rs` (to 5000 images); then the criterion benches.
     Bench {
-        /// Benchmark names (synth, features, ba).
+        /// Benchmark names (synth, features, ba, bow).
         names: Vec<String>,
     },
     /// Train the keypoint network: runs one training configuration (release build of
@@ -234,6 +235,23 @@ fn run(cli: Cli) -> Result<()> {
                     .context("running the BA table (bench_ba)")?;
                 if !status.success() {
                     bail!("bench_ba failed ({status})");
+                }
+            }
+            if names.is_empty() || names.iter().any(|n| n == "bow") {
+                let status = cargo()
+                    .current_dir(workspace_root())
+                    .args([
+                        "run",
+                        "--release",
+                        "-p",
+                        "dkslam-bow",
+                        "--example",
+                        "bench_bow",
+                    ])
+                    .status()
+                    .context("running the BoW growth table (bench_bow)")?;
+                if !status.success() {
+                    bail!("bench_bow failed ({status})");
                 }
             }
             let mut cmd = cargo();

@@ -118,9 +118,11 @@ pub struct BowDatabase<const W: usize> {
     pub(crate) images: Vec<ImageEntry>,
     /// per word: (image, weight), images ascending
     pub(crate) inverted: Vec<Vec<(ImageId, f32)>>,
-    /// the previous image's best island and the consistency count
-    pub(crate) last_island: Option<(ImageId, ImageId)>,
+    /// the previous image's islands and the consistency count
+    pub(crate) last_islands: Vec<(ImageId, ImageId)>,
     pub(crate) consecutive: usize,
+    /// the previous image's descriptors and words (temporal shortcut)
+    pub(crate) recent: crate::temporal::Recent<W>,
 }
 
 impl<const W: usize> BowDatabase<W> {
@@ -132,8 +134,9 @@ impl<const W: usize> BowDatabase<W> {
             index: BinaryIndex::new(params),
             images: Vec::new(),
             inverted: Vec::new(),
-            last_island: None,
+            last_islands: Vec::new(),
             consecutive: 0,
+            recent: crate::temporal::Recent::default(),
         })
     }
 
@@ -254,7 +257,11 @@ impl<const W: usize> BowDatabase<W> {
         let mut words = Vec::with_capacity(descriptors.len());
         let mut matched = 0;
         for d in descriptors {
-            let w = match self.matched_word(d) {
+            let shortcut = self
+                .recent
+                .find(d, self.params.temporal_max_distance, self.params.ratio)
+                .filter(|&w| self.index.word(w).is_some());
+            let w = match shortcut.or_else(|| self.matched_word(d)) {
                 Some(w) => {
                     self.index.merge(w, d);
                     matched += 1;
@@ -276,6 +283,7 @@ impl<const W: usize> BowDatabase<W> {
         }
         self.images.push(ImageEntry { bow: v });
         let purged = self.index.purge(image);
+        self.recent.set(descriptors, &words);
         AddOutcome {
             image,
             words,
@@ -289,7 +297,7 @@ impl<const W: usize> BowDatabase<W> {
         let p = self.params;
         let n = image as usize;
         if n <= p.recent_window {
-            self.last_island = None;
+            self.last_islands.clear();
             self.consecutive = 0;
             return LoopResult::NoLoop(NoLoopReason::NotEnoughImages {
                 images: n,
@@ -299,13 +307,13 @@ impl<const W: usize> BowDatabase<W> {
         let last = (n - p.recent_window - 1) as ImageId;
         let scored = self.score(v, Some(last));
         if scored.is_empty() {
-            self.last_island = None;
+            self.last_islands.clear();
             self.consecutive = 0;
             return LoopResult::NoLoop(NoLoopReason::NoCandidate);
         }
         let good: Vec<&Scored> = scored.iter().filter(|s| s.score >= p.min_score).collect();
         if good.is_empty() {
-            self.last_island = None;
+            self.last_islands.clear();
             self.consecutive = 0;
             let best = scored.iter().map(|s| s.score).fold(0.0, f64::max);
             return LoopResult::NoLoop(NoLoopReason::ScoreTooLow {
@@ -315,6 +323,7 @@ impl<const W: usize> BowDatabase<W> {
         }
         // Islands: runs of candidates at most island_gap apart (scored is sorted by image).
         let mut best_island: Option<LoopCandidate> = None;
+        let mut islands = Vec::new();
         let mut k = 0;
         while k < good.len() {
             let mut e = k;
@@ -334,6 +343,7 @@ impl<const W: usize> BowDatabase<W> {
                 island: (members[0].image, members[members.len() - 1].image),
                 island_score,
             };
+            islands.push(cand.island);
             if best_island.is_none_or(|b| cand.island_score > b.island_score) {
                 best_island = Some(cand);
             }
@@ -343,12 +353,16 @@ impl<const W: usize> BowDatabase<W> {
             return LoopResult::NoLoop(NoLoopReason::NoCandidate);
         };
         let tol = p.consistency_tolerance as i64;
-        let consistent = self.last_island.is_some_and(|(s, e)| {
-            let (a, b) = (i64::from(cand.island.0), i64::from(cand.island.1));
-            a <= i64::from(e) + tol && b + tol >= i64::from(s)
-        });
+        // Consistent when the best island overlaps (within the tolerance) any island of the
+        // previous image: on a route driven several times every earlier lap is a valid match,
+        // and the best one may switch between laps from one image to the next.
+        let (a, b) = (i64::from(cand.island.0), i64::from(cand.island.1));
+        let consistent = self
+            .last_islands
+            .iter()
+            .any(|&(s, e)| a <= i64::from(e) + tol && b + tol >= i64::from(s));
         self.consecutive = if consistent { self.consecutive + 1 } else { 1 };
-        self.last_island = Some(cand.island);
+        self.last_islands = islands;
         if self.consecutive >= p.consistent_images {
             LoopResult::Loop(cand)
         } else {

@@ -44,7 +44,8 @@ mod tests {
     fn hamming_counts_differing_bits() {
         let a = [0u64, u64::MAX, 0b1011, 0];
         let b = [1u64, u64::MAX, 0b0001, 1 << 63];
-        assert_eq!(hamming(&a, &b), 1 + 0 + 2 + 1);
+        // 1 bit in the first word, none in the second, 2 in the third, 1 in the fourth
+        assert_eq!(hamming(&a, &b), 4);
         assert_eq!(hamming(&a, &a), 0);
     }
 }

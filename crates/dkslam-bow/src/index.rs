@@ -38,8 +38,11 @@ pub(crate) enum Node<const W: usize> {
         centers: Vec<[u64; W]>,
         children: Vec<u32>,
     },
+    /// `descs[i]` is always the current descriptor of `words[i]` (a contiguous copy, so that a
+    /// leaf scan streams through memory).
     Leaf {
         words: Vec<WordId>,
+        descs: Vec<[u64; W]>,
     },
 }
 
@@ -78,7 +81,10 @@ impl<const W: usize> BinaryIndex<W> {
     pub fn new(params: BowParams) -> Self {
         let trees = (0..params.trees)
             .map(|_| Tree {
-                nodes: vec![Node::Leaf { words: Vec::new() }],
+                nodes: vec![Node::Leaf {
+                    words: Vec::new(),
+                    descs: Vec::new(),
+                }],
             })
             .collect();
         Self {
@@ -136,16 +142,34 @@ impl<const W: usize> BinaryIndex<W> {
         let mut best: Option<(WordId, u32)> = None;
         let mut second: Option<(WordId, u32)> = None;
         let mut checks = 0usize;
+        // Greedy descent of every tree first (at least one leaf per tree is examined) ...
+        let mut paths: Vec<(u32, Vec<(u32, usize)>)> = Vec::with_capacity(self.trees.len());
         for t in 0..self.trees.len() {
-            self.descend(
-                t as u32,
-                0,
-                q,
-                &mut heap,
-                &mut best,
-                &mut second,
-                &mut checks,
-            );
+            let mut path = Vec::new();
+            let mut node = 0u32;
+            let tree = &self.trees[t];
+            while let Node::Internal { centers, children } = &tree.nodes[node as usize] {
+                let k = nearest(centers, q);
+                path.push((node, k));
+                node = children[k];
+            }
+            self.scan_leaf(t as u32, node, q, &mut best, &mut second, &mut checks);
+            paths.push((t as u32, path));
+        }
+        // ... then, while the budget lasts, best-bin-first over the branches not taken.
+        if checks < self.params.max_checks {
+            for (t, path) in &paths {
+                let tree = &self.trees[*t as usize];
+                for &(node, taken) in path {
+                    if let Node::Internal { centers, children } = &tree.nodes[node as usize] {
+                        for (i, (c, &child)) in centers.iter().zip(children).enumerate() {
+                            if i != taken {
+                                heap.push(Reverse((hamming(q, c), *t, child)));
+                            }
+                        }
+                    }
+                }
+            }
         }
         while checks < self.params.max_checks {
             let Some(Reverse((_, t, node))) = heap.pop() else {
@@ -197,14 +221,27 @@ impl<const W: usize> BinaryIndex<W> {
                     }
                     node = children[nearest.1];
                 }
-                Node::Leaf { words } => {
-                    for &w in words {
-                        *checks += 1;
-                        let d = hamming(q, &self.words[w as usize].desc);
-                        consider(best, second, w, d);
-                    }
+                Node::Leaf { .. } => {
+                    self.scan_leaf(t, node, q, best, second, checks);
                     return;
                 }
+            }
+        }
+    }
+
+    fn scan_leaf(
+        &self,
+        t: u32,
+        node: u32,
+        q: &[u64; W],
+        best: &mut Option<(WordId, u32)>,
+        second: &mut Option<(WordId, u32)>,
+        checks: &mut usize,
+    ) {
+        if let Node::Leaf { words, descs } = &self.trees[t as usize].nodes[node as usize] {
+            *checks += words.len();
+            for (&w, d) in words.iter().zip(descs) {
+                consider(best, second, w, hamming(q, d));
             }
         }
     }
@@ -260,7 +297,10 @@ impl<const W: usize> BinaryIndex<W> {
 
     fn build_node(&mut self, tree: &mut Tree<W>, t: usize, words: Vec<WordId>) -> u32 {
         let me = tree.nodes.len() as u32;
-        tree.nodes.push(Node::Leaf { words: Vec::new() });
+        tree.nodes.push(Node::Leaf {
+            words: Vec::new(),
+            descs: Vec::new(),
+        });
         match self.partition(&words) {
             Some((centers, groups)) => {
                 let mut children = Vec::with_capacity(groups.len());
@@ -273,7 +313,8 @@ impl<const W: usize> BinaryIndex<W> {
                 for &w in &words {
                     self.word_leaf[w as usize * self.trees.len() + t] = me;
                 }
-                tree.nodes[me as usize] = Node::Leaf { words };
+                let descs = words.iter().map(|&w| self.words[w as usize].desc).collect();
+                tree.nodes[me as usize] = Node::Leaf { words, descs };
             }
         }
         me
@@ -321,8 +362,9 @@ impl<const W: usize> BinaryIndex<W> {
         let n_trees = self.trees.len();
         self.word_leaf[w as usize * n_trees + t] = node;
         let overflow = match &mut self.trees[t].nodes[node as usize] {
-            Node::Leaf { words } => {
+            Node::Leaf { words, descs } => {
                 words.push(w);
+                descs.push(desc);
                 words.len() > self.params.leaf_size
             }
             Node::Internal { .. } => false,
@@ -334,7 +376,7 @@ impl<const W: usize> BinaryIndex<W> {
 
     fn split_leaf(&mut self, t: usize, node: u32) {
         let words = match &self.trees[t].nodes[node as usize] {
-            Node::Leaf { words } => words.clone(),
+            Node::Leaf { words, .. } => words.clone(),
             Node::Internal { .. } => return,
         };
         let Some((centers, groups)) = self.partition(&words) else {
@@ -347,7 +389,8 @@ impl<const W: usize> BinaryIndex<W> {
             for &w in &g {
                 self.word_leaf[w as usize * n_trees + t] = id;
             }
-            self.trees[t].nodes.push(Node::Leaf { words: g });
+            let descs = g.iter().map(|&w| self.words[w as usize].desc).collect();
+            self.trees[t].nodes.push(Node::Leaf { words: g, descs });
             children.push(id);
         }
         self.trees[t].nodes[node as usize] = Node::Internal { centers, children };
@@ -355,6 +398,25 @@ impl<const W: usize> BinaryIndex<W> {
 
     /// Merges a matched descriptor into word `w` by the merge policy.
     pub(crate) fn merge(&mut self, w: WordId, desc: &[u64; W]) {
+        let before = self.words[w as usize].desc;
+        self.merge_word(w, desc);
+        let after = self.words[w as usize].desc;
+        if after != before {
+            let n_trees = self.trees.len();
+            for t in 0..n_trees {
+                let leaf = self.word_leaf[w as usize * n_trees + t];
+                if let Some(Node::Leaf { words, descs }) =
+                    self.trees[t].nodes.get_mut(leaf as usize)
+                {
+                    if let Some(p) = words.iter().position(|&x| x == w) {
+                        descs[p] = after;
+                    }
+                }
+            }
+        }
+    }
+
+    fn merge_word(&mut self, w: WordId, desc: &[u64; W]) {
         let policy = self.params.merge_policy;
         let word = &mut self.words[w as usize];
         match policy {
@@ -428,9 +490,12 @@ impl<const W: usize> BinaryIndex<W> {
             }
             for t in 0..n_trees {
                 let leaf = self.word_leaf[w as usize * n_trees + t];
-                if let Some(Node::Leaf { words }) = self.trees[t].nodes.get_mut(leaf as usize) {
+                if let Some(Node::Leaf { words, descs }) =
+                    self.trees[t].nodes.get_mut(leaf as usize)
+                {
                     if let Some(p) = words.iter().position(|&x| x == w) {
                         words.swap_remove(p);
+                        descs.swap_remove(p);
                     }
                 }
                 self.word_leaf[w as usize * n_trees + t] = NO_LEAF;

@@ -107,6 +107,7 @@ fn write_params(w: &mut Writer, p: &BowParams) {
     }
     w.f64(p.ratio);
     w.u32(p.max_match_distance);
+    w.u32(p.temporal_max_distance);
     w.u8(match p.merge_policy {
         MergePolicy::Majority => 0,
         MergePolicy::And => 1,
@@ -131,6 +132,7 @@ fn read_params(r: &mut Reader<'_>) -> Result<BowParams> {
     let max_checks = r.u64()? as usize;
     let ratio = r.f64()?;
     let max_match_distance = r.u32()?;
+    let temporal_max_distance = r.u32()?;
     let merge_policy = match r.u8()? {
         0 => MergePolicy::Majority,
         1 => MergePolicy::And,
@@ -144,6 +146,7 @@ fn read_params(r: &mut Reader<'_>) -> Result<BowParams> {
         max_checks,
         ratio,
         max_match_distance,
+        temporal_max_distance,
         merge_policy,
         rebuild_factor: r.f64()?,
         min_word_images: r.u32()?,
@@ -198,7 +201,7 @@ impl<const W: usize> BowDatabase<W> {
                             w.u32(ch);
                         }
                     }
-                    Node::Leaf { words } => {
+                    Node::Leaf { words, .. } => {
                         w.u8(1);
                         w.len(words.len());
                         for &x in words {
@@ -229,15 +232,19 @@ impl<const W: usize> BowDatabase<W> {
                 w.f32(x);
             }
         }
-        match self.last_island {
-            Some((a, b)) => {
-                w.u8(1);
-                w.u32(a);
-                w.u32(b);
-            }
-            None => w.u8(0),
+        w.len(self.last_islands.len());
+        for &(a, b) in &self.last_islands {
+            w.u32(a);
+            w.u32(b);
         }
         w.len(self.consecutive);
+        w.len(self.recent.descs.len());
+        for (d, &word) in self.recent.descs.iter().zip(&self.recent.words) {
+            for v in d {
+                w.u64(*v);
+            }
+            w.u32(word);
+        }
 
         let payload = w.0;
         let mut out = Vec::with_capacity(payload.len() + 32);
@@ -369,7 +376,8 @@ impl<const W: usize> BowDatabase<W> {
                             }
                             ws.push(x);
                         }
-                        nodes.push(Node::Leaf { words: ws });
+                        let descs = ws.iter().map(|&x| words[x as usize].desc).collect();
+                        nodes.push(Node::Leaf { words: ws, descs });
                     }
                     other => return Err(r.err(format!("bad node tag {other}"))),
                 }
@@ -418,11 +426,29 @@ impl<const W: usize> BowDatabase<W> {
             }
             images.push(ImageEntry { bow });
         }
-        let last_island = match r.u8()? {
-            0 => None,
-            _ => Some((r.u32()?, r.u32()?)),
-        };
+        let n_islands = r.len(8)?;
+        let mut last_islands = Vec::with_capacity(n_islands);
+        for _ in 0..n_islands {
+            last_islands.push((r.u32()?, r.u32()?));
+        }
         let consecutive = r.u64()? as usize;
+        let n_recent = r.len(8 * W + 4)?;
+        let mut recent_descs = Vec::with_capacity(n_recent);
+        let mut recent_words = Vec::with_capacity(n_recent);
+        for _ in 0..n_recent {
+            let mut d = [0u64; W];
+            for v in d.iter_mut() {
+                *v = r.u64()?;
+            }
+            let w = r.u32()?;
+            if w as usize >= n_words {
+                return Err(r.err(format!("recent word {w} out of range")));
+            }
+            recent_descs.push(d);
+            recent_words.push(w);
+        }
+        let mut recent = crate::temporal::Recent::default();
+        recent.set(&recent_descs, &recent_words);
         if r.pos != payload.len() {
             return Err(r.err("unexpected bytes after the database"));
         }
@@ -444,8 +470,9 @@ impl<const W: usize> BowDatabase<W> {
             },
             images,
             inverted,
-            last_island,
+            last_islands,
             consecutive,
+            recent,
         })
     }
 

@@ -40,6 +40,7 @@ mod index;
 mod io;
 mod params;
 pub mod synthetic;
+mod temporal;
 
 pub use database::{
     AddOutcome, BowDatabase, ImageId, LoopCandidate, LoopResult, NoLoopReason, Scored,

@@ -34,6 +34,10 @@ pub struct BowParams {
     pub ratio: f64,
     /// A match needs at most this Hamming distance, in bits (default 50 of 256).
     pub max_match_distance: u32,
+    /// The temporal shortcut (see `temporal.rs`): a descriptor within this many bits of an
+    /// unambiguous descriptor of the previous image takes that descriptor's word without a tree
+    /// search (default 24; 0 disables it). Found for sure below 16 bits (256-bit descriptors).
+    pub temporal_max_distance: u32,
     /// How a matched descriptor changes its word (default majority).
     pub merge_policy: MergePolicy,
     /// Trees are rebuilt from scratch when the number of live words has grown by this factor
@@ -53,8 +57,8 @@ pub struct BowParams {
     /// A loop is reported once the best island has been consistent for this many consecutive
     /// images (default 2; 1 reports the first detection).
     pub consistent_images: usize,
-    /// An island is consistent with the previous image's when their index ranges, widened by
-    /// this many images, overlap (default 5).
+    /// The best island is consistent when its index range, widened by this many images,
+    /// overlaps one of the previous image's islands (default 5).
     pub consistency_tolerance: usize,
     /// Seed of the random centre choice (default 1).
     pub seed: u64,
@@ -69,6 +73,7 @@ impl Default for BowParams {
             max_checks: 64,
             ratio: 0.8,
             max_match_distance: 50,
+            temporal_max_distance: 24,
             merge_policy: MergePolicy::Majority,
             rebuild_factor: 2.0,
             min_word_images: 2,
