@@ -10,6 +10,7 @@
 mod eval;
 mod features_eval;
 mod fixtures;
+mod loops_eval;
 mod ort_setup;
 mod plot;
 mod synth;
@@ -140,6 +141,13 @@ enum EvalSub {
         extractor: String,
         /// Output folder.
         #[arg(long, default_value = "out/eval-features")]
+        out: PathBuf,
+    },
+    /// Loop detection precision/recall of the online BoW (rtabmap loop images with ORB
+    /// descriptors, and the synthetic descriptor stream).
+    Loops {
+        /// Output folder for report.md.
+        #[arg(long, default_value = "out/eval-loops")]
         out: PathBuf,
     },
     /// The KITTI odometry table (t_rel/r_rel per sequence and the average).
@@ -394,6 +402,10 @@ fn run_eval(cmd: EvalCmd) -> Result<()> {
             std::env::set_var("ORT_DYLIB_PATH", &lib);
             features_eval::run(&root, &extractor, &out)
         }
+        EvalCmd {
+            sub: Some(EvalSub::Loops { out }),
+            ..
+        } => loops_eval::run(&workspace_root(), &out),
         EvalCmd {
             sub:
                 Some(EvalSub::Kitti {
