@@ -178,6 +178,16 @@ pub fn run(root: &Path, out: &Path) -> Result<()> {
             &truth,
             queries.len(),
         )?);
+        // The descriptors, for timing in a release build:
+        // cargo run --release -p dkslam-bow --example bench_bow -- --descriptor-file FILE
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let file = out.join("rtabmap-orb.desc");
+        std::fs::write(
+            &file,
+            dkslam_bow::synthetic::encode_descriptor_file(&images),
+        )
+        .with_context(|| format!("writing {}", file.display()))?;
+        eprintln!("wrote {}", file.display());
     } else {
         eprintln!("SKIPPED rtabmap: {} not found", rtabmap.display());
     }

@@ -15,8 +15,13 @@ fn main() {
     let mut images = 5000usize;
     let mut descriptors = 1000usize;
     let mut params = BowParams::default();
+    let mut descriptor_file: Option<String> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
+        if a == "--descriptor-file" {
+            descriptor_file = args.next();
+            continue;
+        }
         let v = args.next().and_then(|v| v.parse().ok());
         match (a.as_str(), v) {
             ("--images", Some(v)) => images = v,
@@ -30,6 +35,10 @@ fn main() {
                 std::process::exit(2);
             }
         }
+    }
+    if let Some(path) = descriptor_file {
+        real_images(&path, params);
+        return;
     }
     let spec = StreamSpec {
         descriptors,
@@ -79,5 +88,42 @@ fn main() {
         "\nmean over all {images} images: {:.3} ms; serialized size {:.1} MB",
         total / images as f64,
         db.to_bytes().len() as f64 / 1e6
+    );
+}
+
+/// Times add + query on images of descriptors from a file (`cargo xtask eval loops` writes the
+/// ORB descriptors of the rtabmap loop images), with a 10-image recent window.
+fn real_images(path: &str, params: BowParams) {
+    let images = std::fs::read(path)
+        .ok()
+        .and_then(|b| dkslam_bow::synthetic::decode_descriptor_file(&b));
+    let Some(images) = images else {
+        eprintln!(
+            "{path}: not a descriptor file (see dkslam_bow::synthetic::encode_descriptor_file)"
+        );
+        std::process::exit(1);
+    };
+    let params = BowParams {
+        recent_window: 10,
+        ..params
+    };
+    let mut best = f64::MAX;
+    let mut loops = 0;
+    for _ in 0..5 {
+        let Ok(mut db) = BowDatabase::<4>::new(params) else {
+            std::process::exit(1);
+        };
+        let t = Instant::now();
+        loops = 0;
+        for img in &images {
+            loops += usize::from(matches!(db.add_image(img).result, LoopResult::Loop(_)));
+        }
+        best = best.min(t.elapsed().as_secs_f64() * 1e3 / images.len().max(1) as f64);
+    }
+    let n: usize = images.iter().map(|i| i.len()).sum();
+    println!(
+        "{path}: {} images, {:.0} descriptors per image: add + query {best:.3} ms per image (best of 5), {loops} loops",
+        images.len(),
+        n as f64 / images.len().max(1) as f64
     );
 }

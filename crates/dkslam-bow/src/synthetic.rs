@@ -155,3 +155,54 @@ impl Iterator for Stream {
         Some(img)
     }
 }
+
+/// Encodes images of 256-bit descriptors as a plain file: `DKDESC01`, the image count (u32 LE),
+/// then per image its descriptor count (u32 LE) and the descriptors (4 u64 LE each). Used to
+/// time the database on descriptors from real images
+/// (`cargo run --release -p dkslam-bow --example bench_bow -- --descriptor-file FILE`).
+pub fn encode_descriptor_file(images: &[Vec<[u64; 4]>]) -> Vec<u8> {
+    let mut out = b"DKDESC01".to_vec();
+    out.extend_from_slice(&(images.len() as u32).to_le_bytes());
+    for img in images {
+        out.extend_from_slice(&(img.len() as u32).to_le_bytes());
+        for d in img {
+            for v in d {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+    }
+    out
+}
+
+/// Decodes [`encode_descriptor_file`]; `None` when the bytes are not such a file.
+pub fn decode_descriptor_file(bytes: &[u8]) -> Option<Vec<Vec<[u64; 4]>>> {
+    let rest = bytes.strip_prefix(b"DKDESC01")?;
+    let mut pos = 0usize;
+    let u32_at = |pos: &mut usize| -> Option<u32> {
+        let b = rest.get(*pos..*pos + 4)?;
+        *pos += 4;
+        Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    let n = u32_at(&mut pos)? as usize;
+    let mut images = Vec::with_capacity(n.min(1 << 20));
+    for _ in 0..n {
+        let k = u32_at(&mut pos)? as usize;
+        let end = pos.checked_add(k.checked_mul(32)?)?;
+        let chunk = rest.get(pos..end)?;
+        let img = chunk
+            .chunks_exact(32)
+            .map(|c| {
+                let mut d = [0u64; 4];
+                for (i, v) in d.iter_mut().enumerate() {
+                    let mut a = [0u8; 8];
+                    a.copy_from_slice(&c[i * 8..i * 8 + 8]);
+                    *v = u64::from_le_bytes(a);
+                }
+                d
+            })
+            .collect();
+        images.push(img);
+        pos = end;
+    }
+    (pos == rest.len()).then_some(images)
+}

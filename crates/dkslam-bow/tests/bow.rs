@@ -277,3 +277,18 @@ fn invalid_parameters_name_the_field() {
     })
     .is_err());
 }
+
+#[test]
+fn descriptor_files_round_trip_and_reject_garbage() {
+    use dkslam_bow::synthetic::{decode_descriptor_file, encode_descriptor_file};
+    let images: Vec<Vec<[u64; 4]>> = Stream::new(StreamSpec {
+        descriptors: 20,
+        ..Default::default()
+    })
+    .take(5)
+    .collect();
+    let bytes = encode_descriptor_file(&images);
+    assert_eq!(decode_descriptor_file(&bytes), Some(images));
+    assert_eq!(decode_descriptor_file(&bytes[..bytes.len() - 1]), None);
+    assert_eq!(decode_descriptor_file(b"DKDESC01\xff\xff\xff\xff"), None);
+}
