@@ -1,6 +1,7 @@
 //! `cargo xtask eval loops`: precision/recall of the online BoW loop detector on the real
 //! rtabmap loop images (`../shared/data/loops/rtabmap`: 84 images, images 41-84 revisit 1-44)
-//! and on the synthetic descriptor stream with revisits, with ORB descriptors (`dkslam-features`'
+//! on the rendered synthetic `city-loop` (two laps) and on the synthetic descriptor stream with
+//! revisits, with ORB descriptors (`dkslam-features`'
 //! handcrafted binary descriptor) until the learned extractor is the default for loops.
 //!
 //! A detection `(query, candidate)` is correct when the ground truth lists it (within
@@ -14,6 +15,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use dkslam_bow::synthetic::{Stream, StreamSpec};
 use dkslam_bow::{BowDatabase, BowParams, LoopResult};
+use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 use dkslam_features::{ExtractorConfig, FeatureExtractor, OrbExtractor};
 
 /// A detection within this many images of a ground-truth reference counts as correct.
@@ -190,6 +192,42 @@ pub fn run(root: &Path, out: &Path) -> Result<()> {
         eprintln!("wrote {}", file.display());
     } else {
         eprintln!("SKIPPED rtabmap: {} not found", rtabmap.display());
+    }
+    // The rendered synthetic loop sequence (two laps of a city block), ground truth from the
+    // poses (`Sequence::loop_pairs`: centres within the radius, overlapping views).
+    {
+        let seq = Sequence::new(&SequenceSpec::new(Preset::CityLoop))?;
+        let textures = seq.textures();
+        let mut renderer = seq.renderer(&textures);
+        let mut ex = OrbExtractor::new(ExtractorConfig {
+            max_keypoints: KEYPOINTS,
+            ..ExtractorConfig::default()
+        })?;
+        let mut images = Vec::with_capacity(seq.len());
+        for i in 0..seq.len() {
+            let f = ex.extract(&seq.render_frame(&mut renderer, i))?;
+            images.push(f.binary.iter().map(|d| d.0).collect::<Vec<[u64; 4]>>());
+        }
+        let pairs: BTreeSet<(usize, usize)> = seq.loop_pairs().into_iter().collect();
+        let params = BowParams::default();
+        // queries that have a reference outside the recent window
+        let queries: BTreeSet<usize> = pairs
+            .iter()
+            .filter(|&&(q, r)| r + params.recent_window < q)
+            .map(|p| p.0)
+            .collect();
+        let truth = |q: usize, c: usize| {
+            pairs.contains(&(q, c))
+                || (1..=MATCH_TOLERANCE as usize)
+                    .any(|d| pairs.contains(&(q, c + d)) || (c >= d && pairs.contains(&(q, c - d))))
+        };
+        rows.push(evaluate(
+            "synthetic city-loop (rendered, ORB 1000)",
+            &images,
+            params,
+            &truth,
+            queries.len(),
+        )?);
     }
     // Synthetic descriptor stream with revisits (ground truth: shared lineage).
     let spec = StreamSpec {
