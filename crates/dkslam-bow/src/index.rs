@@ -74,6 +74,8 @@ pub struct BinaryIndex<const W: usize> {
     pub(crate) rebuilds: u32,
     /// (image at which to check, word): words that may become purgeable, in creation order
     pub(crate) pending: std::collections::VecDeque<(u32, WordId)>,
+    /// trees still to rebuild in the current rebuild cycle (one per image)
+    pub(crate) rebuild_queue: Vec<u32>,
 }
 
 impl<const W: usize> BinaryIndex<W> {
@@ -97,6 +99,7 @@ impl<const W: usize> BinaryIndex<W> {
             rng: Rng(params.seed),
             rebuilds: 0,
             pending: std::collections::VecDeque::new(),
+            rebuild_queue: Vec::new(),
         }
     }
 
@@ -272,25 +275,39 @@ impl<const W: usize> BinaryIndex<W> {
         id
     }
 
-    /// Rebuilds when the vocabulary has outgrown the last build.
+    /// Rebuilds when the vocabulary has outgrown the last build: one tree now and one more
+    /// per later call (per image), so that no image pays for all trees at once; words added in
+    /// between go into the old trees incrementally.
     pub(crate) fn maybe_rebuild(&mut self) {
+        if let Some(t) = self.rebuild_queue.pop() {
+            self.rebuild_tree(t as usize);
+            return;
+        }
         let threshold =
             (self.built_at.max(self.params.leaf_size) as f64) * self.params.rebuild_factor;
         if self.live as f64 > threshold {
-            self.rebuild();
+            self.built_at = self.live;
+            self.rebuilds += 1;
+            self.rebuild_queue = (1..self.trees.len() as u32).rev().collect();
+            self.rebuild_tree(0);
         }
     }
 
-    /// Rebuilds every tree from the live words.
-    pub fn rebuild(&mut self) {
+    fn rebuild_tree(&mut self, t: usize) {
         let live: Vec<WordId> = (0..self.words.len() as WordId)
             .filter(|&w| self.words[w as usize].alive)
             .collect();
+        let mut tree = Tree { nodes: Vec::new() };
+        self.build_node(&mut tree, t, live);
+        self.trees[t] = tree;
+    }
+
+    /// Rebuilds every tree from the live words now.
+    pub fn rebuild(&mut self) {
         for t in 0..self.trees.len() {
-            let mut tree = Tree { nodes: Vec::new() };
-            self.build_node(&mut tree, t, live.clone());
-            self.trees[t] = tree;
+            self.rebuild_tree(t);
         }
+        self.rebuild_queue.clear();
         self.built_at = self.live;
         self.rebuilds += 1;
     }

@@ -224,6 +224,10 @@ impl<const W: usize> BowDatabase<W> {
             w.u32(due);
             w.u32(word);
         }
+        w.len(ix.rebuild_queue.len());
+        for &t in &ix.rebuild_queue {
+            w.u32(t);
+        }
         w.len(self.images.len());
         for img in &self.images {
             w.len(img.bow.len());
@@ -409,6 +413,15 @@ impl<const W: usize> BowDatabase<W> {
             }
             pending.push_back((due, w));
         }
+        let n_queue = r.len(4)?;
+        let mut rebuild_queue = Vec::with_capacity(n_queue);
+        for _ in 0..n_queue {
+            let t = r.u32()?;
+            if t as usize >= n_trees {
+                return Err(r.err(format!("queued tree {t} out of range")));
+            }
+            rebuild_queue.push(t);
+        }
         let n_images = r.len(8)?;
         let mut images = Vec::with_capacity(n_images);
         let mut inverted: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n_words];
@@ -467,6 +480,7 @@ impl<const W: usize> BowDatabase<W> {
                 rng,
                 rebuilds,
                 pending,
+                rebuild_queue,
             },
             images,
             inverted,
