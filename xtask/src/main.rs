@@ -228,38 +228,20 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Eval(cmd) => run_eval(*cmd),
         Cmd::Synth(opts) => synth::run(&opts),
         Cmd::Bench { names } => {
-            if names.is_empty() || names.iter().any(|n| n == "ba") {
-                let status = cargo()
-                    .current_dir(workspace_root())
-                    .args([
-                        "run",
-                        "--release",
-                        "-p",
-                        "dkslam-ba",
-                        "--example",
-                        "bench_ba",
-                    ])
-                    .status()
-                    .context("running the BA table (bench_ba)")?;
-                if !status.success() {
-                    bail!("bench_ba failed ({status})");
-                }
-            }
-            if names.is_empty() || names.iter().any(|n| n == "bow") {
-                let status = cargo()
-                    .current_dir(workspace_root())
-                    .args([
-                        "run",
-                        "--release",
-                        "-p",
-                        "dkslam-bow",
-                        "--example",
-                        "bench_bow",
-                    ])
-                    .status()
-                    .context("running the BoW growth table (bench_bow)")?;
-                if !status.success() {
-                    bail!("bench_bow failed ({status})");
+            // Benchmarks that also print a table from an example (release build) first.
+            for (bench, package, example) in [
+                ("ba", "dkslam-ba", "bench_ba"),
+                ("bow", "dkslam-bow", "bench_bow"),
+            ] {
+                if names.is_empty() || names.iter().any(|n| n == bench) {
+                    let status = cargo()
+                        .current_dir(workspace_root())
+                        .args(["run", "--release", "-p", package, "--example", example])
+                        .status()
+                        .with_context(|| format!("running the {bench} table ({example})"))?;
+                    if !status.success() {
+                        bail!("{example} failed ({status})");
+                    }
                 }
             }
             let mut cmd = cargo();

@@ -36,16 +36,11 @@ pub(crate) struct BlockSystem {
     factor_scratch: MemBuffer,
     solve_scratch: MemBuffer,
     supernodal: bool,
-    par: Par,
 }
 
-/// Measured on problem-49-7776 (441 unknowns): the parallel factorisation was slower than the
-/// sequential one on this 2-core machine, so it is off; kept for larger reduced systems.
-const PARALLEL_FACTORISATION: bool = false;
-
-/// Below this dimension the factorisation runs on one thread (thread start-up costs more than
-/// it saves).
-const PARALLEL_FACTOR_MIN_DIM: usize = 256;
+/// The factorisation and solves run on one thread: on problem-49-7776 (441 unknowns) faer's
+/// parallel supernodal factorisation was slower than the sequential one on this 2-core machine.
+const PAR: Par = Par::Seq;
 
 impl std::fmt::Debug for BlockSystem {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -122,24 +117,11 @@ impl BlockSystem {
             factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, params)
                 .map_err(|e| BaError::Linear(format!("symbolic factorisation: {e:?}")))?;
         let supernodal = matches!(symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_));
-        let threads = rayon::current_num_threads();
-        // faer's parallel supernodal factorisation splits independent subtrees and the output
-        // blocks of each dense update, never a reduction, so the result is the same for any
-        // thread count (checked by the bench's bit-identity column).
-        let par = if PARALLEL_FACTORISATION
-            && supernodal
-            && threads > 1
-            && dim >= PARALLEL_FACTOR_MIN_DIM
-        {
-            Par::rayon(threads)
-        } else {
-            Par::Seq
-        };
         let l_values = vec![0.0; symbolic.len_val()];
         let factor_scratch =
-            MemBuffer::try_new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Spec::default()))
+            MemBuffer::try_new(symbolic.factorize_numeric_llt_scratch::<f64>(PAR, Spec::default()))
                 .map_err(|e| BaError::Linear(format!("scratch allocation: {e:?}")))?;
-        let solve_scratch = MemBuffer::try_new(symbolic.solve_in_place_scratch::<f64>(1, par))
+        let solve_scratch = MemBuffer::try_new(symbolic.solve_in_place_scratch::<f64>(1, PAR))
             .map_err(|e| BaError::Linear(format!("scratch allocation: {e:?}")))?;
         let nnz = row_idx.len();
         Ok(Self {
@@ -155,7 +137,6 @@ impl BlockSystem {
             factor_scratch,
             solve_scratch,
             supernodal,
-            par,
         })
     }
 
@@ -208,7 +189,7 @@ impl BlockSystem {
             a,
             Side::Lower,
             LltRegularization::default(),
-            self.par,
+            PAR,
             MemStack::new(&mut self.factor_scratch),
             Spec::default(),
         );
@@ -220,7 +201,7 @@ impl BlockSystem {
         llt.solve_in_place_with_conj(
             Conj::No,
             rhs_mat,
-            self.par,
+            PAR,
             MemStack::new(&mut self.solve_scratch),
         );
         rhs.iter().all(|v| v.is_finite())

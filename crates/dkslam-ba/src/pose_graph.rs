@@ -18,7 +18,7 @@ use crate::error::{BaError, Result};
 use crate::kernel::RobustKernel;
 use crate::linear::BlockSystem;
 use crate::options::{LinearSolver, Termination};
-use crate::trust_region::TrustRegion;
+use crate::trust_region::{gradient_stop, TrustRegion};
 
 /// A Lie group usable as pose-graph node (implemented for [`Se3`], `D = 6`, and [`Sim3`],
 /// `D = 7`).
@@ -430,16 +430,9 @@ impl<G: PoseGraphGroup<D>, const D: usize> PoseGraph<G, D> {
                     }
                 }
                 relinearize = false;
-                let gmax = grad
-                    .iter()
-                    .flat_map(|g| g.iter())
-                    .fold(0.0f64, |m, v| m.max(v.abs()));
-                if !gmax.is_finite() {
-                    report.termination = Termination::NumericalFailure;
-                    break;
-                }
-                if gmax <= options.gradient_tolerance {
-                    report.termination = Termination::GradientTolerance;
+                let gradient = grad.iter().flat_map(|g| g.iter());
+                if let Some(stop) = gradient_stop(gradient, options.gradient_tolerance) {
+                    report.termination = stop;
                     break;
                 }
             }

@@ -19,7 +19,7 @@ use crate::error::{BaError, Result};
 use crate::linear::BlockSystem;
 use crate::options::{BaOptions, BaReport, Gauge, Termination, Timings};
 use crate::problem::{reprojection_jacobians, BaProblem, Camera, Intrinsics, Observation};
-use crate::trust_region::TrustRegion;
+use crate::trust_region::{gradient_stop, TrustRegion};
 
 /// Minimum number of items per rayon task (keeps task overhead small on small problems).
 const MIN_PAR_LEN: usize = 256;
@@ -536,17 +536,12 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
                 });
             timings.linearize += t.elapsed();
             relinearize = false;
-            let gmax = g_c
+            let gradient = g_c
                 .iter()
                 .flat_map(|g| g.iter())
-                .chain(g_p.iter().flat_map(|g| g.iter()))
-                .fold(0.0f64, |m, v| m.max(v.abs()));
-            if !gmax.is_finite() {
-                report.termination = Termination::NumericalFailure;
-                break;
-            }
-            if gmax <= options.gradient_tolerance {
-                report.termination = Termination::GradientTolerance;
+                .chain(g_p.iter().flat_map(|g| g.iter()));
+            if let Some(stop) = gradient_stop(gradient, options.gradient_tolerance) {
+                report.termination = stop;
                 break;
             }
         }
@@ -560,27 +555,21 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
         let point_ok = v_inv
             .par_iter_mut()
             .zip(v_blocks.par_iter())
-            .enumerate()
             .map(
-                |(p, (vi, v))| match clamp_diag(v, lambda, options).try_inverse() {
+                |(vi, v)| match clamp_diag(v, lambda, options).try_inverse() {
                     Some(inv) if inv.iter().all(|x| x.is_finite()) => {
                         *vi = inv;
                         true
                     }
-                    _ => {
-                        let _ = p;
-                        false
-                    }
+                    _ => false,
                 },
             )
             .reduce(|| true, |a, b| a && b);
         let mut solved = point_ok;
         if point_ok {
             let n_var_obs = st.point_offsets[n_pts];
-            let (y_var, _) = y_obs.split_at_mut(n_var_obs);
-            let offsets = &st.point_offsets;
-            // split Y by point ranges: positions are point-major
-            y_var
+            // variable points' observations come first (point-major order)
+            y_obs[..n_var_obs]
                 .par_iter_mut()
                 .with_min_len(MIN_PAR_LEN)
                 .zip(w_obs[..n_var_obs].par_iter())
@@ -590,7 +579,6 @@ fn solve_impl<const CD: usize>(problem: &mut BaProblem, options: &BaOptions) -> 
                         *y = w * v_inv[p];
                     }
                 });
-            let _ = offsets;
             if let Some(system) = system.as_mut() {
                 block_values
                     .par_chunks_mut(CD * CD)

@@ -3,7 +3,23 @@
 //! after a rejected step it is divided by a factor that doubles with every consecutive rejection.
 //! The damping added to the Hessian diagonal is `1 / radius` times the (clamped) diagonal.
 
-use crate::options::BaOptions;
+use crate::options::{BaOptions, Termination};
+
+/// The stop implied by the gradient at a new linearisation point: a numerical failure when a
+/// component is not finite, convergence when its max-norm is at most `tolerance`.
+pub(crate) fn gradient_stop<'a>(
+    gradient: impl Iterator<Item = &'a f64>,
+    tolerance: f64,
+) -> Option<Termination> {
+    let max = gradient.fold(0.0f64, |m, v| m.max(v.abs()));
+    if !max.is_finite() {
+        Some(Termination::NumericalFailure)
+    } else if max <= tolerance {
+        Some(Termination::GradientTolerance)
+    } else {
+        None
+    }
+}
 
 /// Initial and reset value of the rejection factor.
 const INITIAL_DECREASE_FACTOR: f64 = 2.0;

@@ -1,7 +1,9 @@
 //! Bundle adjustment end to end: synthetic recovery, fixed variables, robust kernels and
 //! outliers, degenerate input, thread determinism, pose-only refinement, BAL files.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::shared_data;
 
 use dkslam_ba::synthetic::{generate, SyntheticModel, SyntheticSpec};
 use dkslam_ba::{
@@ -11,16 +13,6 @@ use dkslam_ba::{
 use dkslam_geom::rng::SplitMix64;
 use dkslam_geom::{Se3, Vector6};
 use nalgebra::{Vector2, Vector3};
-
-fn shared_data() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-    if p.is_dir() {
-        Some(p)
-    } else {
-        eprintln!("../shared/data is absent: this test checks nothing without it");
-        None
-    }
-}
 
 fn rotation_error(a: &Se3, b: &Se3) -> f64 {
     a.rotation.angle_to(&b.rotation)

@@ -1,18 +1,10 @@
 //! Pose graphs from files: sphere2500 converges to the ground truth's cost level.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::shared_data;
 
 use dkslam_ba::{io, PoseGraphOptions};
-
-fn shared_data() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-    if p.is_dir() {
-        Some(p)
-    } else {
-        eprintln!("../shared/data is absent: this test checks nothing without it");
-        None
-    }
-}
 
 #[test]
 fn sphere2500_converges_to_the_ground_truth_cost_level() {
