@@ -1,6 +1,6 @@
 //! The invariant check ([`Map::check`]).
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeSet, HashMap};
 
 use petgraph::Direction;
 
@@ -69,7 +69,8 @@ impl Map {
             return fail("the BoW image index has entries of removed keyframes".into());
         }
         // Landmarks -> keypoint slots, and the covisibility counts.
-        let mut counts: BTreeMap<(KeyframeId, KeyframeId), u32> = BTreeMap::new();
+        // Counted in a hash map (few distinct pairs, many increments), compared sorted.
+        let mut counts: HashMap<(KeyframeId, KeyframeId), u32> = HashMap::new();
         for (&l, lm) in &self.landmarks {
             if lm.id != l {
                 return fail(format!("{l} is stored with id {}", lm.id.0));
@@ -113,6 +114,8 @@ impl Map {
                 }
             }
         }
+        let mut counts: Vec<((KeyframeId, KeyframeId), u32)> = counts.into_iter().collect();
+        counts.sort_unstable();
         let edges = self.all_covisibility_edges();
         if edges.len() != counts.len() {
             return fail(format!(
@@ -121,7 +124,7 @@ impl Map {
                 counts.len()
             ));
         }
-        for ((a, b, w), (&(ca, cb), &cw)) in edges.iter().zip(&counts) {
+        for ((a, b, w), &((ca, cb), cw)) in edges.iter().zip(&counts) {
             if (*a, *b, *w) != (ca, cb, cw) {
                 return fail(format!(
                     "covisibility edge ({}, {}) weight {w}, expected edge ({}, {}) weight {cw}",

@@ -28,7 +28,8 @@ impl Map {
     /// scales its depth. Each keyframe's new pose is the similarity's rotation and translation
     /// (its camera centre and orientation; the scale is absorbed by the landmarks). Viewing
     /// directions and distance ranges are updated. Frames that refer to these keyframes follow
-    /// them (see [`Map::trajectory`]).
+    /// them (see [`Map::trajectory`]), their offsets from the keyframe scaled by the correction's
+    /// scale so they keep their place in the corrected scene.
     ///
     /// # Errors
     /// [`MapError::UnknownKeyframe`] (checked before anything changes);
@@ -94,6 +95,15 @@ impl Map {
         }
         for l in touched {
             self.refresh_geometry(l);
+        }
+        // Frames keep their place in the corrected scene: their offsets from the reference
+        // keyframe scale with it.
+        for f in &mut self.frames {
+            if let Some(p) = &mut f.pose {
+                if let Some(s) = corrected.get(&p.reference) {
+                    p.reference_from_cam.translation *= s.scale;
+                }
+            }
         }
         Ok(report)
     }

@@ -624,7 +624,7 @@ fn parse_payload(payload: &[u8], has_bow: bool, path: &Path) -> Result<Map> {
         }
         map.landmarks.insert(
             id,
-            Landmark {
+            Box::new(Landmark {
                 id,
                 point_in_world,
                 observations,
@@ -636,7 +636,7 @@ fn parse_payload(payload: &[u8], has_bow: bool, path: &Path) -> Result<Map> {
                 found,
                 reference,
                 first_keyframe,
-            },
+            }),
         );
     }
     // Graphs.

@@ -36,7 +36,8 @@ pub type MapBow = BowDatabase<4>;
 /// - loop edges and trajectory records refer to keyframes in the map.
 pub struct Map {
     pub(crate) keyframes: BTreeMap<KeyframeId, Keyframe>,
-    pub(crate) landmarks: BTreeMap<LandmarkId, Landmark>,
+    /// Boxed: a `BTreeMap` node then holds 16-byte entries, so half-full nodes waste little.
+    pub(crate) landmarks: BTreeMap<LandmarkId, Box<Landmark>>,
     pub(crate) covisibility: UnGraphMap<KeyframeId, u32>,
     /// Edges parent -> child.
     pub(crate) tree: DiGraphMap<KeyframeId, ()>,
@@ -64,6 +65,25 @@ impl std::fmt::Debug for Map {
     }
 }
 
+/// Two maps are equal when they hold the same keyframes, landmarks, graphs (as edge sets),
+/// root, id counters, frames and BoW database (compared in its saved form). Floats compare
+/// with `==`; [`Map::to_bytes`] gives a bit-for-bit comparison.
+impl PartialEq for Map {
+    fn eq(&self, other: &Self) -> bool {
+        self.next_keyframe == other.next_keyframe
+            && self.next_landmark == other.next_landmark
+            && self.root == other.root
+            && self.keyframes == other.keyframes
+            && self.landmarks == other.landmarks
+            && self.all_covisibility_edges() == other.all_covisibility_edges()
+            && self.spanning_tree_edges() == other.spanning_tree_edges()
+            && self.all_loop_edges() == other.all_loop_edges()
+            && self.frames == other.frames
+            && self.bow_images == other.bow_images
+            && self.bow.as_ref().map(MapBow::to_bytes) == other.bow.as_ref().map(MapBow::to_bytes)
+    }
+}
+
 impl Default for Map {
     fn default() -> Self {
         Self::new()
@@ -79,8 +99,11 @@ pub struct ReplaceOutcome {
     pub dropped: usize,
 }
 
-/// Memory held by a map, in bytes (struct sizes plus heap capacity; the allocator's own
-/// overhead is not counted).
+/// Typical fill of a `BTreeMap` node filled in key order (6 of 11 entries after each split).
+const BTREE_FILL: f64 = 0.55;
+
+/// Memory held by a map, in bytes: struct sizes, heap capacity and an estimate of the tree and
+/// graph overheads (the allocator's own bookkeeping is not counted).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct MemoryUsage {
@@ -144,7 +167,7 @@ impl Map {
     }
     /// A landmark.
     pub fn landmark(&self, id: LandmarkId) -> Option<&Landmark> {
-        self.landmarks.get(&id)
+        self.landmarks.get(&id).map(|b| &**b)
     }
     /// All keyframes in id order.
     pub fn keyframes(&self) -> impl Iterator<Item = &Keyframe> + '_ {
@@ -152,7 +175,7 @@ impl Map {
     }
     /// All landmarks in id order.
     pub fn landmarks(&self) -> impl Iterator<Item = &Landmark> + '_ {
-        self.landmarks.values()
+        self.landmarks.values().map(|b| &**b)
     }
     /// All keyframe ids in order.
     pub fn keyframe_ids(&self) -> impl Iterator<Item = KeyframeId> + '_ {
@@ -183,7 +206,10 @@ impl Map {
         self.keyframes.get(&id).ok_or(MapError::UnknownKeyframe(id))
     }
     fn lm(&self, id: LandmarkId) -> Result<&Landmark> {
-        self.landmarks.get(&id).ok_or(MapError::UnknownLandmark(id))
+        self.landmarks
+            .get(&id)
+            .map(|b| &**b)
+            .ok_or(MapError::UnknownLandmark(id))
     }
 
     /// The landmarks a keyframe observes, as `(keypoint, landmark)` in keypoint order.
@@ -400,18 +426,24 @@ impl Map {
 
     /// Memory held by the map, by part.
     pub fn memory_usage(&self) -> MemoryUsage {
-        // A BTreeMap holds its entries in nodes of up to 11; count the entries with a node's
-        // share of the node header and child pointers (about 1/11 of 8 * 12 bytes + 16).
-        const BTREE_ENTRY_OVERHEAD: usize = 16;
+        // A BTreeMap keeps its entries inline in nodes of 11; filled in key order (ids only
+        // grow), a node splits 6/5 and stays about 55 % full, so an entry costs its size / 0.55.
+        let in_btree = |entry: usize| (entry as f64 / BTREE_FILL).ceil() as usize;
         let keyframes = self
             .keyframes
             .values()
-            .map(|k| k.memory_bytes() + std::mem::size_of::<KeyframeId>() + BTREE_ENTRY_OVERHEAD)
+            .map(|k| {
+                k.memory_bytes() - std::mem::size_of::<Keyframe>()
+                    + in_btree(std::mem::size_of::<(KeyframeId, Keyframe)>())
+            })
             .sum();
+        // Landmarks are boxed: a 16-byte entry in the tree plus the box.
         let landmarks = self
             .landmarks
             .values()
-            .map(|l| l.memory_bytes() + std::mem::size_of::<LandmarkId>() + BTREE_ENTRY_OVERHEAD)
+            .map(|l| {
+                l.memory_bytes() + in_btree(std::mem::size_of::<(LandmarkId, Box<Landmark>)>())
+            })
             .sum();
         // GraphMap: an IndexMap entry per node (key, adjacency Vec, hash) and an IndexMap entry
         // per edge (key pair, weight, hash), plus two adjacency entries per edge.
@@ -782,7 +814,7 @@ impl Map {
         self.next_landmark += 1;
         self.landmarks.insert(
             id,
-            Landmark {
+            Box::new(Landmark {
                 id,
                 point_in_world,
                 observations: Vec::with_capacity(observations.len()),
@@ -794,7 +826,7 @@ impl Map {
                 found: 1,
                 reference,
                 first_keyframe: reference,
-            },
+            }),
         );
         for &(k, kp) in observations {
             self.link(id, k, kp);
