@@ -49,12 +49,14 @@ enum Cmd {
     Eval(Box<EvalCmd>),
     /// Render a synthetic sequence with ground truth (KITTI layout at --out, EuRoC under --out/mav0).
     Synth(synth::SynthOptions),
-    /// Run benchmarks (criterion, release build): `synth`, `features`, `ba`, `bow`, or all when
-    /// no name is given. `ba` first prints the BAL/synthetic/pose-graph table of
+    /// Run benchmarks (criterion, release build): `synth`, `features`, `ba`, `bow`, `map`, or
+    /// all when no name is given. `ba` first prints the BAL/synthetic/pose-graph table of
     /// `crates/dkslam-ba/examples/bench_ba.rs` (1 and 2 threads), `bow` the growth table of
-    /// `crates/dkslam-bow/examples/bench_bow.rs` (to 5000 images); then the criterion benches.
+    /// `crates/dkslam-bow/examples/bench_bow.rs` (to 5000 images), `map` the memory and
+    /// save/load table of `crates/dkslam-map/examples/bench_map.rs` (1000 keyframes, 200k
+    /// landmarks); then the criterion benches.
     Bench {
-        /// Benchmark names (synth, features, ba, bow).
+        /// Benchmark names (synth, features, ba, bow, map).
         names: Vec<String>,
     },
     /// Train the keypoint network: runs one training configuration (release build of
@@ -232,6 +234,7 @@ fn run(cli: Cli) -> Result<()> {
             for (bench, package, example) in [
                 ("ba", "dkslam-ba", "bench_ba"),
                 ("bow", "dkslam-bow", "bench_bow"),
+                ("map", "dkslam-map", "bench_map"),
             ] {
                 if names.is_empty() || names.iter().any(|n| n == bench) {
                     let status = cargo()

@@ -284,7 +284,7 @@ impl<const W: usize> BowDatabase<W> {
         if width as usize != W {
             return Err(r.err(format!(
                 "descriptors of {} bits, expected {}",
-                width * 64,
+                u64::from(width) * 64,
                 W * 64
             )));
         }

@@ -256,6 +256,13 @@ fn a_saved_database_loads_and_answers_identically() {
         .expect_err("width")
         .to_string();
     assert!(e.contains("256"), "{e}");
+    // A huge width field (found by the map loader's fuzzer: it overflowed the message).
+    let mut wide = bytes.clone();
+    wide[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+    let e = BowDatabase::<4>::from_bytes(&wide, &path)
+        .expect_err("width")
+        .to_string();
+    assert!(e.contains("274877906880 bits"), "{e}");
     let e = BowDatabase::<4>::load(&dir.path().join("missing.bin"))
         .expect_err("missing")
         .to_string();

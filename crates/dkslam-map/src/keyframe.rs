@@ -170,7 +170,7 @@ impl NewKeyframe {
             );
         }
         for (i, k) in self.keypoints.iter().enumerate() {
-            if !(k.x.is_finite() && k.y.is_finite()) {
+            if !(k.x.is_finite() && k.y.is_finite() && k.angle.is_none_or(f32::is_finite)) {
                 return bad("keypoints", format!("keypoint {i} is not finite"));
             }
             if k.level >= self.pyramid.levels {
@@ -183,9 +183,15 @@ impl NewKeyframe {
                 );
             }
         }
+        if let Some(i) = self.descriptors.iter().position(|v| !v.is_finite()) {
+            return bad("descriptors", format!("value {i} is not finite"));
+        }
         if let Some(bow) = &self.bow {
             if bow.windows(2).any(|w| w[0].0 >= w[1].0) {
                 return bad("bow", "words are not strictly increasing".into());
+            }
+            if bow.iter().any(|w| !w.1.is_finite()) {
+                return bad("bow", "a weight is not finite".into());
             }
         }
         Ok(())

@@ -576,10 +576,10 @@ impl Map {
                 });
             }
         }
-        if bow.windows(2).any(|w| w[0].0 >= w[1].0) {
+        if bow.windows(2).any(|w| w[0].0 >= w[1].0) || bow.iter().any(|w| !w.1.is_finite()) {
             return Err(MapError::InvalidValue {
                 field: "bow",
-                reason: "words are not strictly increasing".into(),
+                reason: "words are not strictly increasing or a weight is not finite".into(),
             });
         }
         let kf = self

@@ -101,6 +101,19 @@ fn adding_checks_arguments_and_changes_nothing_on_error() {
             ..
         })
     ));
+    let mut bad = kf(1.0, 3);
+    bad.keypoints[2].angle = Some(f32::NAN);
+    assert!(map.add_keyframe(bad, Some(a)).is_err());
+    let mut bad = kf(1.0, 3);
+    bad.descriptor_dim = 2;
+    bad.descriptors = vec![0.0, 1.0, 0.5, f32::INFINITY, 0.0, 0.0];
+    assert!(matches!(
+        map.add_keyframe(bad, Some(a)),
+        Err(MapError::InvalidKeyframe {
+            field: "descriptors",
+            ..
+        })
+    ));
     let b = map.add_keyframe(kf(1.0, 3), Some(a)).expect("b");
     let l = map
         .add_landmark(Vector3::new(0.0, 0.0, 9.0), &[(a, 0), (b, 0)])
