@@ -218,7 +218,12 @@ impl<'a> Reader<'a> {
 }
 
 impl Map {
-    /// The map in the saved format (see the [module docs](self)).
+    /// The map in the saved format, version [`MAP_FORMAT_VERSION`] (little-endian): the magic
+    /// `DKSLMMAP`, the version (u32), flags (u32; bit 0: a BoW database follows), the payload
+    /// length (u64), the payload, and a 64-bit checksum of the payload. The payload holds the
+    /// id counters and root, every keyframe (pose, camera, pyramid, keypoints, descriptors, BoW
+    /// vector, landmark slots, parent), every landmark, the covisibility and loop edges, the
+    /// frame records and the BoW database in its own format; floats are stored as bits.
     pub fn to_bytes(&self) -> Vec<u8> {
         let keypoints: usize = self.keyframes.values().map(|k| k.len()).sum();
         let mut w = Writer(Vec::with_capacity(

@@ -72,3 +72,8 @@ pub use landmark::{
 };
 pub use map::{EssentialEdge, EssentialGraph, LocalMap, Map, MapBow, MemoryUsage, ReplaceOutcome};
 pub use trajectory::{FrameRecord, RelativePose};
+
+/// The crate README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+struct ReadmeDoctests;
