@@ -1,0 +1,720 @@
+//! Two-view geometry for monocular initialisation (ORB-SLAM's `Initializer`): a homography and
+//! a fundamental matrix estimated in parallel by seeded RANSAC on the same 8-point samples,
+//! model selection by the score ratio `R_H = S_H / (S_H + S_F)`, motion recovery (Faugeras'
+//! homography decomposition, or the essential matrix's four solutions), and triangulation with
+//! cheirality, parallax and reprojection checks.
+//!
+//! Conventions: pixels are undistorted, `x2 ~ H21 x1`, `x2^T F21 x1 = 0`, and the motion is
+//! `cam2_from_cam1` (`X2 = R X1 + t`, `|t| = 1`).
+
+use dkslam_geom::rng::SplitMix64;
+use nalgebra::{Matrix3, Matrix4, SMatrix, SymmetricEigen, Vector2, Vector3};
+
+/// Chi-square 95 % with 1 degree of freedom (point-to-epipolar-line distance).
+const CHI2_1DOF_95: f64 = 3.841;
+/// Chi-square 95 % with 2 degrees of freedom (homography transfer error, reprojection).
+const CHI2_2DOF_95: f64 = 5.991;
+/// `cos` of the parallax under which a point counts as at infinity (ORB-SLAM: 0.99998).
+const COS_PARALLAX_INFINITE: f64 = 0.99998;
+/// A second motion explaining more than this fraction of the best one's points makes the
+/// reconstruction ambiguous (ORB-SLAM: 0.75 for homographies, 0.7 for the essential matrix).
+const SIMILAR_GOOD_RATIO: f64 = 0.75;
+/// Points per RANSAC sample (both models, as ORB-SLAM).
+const SAMPLE_SIZE: usize = 8;
+
+/// Parameters of the two-view reconstruction.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TwoViewParams {
+    /// RANSAC iterations for each model (default 200).
+    pub ransac_iterations: usize,
+    /// Keypoint position noise, pixels (default 1).
+    pub sigma_px: f64,
+    /// `R_H` above which the homography is chosen (ORB-SLAM2: 0.40).
+    pub homography_ratio: f64,
+    /// Minimum parallax of the triangulated points, degrees (default 1).
+    pub min_parallax_deg: f64,
+    /// Minimum triangulated points (default 50).
+    pub min_triangulated: usize,
+    /// Fraction of the model's inliers that the chosen motion must triangulate (default 0.9).
+    pub min_good_fraction: f64,
+}
+
+impl Default for TwoViewParams {
+    fn default() -> Self {
+        Self {
+            ransac_iterations: 200,
+            sigma_px: 1.0,
+            homography_ratio: 0.40,
+            min_parallax_deg: 1.0,
+            min_triangulated: 50,
+            min_good_fraction: 0.9,
+        }
+    }
+}
+
+/// Which model explained the two views.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum TwoViewModel {
+    /// A homography (planar scene or little parallax).
+    Homography,
+    /// A fundamental matrix (general scene).
+    Fundamental,
+}
+
+/// Why two views gave no reconstruction.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum TwoViewFailure {
+    /// Fewer matches than a RANSAC sample.
+    TooFewMatches {
+        /// Matches given.
+        matches: usize,
+    },
+    /// Neither model found inliers.
+    NoModel,
+    /// The best motion's points have too little parallax (static camera, pure rotation).
+    LowParallax {
+        /// The model that was tried.
+        model: TwoViewModel,
+        /// Parallax of the best motion, degrees.
+        parallax_deg: f64,
+    },
+    /// Several motions explain the views about as well.
+    Ambiguous {
+        /// The model that was tried.
+        model: TwoViewModel,
+    },
+    /// Too few points pass the checks.
+    TooFewTriangulated {
+        /// The model that was tried.
+        model: TwoViewModel,
+        /// Points that passed.
+        triangulated: usize,
+        /// What was needed.
+        required: usize,
+    },
+}
+
+/// A two-view reconstruction.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TwoView {
+    /// The model chosen.
+    pub model: TwoViewModel,
+    /// `R_H`.
+    pub score_ratio: f64,
+    /// Rotation of `cam2_from_cam1`.
+    pub rotation: Matrix3<f64>,
+    /// Translation of `cam2_from_cam1`, unit length.
+    pub translation: Vector3<f64>,
+    /// Triangulated points in camera 1, per match (`None`: not triangulated).
+    pub points: Vec<Option<Vector3<f64>>>,
+    /// Parallax of the reconstruction, degrees (ORB-SLAM's 50th-largest).
+    pub parallax_deg: f64,
+}
+
+/// Intrinsic matrix as a plain 3x3.
+pub type K = Matrix3<f64>;
+
+fn homogeneous(p: &Vector2<f64>) -> Vector3<f64> {
+    Vector3::new(p.x, p.y, 1.0)
+}
+
+/// Hartley normalisation: centroid to the origin, mean distance sqrt(2).
+fn normalise(points: &[Vector2<f64>]) -> (Vec<Vector2<f64>>, Matrix3<f64>) {
+    let n = points.len().max(1) as f64;
+    let mean = points.iter().fold(Vector2::zeros(), |a, p| a + p) / n;
+    let dist = points.iter().map(|p| (p - mean).norm()).sum::<f64>() / n;
+    let s = if dist > 0.0 {
+        std::f64::consts::SQRT_2 / dist
+    } else {
+        1.0
+    };
+    let t = Matrix3::new(s, 0.0, -s * mean.x, 0.0, s, -s * mean.y, 0.0, 0.0, 1.0);
+    (points.iter().map(|p| (p - mean) * s).collect(), t)
+}
+
+/// The unit vector minimising `|A x|` for the rows given (smallest eigenvector of `A^T A`).
+fn null_vector_9(rows: &[[f64; 9]]) -> SMatrix<f64, 9, 1> {
+    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    for r in rows {
+        let v = SMatrix::<f64, 9, 1>::from_row_slice(r);
+        ata += v * v.transpose();
+    }
+    let eig = SymmetricEigen::new(ata);
+    let (i, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
+        );
+    eig.eigenvectors.column(i).into_owned()
+}
+
+/// DLT homography `x2 ~ H x1` from normalised points.
+fn homography_dlt(p1: &[Vector2<f64>], p2: &[Vector2<f64>]) -> Matrix3<f64> {
+    let mut rows = Vec::with_capacity(2 * p1.len());
+    for (a, b) in p1.iter().zip(p2) {
+        let (u1, v1, u2, v2) = (a.x, a.y, b.x, b.y);
+        rows.push([0.0, 0.0, 0.0, -u1, -v1, -1.0, v2 * u1, v2 * v1, v2]);
+        rows.push([u1, v1, 1.0, 0.0, 0.0, 0.0, -u2 * u1, -u2 * v1, -u2]);
+    }
+    let h = null_vector_9(&rows);
+    Matrix3::from_row_slice(h.as_slice())
+}
+
+/// Eight-point fundamental matrix `x2^T F x1 = 0` from normalised points, rank 2 enforced.
+fn fundamental_8pt(p1: &[Vector2<f64>], p2: &[Vector2<f64>]) -> Matrix3<f64> {
+    let rows: Vec<[f64; 9]> = p1
+        .iter()
+        .zip(p2)
+        .map(|(a, b)| {
+            let (u1, v1, u2, v2) = (a.x, a.y, b.x, b.y);
+            [u2 * u1, u2 * v1, u2, v2 * u1, v2 * v1, v2, u1, v1, 1.0]
+        })
+        .collect();
+    let f = Matrix3::from_row_slice(null_vector_9(&rows).as_slice());
+    let svd = f.svd(true, true);
+    match (svd.u, svd.v_t) {
+        (Some(u), Some(vt)) => {
+            let mut s = svd.singular_values;
+            s[2] = 0.0;
+            u * Matrix3::from_diagonal(&s) * vt
+        }
+        _ => f,
+    }
+}
+
+/// ORB-SLAM's homography score and inliers (symmetric transfer error).
+fn score_homography(
+    h21: &Matrix3<f64>,
+    p1: &[Vector2<f64>],
+    p2: &[Vector2<f64>],
+    inv_sigma2: f64,
+) -> (f64, Vec<bool>) {
+    let Some(h12) = h21.try_inverse() else {
+        return (0.0, vec![false; p1.len()]);
+    };
+    let transfer = |h: &Matrix3<f64>, p: &Vector2<f64>| {
+        let q = h * homogeneous(p);
+        (q.z.abs() > 1e-12).then(|| Vector2::new(q.x / q.z, q.y / q.z))
+    };
+    let mut score = 0.0;
+    let inliers = p1
+        .iter()
+        .zip(p2)
+        .map(|(a, b)| {
+            let mut ok = true;
+            for (from, to, h) in [(b, a, &h12), (a, b, h21)] {
+                match transfer(h, from) {
+                    Some(q) => {
+                        let chi2 = (q - to).norm_squared() * inv_sigma2;
+                        if chi2 > CHI2_2DOF_95 {
+                            ok = false;
+                        } else {
+                            score += CHI2_2DOF_95 - chi2;
+                        }
+                    }
+                    None => ok = false,
+                }
+            }
+            ok
+        })
+        .collect();
+    (score, inliers)
+}
+
+/// ORB-SLAM's fundamental score and inliers (distance to the epipolar lines, both ways).
+fn score_fundamental(
+    f21: &Matrix3<f64>,
+    p1: &[Vector2<f64>],
+    p2: &[Vector2<f64>],
+    inv_sigma2: f64,
+) -> (f64, Vec<bool>) {
+    let mut score = 0.0;
+    let inliers = p1
+        .iter()
+        .zip(p2)
+        .map(|(a, b)| {
+            let x1 = homogeneous(a);
+            let x2 = homogeneous(b);
+            let mut ok = true;
+            for (line, x) in [(f21 * x1, x2), (f21.transpose() * x2, x1)] {
+                let den = line.x * line.x + line.y * line.y;
+                if den <= 0.0 {
+                    ok = false;
+                    continue;
+                }
+                let chi2 = line.dot(&x).powi(2) / den * inv_sigma2;
+                if chi2 > CHI2_1DOF_95 {
+                    ok = false;
+                } else {
+                    score += CHI2_2DOF_95 - chi2;
+                }
+            }
+            ok
+        })
+        .collect();
+    (score, inliers)
+}
+
+/// Draws `iterations` samples of `SAMPLE_SIZE` distinct indices below `n`.
+fn samples(n: usize, iterations: usize, seed: u64) -> Vec<[usize; SAMPLE_SIZE]> {
+    let mut rng = SplitMix64::new(seed);
+    (0..iterations)
+        .map(|_| {
+            let mut s = [0usize; SAMPLE_SIZE];
+            let mut k = 0;
+            while k < SAMPLE_SIZE {
+                let c = (rng.next_u64() % n as u64) as usize;
+                if !s[..k].contains(&c) {
+                    s[k] = c;
+                    k += 1;
+                }
+            }
+            s
+        })
+        .collect()
+}
+
+struct Fit {
+    model: Matrix3<f64>,
+    score: f64,
+    inliers: Vec<bool>,
+}
+
+fn ransac(
+    p1: &[Vector2<f64>],
+    p2: &[Vector2<f64>],
+    samples: &[[usize; SAMPLE_SIZE]],
+    inv_sigma2: f64,
+    homography: bool,
+) -> Fit {
+    let (n1, t1) = normalise(p1);
+    let (n2, t2) = normalise(p2);
+    let t2_inv = t2.try_inverse().unwrap_or_else(Matrix3::identity);
+    let mut best = Fit {
+        model: Matrix3::zeros(),
+        score: 0.0,
+        inliers: vec![false; p1.len()],
+    };
+    for s in samples {
+        let a: Vec<Vector2<f64>> = s.iter().map(|&i| n1[i]).collect();
+        let b: Vec<Vector2<f64>> = s.iter().map(|&i| n2[i]).collect();
+        let (model, (score, inliers)) = if homography {
+            let h = t2_inv * homography_dlt(&a, &b) * t1;
+            (h, score_homography(&h, p1, p2, inv_sigma2))
+        } else {
+            let f = t2.transpose() * fundamental_8pt(&a, &b) * t1;
+            (f, score_fundamental(&f, p1, p2, inv_sigma2))
+        };
+        if score > best.score {
+            best = Fit {
+                model,
+                score,
+                inliers,
+            };
+        }
+    }
+    best
+}
+
+/// Linear (DLT) triangulation of one point from two projection matrices.
+pub fn triangulate(
+    x1: &Vector2<f64>,
+    x2: &Vector2<f64>,
+    p1: &SMatrix<f64, 3, 4>,
+    p2: &SMatrix<f64, 3, 4>,
+) -> Option<Vector3<f64>> {
+    let mut a = Matrix4::zeros();
+    a.set_row(0, &(x1.x * p1.row(2) - p1.row(0)));
+    a.set_row(1, &(x1.y * p1.row(2) - p1.row(1)));
+    a.set_row(2, &(x2.x * p2.row(2) - p2.row(0)));
+    a.set_row(3, &(x2.y * p2.row(2) - p2.row(1)));
+    let eig = SymmetricEigen::new(a.transpose() * a);
+    let (i, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
+        );
+    let v = eig.eigenvectors.column(i);
+    if v[3].abs() < 1e-12 {
+        return None;
+    }
+    let p = Vector3::new(v[0] / v[3], v[1] / v[3], v[2] / v[3]);
+    p.iter().all(|c| c.is_finite()).then_some(p)
+}
+
+/// Projection matrix `K [R | t]`.
+pub fn projection(k: &K, r: &Matrix3<f64>, t: &Vector3<f64>) -> SMatrix<f64, 3, 4> {
+    let mut rt = SMatrix::<f64, 3, 4>::zeros();
+    rt.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
+    rt.set_column(3, t);
+    k * rt
+}
+
+struct Checked {
+    good: usize,
+    parallax_deg: f64,
+    points: Vec<Option<Vector3<f64>>>,
+}
+
+/// ORB-SLAM's `CheckRT`: triangulates the inliers under `(r, t)` and counts those in front of
+/// both cameras (or at infinity) with small reprojection errors.
+fn check_rt(
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    p1: &[Vector2<f64>],
+    p2: &[Vector2<f64>],
+    inliers: &[bool],
+    k: &K,
+    th2: f64,
+) -> Checked {
+    let proj1 = projection(k, &Matrix3::identity(), &Vector3::zeros());
+    let proj2 = projection(k, r, t);
+    let o2 = -r.transpose() * t;
+    let mut points = vec![None; p1.len()];
+    let mut cos_parallax = Vec::new();
+    let mut good = 0;
+    let reproj = |pc: &Vector3<f64>, x: &Vector2<f64>| {
+        let q = k * pc;
+        (Vector2::new(q.x / q.z, q.y / q.z) - x).norm_squared()
+    };
+    for i in 0..p1.len() {
+        if !inliers[i] {
+            continue;
+        }
+        let Some(x) = triangulate(&p1[i], &p2[i], &proj1, &proj2) else {
+            continue;
+        };
+        let n1 = x;
+        let n2 = x - o2;
+        let cos = n1.dot(&n2) / (n1.norm() * n2.norm());
+        if x.z <= 0.0 && cos < COS_PARALLAX_INFINITE {
+            continue;
+        }
+        let x2 = r * x + t;
+        if x2.z <= 0.0 && cos < COS_PARALLAX_INFINITE {
+            continue;
+        }
+        if reproj(&x, &p1[i]) > th2 || reproj(&x2, &p2[i]) > th2 {
+            continue;
+        }
+        good += 1;
+        cos_parallax.push(cos);
+        if cos < COS_PARALLAX_INFINITE {
+            points[i] = Some(x);
+        }
+    }
+    let parallax_deg = if cos_parallax.is_empty() {
+        0.0
+    } else {
+        cos_parallax.sort_by(f64::total_cmp);
+        let idx = 50.min(cos_parallax.len() - 1);
+        cos_parallax[idx].clamp(-1.0, 1.0).acos().to_degrees()
+    };
+    Checked {
+        good,
+        parallax_deg,
+        points,
+    }
+}
+
+/// The four motions of an essential matrix.
+fn decompose_essential(e: &Matrix3<f64>) -> Vec<(Matrix3<f64>, Vector3<f64>)> {
+    let svd = e.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Vec::new();
+    };
+    let t = u.column(2).normalize();
+    let w = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let fix = |r: Matrix3<f64>| if r.determinant() < 0.0 { -r } else { r };
+    let r1 = fix(u * w * vt);
+    let r2 = fix(u * w.transpose() * vt);
+    vec![(r1, t), (r1, -t), (r2, t), (r2, -t)]
+}
+
+/// The eight motions of a calibrated homography (Faugeras and Lustman).
+fn decompose_homography(h21: &Matrix3<f64>, k: &K) -> Vec<(Matrix3<f64>, Vector3<f64>)> {
+    let Some(k_inv) = k.try_inverse() else {
+        return Vec::new();
+    };
+    let a = k_inv * h21 * k;
+    let svd = a.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return Vec::new();
+    };
+    let v = vt.transpose();
+    let s = u.determinant() * vt.determinant();
+    let (d1, d2, d3) = (
+        svd.singular_values[0],
+        svd.singular_values[1],
+        svd.singular_values[2],
+    );
+    if d1 / d2 < 1.00001 || d2 / d3 < 1.00001 {
+        return Vec::new();
+    }
+    let aux1 = ((d1 * d1 - d2 * d2) / (d1 * d1 - d3 * d3)).sqrt();
+    let aux3 = ((d2 * d2 - d3 * d3) / (d1 * d1 - d3 * d3)).sqrt();
+    let x1 = [aux1, aux1, -aux1, -aux1];
+    let x3 = [aux3, -aux3, aux3, -aux3];
+    let mut out = Vec::with_capacity(8);
+    // d' = d2.
+    let aux_s = ((d1 * d1 - d2 * d2) * (d2 * d2 - d3 * d3)).sqrt() / ((d1 + d3) * d2);
+    let c = (d2 * d2 + d1 * d3) / ((d1 + d3) * d2);
+    let st = [aux_s, -aux_s, -aux_s, aux_s];
+    for i in 0..4 {
+        let rp = Matrix3::new(c, 0.0, -st[i], 0.0, 1.0, 0.0, st[i], 0.0, c);
+        let r = s * u * rp * vt;
+        let tp = Vector3::new(x1[i], 0.0, -x3[i]) * (d1 - d3);
+        out.push((r, (u * tp).normalize()));
+    }
+    // d' = -d2.
+    let aux_s = ((d1 * d1 - d2 * d2) * (d2 * d2 - d3 * d3)).sqrt() / ((d1 - d3) * d2);
+    let c = (d1 * d3 - d2 * d2) / ((d1 - d3) * d2);
+    let sp = [aux_s, -aux_s, -aux_s, aux_s];
+    for i in 0..4 {
+        let rp = Matrix3::new(c, 0.0, sp[i], 0.0, -1.0, 0.0, sp[i], 0.0, -c);
+        let r = s * u * rp * vt;
+        let tp = Vector3::new(x1[i], 0.0, x3[i]) * (d1 + d3);
+        out.push((r, (u * tp).normalize()));
+    }
+    let _ = v;
+    out
+}
+
+/// Reconstructs two views from matched undistorted pixels `p1[i] <-> p2[i]`.
+///
+/// # Errors
+/// A [`TwoViewFailure`] saying why not.
+pub fn reconstruct(
+    p1: &[Vector2<f64>],
+    p2: &[Vector2<f64>],
+    k: &K,
+    params: &TwoViewParams,
+    seed: u64,
+) -> Result<TwoView, TwoViewFailure> {
+    let n = p1.len().min(p2.len());
+    if n < SAMPLE_SIZE {
+        return Err(TwoViewFailure::TooFewMatches { matches: n });
+    }
+    let (p1, p2) = (&p1[..n], &p2[..n]);
+    let inv_sigma2 = 1.0 / (params.sigma_px * params.sigma_px);
+    let draws = samples(n, params.ransac_iterations.max(1), seed);
+    let (h, f) = rayon::join(
+        || ransac(p1, p2, &draws, inv_sigma2, true),
+        || ransac(p1, p2, &draws, inv_sigma2, false),
+    );
+    if h.score <= 0.0 && f.score <= 0.0 {
+        return Err(TwoViewFailure::NoModel);
+    }
+    let ratio = h.score / (h.score + f.score);
+    let th2 = 4.0 * params.sigma_px * params.sigma_px;
+    let (model, inliers, motions) = if ratio > params.homography_ratio {
+        (
+            TwoViewModel::Homography,
+            h.inliers,
+            decompose_homography(&h.model, k),
+        )
+    } else {
+        let e = k.transpose() * f.model * k;
+        (
+            TwoViewModel::Fundamental,
+            f.inliers,
+            decompose_essential(&e),
+        )
+    };
+    let n_inliers = inliers.iter().filter(|&&b| b).count();
+    let checked: Vec<Checked> = motions
+        .iter()
+        .map(|(r, t)| check_rt(r, t, p1, p2, &inliers, k, th2))
+        .collect();
+    let Some((best, _)) = checked
+        .iter()
+        .enumerate()
+        .max_by_key(|(i, c)| (c.good, usize::MAX - i))
+    else {
+        return Err(TwoViewFailure::TooFewTriangulated {
+            model,
+            triangulated: 0,
+            required: params.min_triangulated,
+        });
+    };
+    let best_good = checked[best].good;
+    tracing::trace!(goods = ?checked.iter().map(|c| (c.good, c.parallax_deg)).collect::<Vec<_>>(), "two-view motions");
+    // A competitor counts when it explains nearly as many points and would itself be
+    // acceptable (a motion whose points have too little parallax is refused anyway).
+    let similar = checked
+        .iter()
+        .enumerate()
+        .filter(|(i, c)| {
+            *i != best
+                && c.good as f64 > SIMILAR_GOOD_RATIO * best_good as f64
+                && c.parallax_deg >= params.min_parallax_deg
+        })
+        .count();
+    let required = params
+        .min_triangulated
+        .max((params.min_good_fraction * n_inliers as f64).ceil() as usize);
+    if best_good < required {
+        return Err(TwoViewFailure::TooFewTriangulated {
+            model,
+            triangulated: best_good,
+            required,
+        });
+    }
+    if similar > 0 {
+        // Low parallax makes all motions alike: report it as such when it is the cause.
+        if checked[best].parallax_deg < params.min_parallax_deg {
+            return Err(TwoViewFailure::LowParallax {
+                model,
+                parallax_deg: checked[best].parallax_deg,
+            });
+        }
+        return Err(TwoViewFailure::Ambiguous { model });
+    }
+    if checked[best].parallax_deg < params.min_parallax_deg {
+        return Err(TwoViewFailure::LowParallax {
+            model,
+            parallax_deg: checked[best].parallax_deg,
+        });
+    }
+    let (rotation, translation) = motions[best];
+    let Checked {
+        points,
+        parallax_deg,
+        ..
+    } = checked
+        .into_iter()
+        .nth(best)
+        .ok_or(TwoViewFailure::NoModel)?;
+    Ok(TwoView {
+        model,
+        score_ratio: ratio,
+        rotation,
+        translation,
+        points,
+        parallax_deg,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, UnitQuaternion};
+
+    fn k() -> K {
+        Matrix3::new(500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0)
+    }
+
+    fn scene(planar: bool, n: usize, seed: u64) -> Vec<Vector3<f64>> {
+        let mut rng = SplitMix64::new(seed);
+        let mut u = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        (0..n)
+            .map(|_| {
+                let x = (u() - 0.5) * 8.0;
+                let y = (u() - 0.5) * 6.0;
+                let z = if planar {
+                    10.0 + 0.2 * x
+                } else {
+                    6.0 + 8.0 * u()
+                };
+                Vector3::new(x, y, z)
+            })
+            .collect()
+    }
+
+    fn project(
+        k: &K,
+        r: &Matrix3<f64>,
+        t: &Vector3<f64>,
+        x: &Vector3<f64>,
+        noise: f64,
+        i: usize,
+    ) -> Vector2<f64> {
+        let q = k * (r * x + t);
+        let jitter = Vector2::new(
+            ((i * 7919) % 13) as f64 / 13.0 - 0.5,
+            ((i * 104729) % 11) as f64 / 11.0 - 0.5,
+        );
+        Vector2::new(q.x / q.z, q.y / q.z) + jitter * noise
+    }
+
+    fn run(planar: bool, r: Matrix3<f64>, t: Vector3<f64>) -> Result<TwoView, TwoViewFailure> {
+        let pts = scene(planar, 300, 3);
+        let i3 = Matrix3::identity();
+        let z = Vector3::zeros();
+        let p1: Vec<_> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, x)| project(&k(), &i3, &z, x, 0.5, i))
+            .collect();
+        let p2: Vec<_> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, x)| project(&k(), &r, &t, x, 0.5, i + 1))
+            .collect();
+        reconstruct(&p1, &p2, &k(), &TwoViewParams::default(), 11)
+    }
+
+    #[test]
+    fn general_scene_recovers_the_motion() {
+        let r = *Rotation3::from_euler_angles(0.02, -0.05, 0.01).matrix();
+        let t = Vector3::new(-0.8, 0.1, 0.2);
+        let v = run(false, r, t).expect("reconstruction");
+        assert_eq!(v.model, TwoViewModel::Fundamental);
+        assert!((v.rotation - r).norm() < 1e-2, "{}", v.rotation);
+        assert!(
+            (v.translation - t.normalize()).norm() < 2e-2,
+            "{}",
+            v.translation
+        );
+        let tri = v.points.iter().flatten().count();
+        assert!(tri > 250, "{tri}");
+    }
+
+    #[test]
+    fn planar_scene_uses_the_homography() {
+        let r = *Rotation3::from_euler_angles(0.0, 0.04, 0.0).matrix();
+        let t = Vector3::new(-1.0, 0.0, 0.1);
+        let v = run(true, r, t).expect("reconstruction");
+        assert_eq!(v.model, TwoViewModel::Homography);
+        assert!((v.rotation - r).norm() < 2e-2, "{}", v.rotation);
+        assert!(
+            (v.translation - t.normalize()).norm() < 5e-2,
+            "{}",
+            v.translation
+        );
+    }
+
+    #[test]
+    fn pure_rotation_and_static_views_are_refused() {
+        let r = *UnitQuaternion::from_euler_angles(0.0, 0.1, 0.0)
+            .to_rotation_matrix()
+            .matrix();
+        let e = run(false, r, Vector3::zeros()).expect_err("pure rotation");
+        assert!(
+            matches!(
+                e,
+                TwoViewFailure::LowParallax { .. }
+                    | TwoViewFailure::TooFewTriangulated { .. }
+                    | TwoViewFailure::Ambiguous { .. }
+            ),
+            "{e:?}"
+        );
+        let e = run(false, Matrix3::identity(), Vector3::zeros()).expect_err("static");
+        assert!(!matches!(e, TwoViewFailure::TooFewMatches { .. }), "{e:?}");
+        let few = reconstruct(
+            &[Vector2::zeros(); 5],
+            &[Vector2::zeros(); 5],
+            &k(),
+            &TwoViewParams::default(),
+            1,
+        );
+        assert_eq!(few, Err(TwoViewFailure::TooFewMatches { matches: 5 }));
+    }
+}
