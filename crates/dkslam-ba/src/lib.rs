@@ -49,7 +49,7 @@ pub use pose_graph::{
     PoseGraph, PoseGraphEdge, PoseGraphGroup, PoseGraphOptions, PoseGraphReport, Se3PoseGraph,
     Sim3PoseGraph,
 };
-pub use pose_only::{optimize_pose, PoseMatch, PoseOnlyOptions, PoseOnlyReport};
+pub use pose_only::{optimize_pose, PoseMatch, PoseOnlyOptions, PoseOnlyReport, MIN_POSE_MATCHES};
 pub use problem::{
     project, reprojection_jacobians, reprojection_residual, BaProblem, Camera, CameraIndex,
     Intrinsics, Observation, ObservationIndex, Point, PointIndex, ReprojectionJacobians,

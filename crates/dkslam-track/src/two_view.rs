@@ -30,7 +30,7 @@ pub struct TwoViewParams {
     pub ransac_iterations: usize,
     /// Keypoint position noise, pixels (default 1).
     pub sigma_px: f64,
-    /// `R_H` above which the homography is chosen (ORB-SLAM2: 0.40).
+    /// `R_H` above which the homography is chosen (ORB-SLAM3: 0.50; ORB-SLAM2: 0.40).
     pub homography_ratio: f64,
     /// Minimum parallax of the triangulated points, degrees (default 1).
     pub min_parallax_deg: f64,
@@ -38,6 +38,9 @@ pub struct TwoViewParams {
     pub min_triangulated: usize,
     /// Fraction of the model's inliers that the chosen motion must triangulate (default 0.9).
     pub min_good_fraction: f64,
+    /// Refuse as pure rotation when a rotation alone explains this fraction of the homography's
+    /// inliers (default 0.9).
+    pub max_rotation_explained: f64,
 }
 
 impl Default for TwoViewParams {
@@ -45,10 +48,11 @@ impl Default for TwoViewParams {
         Self {
             ransac_iterations: 200,
             sigma_px: 1.0,
-            homography_ratio: 0.40,
+            homography_ratio: 0.50,
             min_parallax_deg: 1.0,
             min_triangulated: 50,
             min_good_fraction: 0.9,
+            max_rotation_explained: 0.9,
         }
     }
 }
@@ -83,6 +87,11 @@ pub enum TwoViewFailure {
     Ambiguous {
         /// The model that was tried.
         model: TwoViewModel,
+    },
+    /// A rotation alone explains the matches: the translation cannot be observed.
+    PureRotation {
+        /// Fraction of the homography's inliers that the best rotation explains.
+        explained: f64,
     },
     /// Too few points pass the checks.
     TooFewTriangulated {
@@ -191,7 +200,7 @@ fn score_homography(
     h21: &Matrix3<f64>,
     p1: &[Vector2<f64>],
     p2: &[Vector2<f64>],
-    inv_sigma2: f64,
+    inv_sigma2: &[f64],
 ) -> (f64, Vec<bool>) {
     let Some(h12) = h21.try_inverse() else {
         return (0.0, vec![false; p1.len()]);
@@ -204,7 +213,8 @@ fn score_homography(
     let inliers = p1
         .iter()
         .zip(p2)
-        .map(|(a, b)| {
+        .zip(inv_sigma2)
+        .map(|((a, b), &inv_sigma2)| {
             let mut ok = true;
             for (from, to, h) in [(b, a, &h12), (a, b, h21)] {
                 match transfer(h, from) {
@@ -230,13 +240,14 @@ fn score_fundamental(
     f21: &Matrix3<f64>,
     p1: &[Vector2<f64>],
     p2: &[Vector2<f64>],
-    inv_sigma2: f64,
+    inv_sigma2: &[f64],
 ) -> (f64, Vec<bool>) {
     let mut score = 0.0;
     let inliers = p1
         .iter()
         .zip(p2)
-        .map(|(a, b)| {
+        .zip(inv_sigma2)
+        .map(|((a, b), &inv_sigma2)| {
             let x1 = homogeneous(a);
             let x2 = homogeneous(b);
             let mut ok = true;
@@ -288,7 +299,7 @@ fn ransac(
     p1: &[Vector2<f64>],
     p2: &[Vector2<f64>],
     samples: &[[usize; SAMPLE_SIZE]],
-    inv_sigma2: f64,
+    inv_sigma2: &[f64],
     homography: bool,
 ) -> Fit {
     let (n1, t1) = normalise(p1);
@@ -372,7 +383,7 @@ fn check_rt(
     p2: &[Vector2<f64>],
     inliers: &[bool],
     k: &K,
-    th2: f64,
+    th2: &[f64],
 ) -> Checked {
     let proj1 = projection(k, &Matrix3::identity(), &Vector3::zeros());
     let proj2 = projection(k, r, t);
@@ -401,7 +412,7 @@ fn check_rt(
         if x2.z <= 0.0 && cos < COS_PARALLAX_INFINITE {
             continue;
         }
-        if reproj(&x, &p1[i]) > th2 || reproj(&x2, &p2[i]) > th2 {
+        if reproj(&x, &p1[i]) > th2[i] || reproj(&x2, &p2[i]) > th2[i] {
             continue;
         }
         good += 1;
@@ -487,13 +498,59 @@ fn decompose_homography(h21: &Matrix3<f64>, k: &K) -> Vec<(Matrix3<f64>, Vector3
     out
 }
 
-/// Reconstructs two views from matched undistorted pixels `p1[i] <-> p2[i]`.
+/// Fits a rotation `b2 = R b1` to the bearings of `matches` (Kabsch, refitted once on its
+/// inliers) and returns the fraction of `matches` it reprojects within the chi-square 95 %
+/// bound; `None` with fewer than three matches.
+fn rotation_explains(
+    p1: &[Vector2<f64>],
+    p2: &[Vector2<f64>],
+    matches: &[usize],
+    sigma2: &[f64],
+    k: &K,
+) -> Option<f64> {
+    if matches.len() < 3 {
+        return None;
+    }
+    let k_inv = k.try_inverse()?;
+    let bearing = |p: &Vector2<f64>| (k_inv * homogeneous(p)).normalize();
+    let fit = |set: &[usize]| -> Option<Matrix3<f64>> {
+        let mut m = Matrix3::zeros();
+        for &i in set {
+            m += bearing(&p2[i]) * bearing(&p1[i]).transpose();
+        }
+        let svd = m.svd(true, true);
+        let (u, vt) = (svd.u?, svd.v_t?);
+        let d = (u * vt).determinant().signum();
+        Some(u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt)
+    };
+    let inliers_of = |r: &Matrix3<f64>| -> Vec<usize> {
+        matches
+            .iter()
+            .copied()
+            .filter(|&i| {
+                let q = k * (r * (k_inv * homogeneous(&p1[i])));
+                q.z > 0.0
+                    && (Vector2::new(q.x / q.z, q.y / q.z) - p2[i]).norm_squared()
+                        <= CHI2_2DOF_95 * sigma2[i]
+            })
+            .collect()
+    };
+    let r = fit(matches)?;
+    let first = inliers_of(&r);
+    let r = if first.len() >= 3 { fit(&first)? } else { r };
+    Some(inliers_of(&r).len() as f64 / matches.len() as f64)
+}
+
+/// Reconstructs two views from matched undistorted pixels `p1[i] <-> p2[i]`; `scale[i]` is the
+/// noise scale of match `i` (its keypoints' pyramid scale, 1 at level 0), which multiplies
+/// [`TwoViewParams::sigma_px`]. Empty `scale` means 1 for all.
 ///
 /// # Errors
 /// A [`TwoViewFailure`] saying why not.
 pub fn reconstruct(
     p1: &[Vector2<f64>],
     p2: &[Vector2<f64>],
+    scale: &[f64],
     k: &K,
     params: &TwoViewParams,
     seed: u64,
@@ -503,17 +560,30 @@ pub fn reconstruct(
         return Err(TwoViewFailure::TooFewMatches { matches: n });
     }
     let (p1, p2) = (&p1[..n], &p2[..n]);
-    let inv_sigma2 = 1.0 / (params.sigma_px * params.sigma_px);
+    let sigma2: Vec<f64> = (0..n)
+        .map(|i| (params.sigma_px * scale.get(i).copied().unwrap_or(1.0)).powi(2))
+        .collect();
+    let inv_sigma2: Vec<f64> = sigma2.iter().map(|s| 1.0 / s).collect();
     let draws = samples(n, params.ransac_iterations.max(1), seed);
     let (h, f) = rayon::join(
-        || ransac(p1, p2, &draws, inv_sigma2, true),
-        || ransac(p1, p2, &draws, inv_sigma2, false),
+        || ransac(p1, p2, &draws, &inv_sigma2, true),
+        || ransac(p1, p2, &draws, &inv_sigma2, false),
     );
     if h.score <= 0.0 && f.score <= 0.0 {
         return Err(TwoViewFailure::NoModel);
     }
     let ratio = h.score / (h.score + f.score);
-    let th2 = 4.0 * params.sigma_px * params.sigma_px;
+    // Pure rotation: the fundamental matrix is degenerate and fits noise, so check directly
+    // whether one rotation maps the rays of its inliers onto each other.
+    // The rotation is fitted on the homography's inliers (a rotation is a special homography);
+    // explaining nearly all of them means no translation is visible.
+    let h_inliers: Vec<usize> = (0..n).filter(|&i| h.inliers[i]).collect();
+    if let Some(explained) = rotation_explains(p1, p2, &h_inliers, &sigma2, k) {
+        if explained >= params.max_rotation_explained {
+            return Err(TwoViewFailure::PureRotation { explained });
+        }
+    }
+    let th2: Vec<f64> = sigma2.iter().map(|s| 4.0 * s).collect();
     let (model, inliers, motions) = if ratio > params.homography_ratio {
         (
             TwoViewModel::Homography,
@@ -531,7 +601,7 @@ pub fn reconstruct(
     let n_inliers = inliers.iter().filter(|&&b| b).count();
     let checked: Vec<Checked> = motions
         .iter()
-        .map(|(r, t)| check_rt(r, t, p1, p2, &inliers, k, th2))
+        .map(|(r, t)| check_rt(r, t, p1, p2, &inliers, k, &th2))
         .collect();
     let Some((best, _)) = checked
         .iter()
@@ -645,6 +715,15 @@ mod tests {
     }
 
     fn run(planar: bool, r: Matrix3<f64>, t: Vector3<f64>) -> Result<TwoView, TwoViewFailure> {
+        run_with(planar, r, t, &TwoViewParams::default())
+    }
+
+    fn run_with(
+        planar: bool,
+        r: Matrix3<f64>,
+        t: Vector3<f64>,
+        params: &TwoViewParams,
+    ) -> Result<TwoView, TwoViewFailure> {
         let pts = scene(planar, 300, 3);
         let i3 = Matrix3::identity();
         let z = Vector3::zeros();
@@ -658,7 +737,7 @@ mod tests {
             .enumerate()
             .map(|(i, x)| project(&k(), &r, &t, x, 0.5, i + 1))
             .collect();
-        reconstruct(&p1, &p2, &k(), &TwoViewParams::default(), 11)
+        reconstruct(&p1, &p2, &[], &k(), params, 11)
     }
 
     #[test]
@@ -681,7 +760,13 @@ mod tests {
     fn planar_scene_uses_the_homography() {
         let r = *Rotation3::from_euler_angles(0.0, 0.04, 0.0).matrix();
         let t = Vector3::new(-1.0, 0.0, 0.1);
-        let v = run(true, r, t).expect("reconstruction");
+        // On an exact plane both models score alike (R_H about 0.45): ORB-SLAM2's threshold
+        // picks the homography.
+        let params = TwoViewParams {
+            homography_ratio: 0.40,
+            ..Default::default()
+        };
+        let v = run_with(true, r, t, &params).expect("reconstruction");
         assert_eq!(v.model, TwoViewModel::Homography);
         assert!((v.rotation - r).norm() < 2e-2, "{}", v.rotation);
         assert!(
@@ -698,12 +783,7 @@ mod tests {
             .matrix();
         let e = run(false, r, Vector3::zeros()).expect_err("pure rotation");
         assert!(
-            matches!(
-                e,
-                TwoViewFailure::LowParallax { .. }
-                    | TwoViewFailure::TooFewTriangulated { .. }
-                    | TwoViewFailure::Ambiguous { .. }
-            ),
+            matches!(e, TwoViewFailure::PureRotation { explained } if explained > 0.95),
             "{e:?}"
         );
         let e = run(false, Matrix3::identity(), Vector3::zeros()).expect_err("static");
@@ -711,6 +791,7 @@ mod tests {
         let few = reconstruct(
             &[Vector2::zeros(); 5],
             &[Vector2::zeros(); 5],
+            &[],
             &k(),
             &TwoViewParams::default(),
             1,

@@ -1,0 +1,255 @@
+//! Tracks a rendered synthetic sequence with the ORB extractor and prints ATE (Sim(3)), the
+//! share of tracked frames and the stage times.
+//!
+//! ```text
+//! cargo run --release -p dkslam-track --example run_synthetic -- [--preset room-orbit]
+//!     [--frames N] [--width 640 --height 480] [--keypoints 1000] [--coarse | --no-coarse] [--min-parallax DEG] [--verbose]
+//! ```
+
+use std::time::Duration;
+
+use dkslam_data::metrics::{associate, ate, Association};
+use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
+use dkslam_data::trajectory::Trajectory;
+use dkslam_features::{ExtractorConfig, OrbExtractor};
+use dkslam_geom::AlignmentKind;
+use dkslam_map::Pyramid;
+use dkslam_track::{Tracker, TrackerConfig};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut preset = Preset::RoomOrbit;
+    let mut frames: Option<usize> = None;
+    let (mut width, mut height) = (640u32, 480u32);
+    let mut keypoints = 1000usize;
+    let mut config = TrackerConfig::default();
+    let mut verbose = false;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--preset" => preset = args.next().ok_or("--preset NAME")?.parse()?,
+            "--frames" => frames = Some(args.next().ok_or("--frames N")?.parse()?),
+            "--width" => width = args.next().ok_or("--width W")?.parse()?,
+            "--height" => height = args.next().ok_or("--height H")?.parse()?,
+            "--keypoints" => keypoints = args.next().ok_or("--keypoints N")?.parse()?,
+            "--coarse" => config.coarse_stage = true,
+            "--no-coarse" => config.coarse_stage = false,
+            "--min-parallax" => {
+                config.init.two_view.min_parallax_deg =
+                    args.next().ok_or("--min-parallax DEG")?.parse()?
+            }
+            "--verbose" => verbose = true,
+            other => return Err(format!("unknown argument {other}").into()),
+        }
+    }
+    let mut spec = SequenceSpec::new(preset);
+    spec.width = width;
+    spec.height = height;
+    spec.frames = frames;
+    spec.texture_size = 512;
+    let seq = Sequence::new(&spec)?;
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let ex_config = ExtractorConfig {
+        levels: 8,
+        max_keypoints: keypoints,
+        threads: 1,
+        ..Default::default()
+    };
+    let pyramid = Pyramid {
+        scale_factor: ex_config.scale_factor,
+        levels: ex_config.levels as u8,
+    };
+    let mut extractor = OrbExtractor::new(ex_config)?;
+    let mut tracker = Tracker::new(config, seq.camera)?;
+    let mut tracked = 0usize;
+    let mut sums = [Duration::ZERO; 6];
+    let mut counted = 0u32;
+    let mut online: Vec<f64> = Vec::new();
+    let mut prev: Option<(usize, dkslam_geom::Se3)> = None;
+    for i in 0..seq.len() {
+        let image = seq.render_frame(&mut renderer, i);
+        let r = tracker.track_image(&mut extractor, &image, seq.timestamps_ns[i], pyramid)?;
+        if r.state.is_tracked() {
+            tracked += 1;
+        }
+        if let Some(p) = r.world_from_cam {
+            if let Some((j, q)) = prev {
+                let est = q.inverse().compose(&p);
+                let gt = seq.poses[j].inverse().compose(&seq.poses[i]);
+                online.push((est.rotation.inverse() * gt.rotation).angle().to_degrees());
+            }
+            prev = Some((i, p));
+        }
+        if verbose && matches!(r.state, dkslam_track::TrackingState::Initialised) {
+            let kfs: Vec<_> = tracker.map().keyframes().collect();
+            let (a, b) = (kfs[0], kfs[1]);
+            let ia = seq
+                .timestamps_ns
+                .iter()
+                .position(|&t| t == a.timestamp_ns())
+                .unwrap_or(0);
+            let gt_rel = seq.poses[ia].inverse().compose(&seq.poses[i]);
+            let est_rel = a.world_from_cam().inverse().compose(b.world_from_cam());
+            println!(
+                "init frames {ia}->{i}: est t {:?} gt t {:?}, rot err {:.4} deg",
+                est_rel.translation.normalize().as_slice(),
+                gt_rel.translation.normalize().as_slice(),
+                (est_rel.rotation.inverse() * gt_rel.rotation)
+                    .angle()
+                    .to_degrees()
+            );
+        }
+        if matches!(r.state, dkslam_track::TrackingState::Ok) {
+            let t = r.times;
+            for (s, d) in
+                sums.iter_mut()
+                    .zip([t.extract, t.init, t.coarse, t.fine, t.local_map, t.keyframe])
+            {
+                *s += d;
+            }
+            counted += 1;
+        }
+        if verbose {
+            println!(
+                "{i:4} {:?} kp {} tracked {} kf {:?} map {} kf / {} lm",
+                r.state,
+                r.keypoints,
+                r.tracked,
+                r.keyframe.map(|k| k.0),
+                tracker.map().num_keyframes(),
+                tracker.map().num_landmarks()
+            );
+        }
+    }
+    online.sort_by(f64::total_cmp);
+    if verbose && !online.is_empty() {
+        println!(
+            "online frame-to-frame rotation error deg: median {:.4} p90 {:.4}",
+            online[online.len() / 2],
+            online[online.len() * 9 / 10]
+        );
+    }
+    let map = tracker.map();
+    let est = Trajectory::from_se3(
+        map.trajectory()
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
+    );
+    let gt = seq.ground_truth();
+    let pairs = associate(
+        &gt,
+        &est,
+        Association::Timestamp {
+            max_diff_ns: 1_000_000,
+            offset_ns: 0,
+        },
+    )
+    .unwrap_or_default();
+    println!(
+        "{preset} {width}x{height}, {} frames, coarse stage {}: tracked {tracked} ({:.1} %), {} keyframes, {} landmarks",
+        seq.len(),
+        config.coarse_stage,
+        100.0 * tracked as f64 / seq.len() as f64,
+        map.num_keyframes(),
+        map.num_landmarks()
+    );
+    if pairs.len() >= 3 {
+        let a = ate(&pairs, Some(AlignmentKind::Sim3))?;
+        let length: f64 = seq
+            .poses
+            .windows(2)
+            .map(|w| (w[1].translation - w[0].translation).norm())
+            .sum();
+        println!(
+            "ATE Sim(3) rmse {:.4} m over {} poses (path {:.1} m), scale {:.3}",
+            a.stats.rmse,
+            pairs.len(),
+            length,
+            a.scale
+        );
+    }
+    if verbose {
+        let kf_est = Trajectory::from_se3(
+            map.keyframe_trajectory()
+                .into_iter()
+                .enumerate()
+                .map(|(i, (t, p))| (i as u64, Some(t), p)),
+        );
+        let kp = associate(
+            &gt,
+            &kf_est,
+            Association::Timestamp {
+                max_diff_ns: 1_000_000,
+                offset_ns: 0,
+            },
+        )?;
+        if kp.len() >= 3 {
+            let a = ate(&kp, Some(AlignmentKind::Sim3))?;
+            let e: Vec<String> = a.errors.iter().map(|e| format!("{:.3}", e)).collect();
+            println!(
+                "keyframes: ATE {:.4} m over {}: {}",
+                a.stats.rmse,
+                kp.len(),
+                e.join(" ")
+            );
+        }
+    }
+    if verbose {
+        // Frame-to-frame rotation error (scale-free).
+        let traj = map.trajectory();
+        let mut errs = Vec::new();
+        for w in traj.windows(2) {
+            if let ((t0, Some(p0)), (t1, Some(p1))) = (w[0], w[1]) {
+                let i0 = seq.timestamps_ns.iter().position(|&t| t == t0);
+                let i1 = seq.timestamps_ns.iter().position(|&t| t == t1);
+                if let (Some(i0), Some(i1)) = (i0, i1) {
+                    let est = p0.inverse().compose(&p1);
+                    let gt = seq.poses[i0].inverse().compose(&seq.poses[i1]);
+                    errs.push((est.rotation.inverse() * gt.rotation).angle().to_degrees());
+                }
+            }
+        }
+        errs.sort_by(f64::total_cmp);
+        if !errs.is_empty() {
+            println!(
+                "frame-to-frame rotation error deg: median {:.4} p90 {:.4} max {:.4}",
+                errs[errs.len() / 2],
+                errs[errs.len() * 9 / 10],
+                errs[errs.len() - 1]
+            );
+        }
+    }
+    if verbose && pairs.len() >= 8 {
+        for frac in [0.25, 0.5, 0.75] {
+            let n = ((pairs.len() as f64) * frac) as usize;
+            let sub = dkslam_data::metrics::PosePairs {
+                gt: pairs.gt[..n].to_vec(),
+                est: pairs.est[..n].to_vec(),
+                gt_index: pairs.gt_index[..n].to_vec(),
+                est_index: pairs.est_index[..n].to_vec(),
+            };
+            let a = ate(&sub, Some(AlignmentKind::Sim3))?;
+            println!(
+                "  first {n} poses: ATE {:.4} m, scale {:.3}",
+                a.stats.rmse, a.scale
+            );
+            if frac == 0.25 {
+                let e: Vec<String> = a.errors.iter().map(|e| format!("{:.3}", e)).collect();
+                println!("    errors {}", e.join(" "));
+            }
+        }
+    }
+    if counted > 0 {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3 / f64::from(counted);
+        println!(
+            "mean ms per tracked frame: extract {:.2}, coarse {:.2}, fine {:.2}, local map {:.2}, keyframe {:.2}",
+            ms(sums[0]),
+            ms(sums[2]),
+            ms(sums[3]),
+            ms(sums[4]),
+            ms(sums[5])
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,923 @@
+//! The tracker: initialisation, coarse-to-fine tracking, the keyframe decision and (in sync
+//! mode) local mapping, frame by frame.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use dkslam_ba::{
+    optimize_pose, solve, BaOptions, Gauge, Intrinsics, Observation, PoseMatch, PoseOnlyOptions,
+    RobustKernel, CHI2_2DOF_95,
+};
+use dkslam_features::{FeatureExtractor, ImageF32};
+use dkslam_geom::{PinholeCamera, Se3};
+use dkslam_map::{BaExportOptions, BaSelection, KeyframeId, LandmarkId, Map, MapBow, Pyramid};
+use image::GrayImage;
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::config::TrackerConfig;
+use crate::error::{Result, TrackError};
+use crate::frame::Frame;
+use crate::mapping;
+use crate::matching::{search_by_projection, search_for_initialization, Projected};
+use crate::photometric;
+use crate::two_view::{self, TwoViewFailure};
+
+/// Where initialisation stands.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum InitStatus {
+    /// This frame became the first frame of an initialisation attempt.
+    FirstFrame {
+        /// Its keypoints.
+        keypoints: usize,
+    },
+    /// The frame has too few keypoints to start (textureless view).
+    TooFewKeypoints {
+        /// Keypoints found.
+        keypoints: usize,
+        /// Keypoints needed.
+        required: usize,
+    },
+    /// Too few matches with the first frame; this frame becomes the new first frame.
+    TooFewMatches {
+        /// Matches found.
+        matches: usize,
+        /// Matches needed.
+        required: usize,
+    },
+    /// The two-view reconstruction refused (static camera, pure rotation, ambiguity, ...).
+    TwoView(TwoViewFailure),
+    /// The reconstruction was refused after the two-view BA.
+    BadMap {
+        /// Landmarks left.
+        landmarks: usize,
+        /// Fraction of them in front of both cameras.
+        in_front: f64,
+    },
+}
+
+/// Why a frame was not tracked.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum LostReason {
+    /// Too few matches with the last frame, even with the wider search.
+    TooFewMatches {
+        /// Matches found.
+        matches: usize,
+        /// Matches needed.
+        required: usize,
+    },
+    /// Too few inliers after the pose refinement.
+    TooFewInliers {
+        /// Inliers left.
+        inliers: usize,
+        /// Inliers needed.
+        required: usize,
+    },
+    /// Too few inliers after tracking the local map.
+    LocalMap {
+        /// Inliers left.
+        inliers: usize,
+        /// Inliers needed.
+        required: usize,
+    },
+    /// An earlier frame was lost and tracking has not recovered.
+    StillLost,
+}
+
+/// The tracking state after a frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum TrackingState {
+    /// No map yet.
+    NotInitialised(InitStatus),
+    /// The map was created with this frame.
+    Initialised,
+    /// Tracked.
+    Ok,
+    /// Not tracked.
+    Lost(LostReason),
+}
+
+impl TrackingState {
+    /// Whether the frame has a pose.
+    pub fn is_tracked(&self) -> bool {
+        matches!(self, Self::Ok | Self::Initialised)
+    }
+}
+
+/// Time spent in each stage of one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Feature extraction.
+    pub extract: Duration,
+    /// Initialisation attempt.
+    pub init: Duration,
+    /// Coarse photometric alignment.
+    pub coarse: Duration,
+    /// Projection matching on the last frame and pose refinement.
+    pub fine: Duration,
+    /// Local-map tracking.
+    pub local_map: Duration,
+    /// Keyframe insertion and local mapping.
+    pub keyframe: Duration,
+}
+
+/// What happened to one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameReport {
+    /// Index in the input.
+    pub index: usize,
+    /// Capture time, nanoseconds.
+    pub timestamp_ns: i64,
+    /// The state.
+    pub state: TrackingState,
+    /// The pose, when tracked.
+    pub world_from_cam: Option<Se3>,
+    /// Keypoints extracted.
+    pub keypoints: usize,
+    /// Landmarks matched (inliers).
+    pub tracked: usize,
+    /// The keyframe made from this frame.
+    pub keyframe: Option<KeyframeId>,
+    /// Stage times.
+    pub times: StageTimes,
+}
+
+/// The monocular tracker with synchronous local mapping.
+pub struct Tracker {
+    config: TrackerConfig,
+    camera: PinholeCamera,
+    map: Map,
+    /// First frame of the current initialisation attempt, with the prior positions of its
+    /// keypoints in the latest frame.
+    first: Option<(Frame, Vec<(f32, f32)>)>,
+    last: Option<Frame>,
+    /// `cur_from_last` per frame, from the last two tracked frames.
+    velocity: Option<Se3>,
+    reference: Option<KeyframeId>,
+    last_keyframe_index: usize,
+    last_keyframe_ns: i64,
+    recent_landmarks: Vec<LandmarkId>,
+    lost_frames: usize,
+    frames_seen: usize,
+    pending_untracked: Vec<i64>,
+    archived_maps: Vec<Map>,
+}
+
+impl std::fmt::Debug for Tracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tracker")
+            .field("map", &self.map)
+            .field("initialised", &self.last.is_some())
+            .field("reference", &self.reference)
+            .finish()
+    }
+}
+
+fn intrinsics(camera: &PinholeCamera) -> Intrinsics {
+    Intrinsics::Pinhole {
+        fx: camera.fx,
+        fy: camera.fy,
+        cx: camera.cx,
+        cy: camera.cy,
+    }
+}
+
+fn k_matrix(camera: &PinholeCamera) -> Matrix3<f64> {
+    Matrix3::new(
+        camera.fx, 0.0, camera.cx, 0.0, camera.fy, camera.cy, 0.0, 0.0, 1.0,
+    )
+}
+
+impl Tracker {
+    /// A tracker for images of `camera`.
+    ///
+    /// # Errors
+    /// [`TrackError::Config`] from [`TrackerConfig::validate`].
+    pub fn new(config: TrackerConfig, camera: PinholeCamera) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            camera,
+            map: Self::fresh_map()?,
+            first: None,
+            last: None,
+            velocity: None,
+            reference: None,
+            last_keyframe_index: 0,
+            last_keyframe_ns: 0,
+            recent_landmarks: Vec::new(),
+            lost_frames: 0,
+            frames_seen: 0,
+            pending_untracked: Vec::new(),
+            archived_maps: Vec::new(),
+        })
+    }
+
+    fn fresh_map() -> Result<Map> {
+        let mut map = Map::new();
+        map.set_bow(Some(
+            MapBow::new(dkslam_bow::BowParams::default()).map_err(dkslam_map::MapError::from)?,
+        ));
+        Ok(map)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+    /// The camera.
+    pub fn camera(&self) -> &PinholeCamera {
+        &self.camera
+    }
+    /// The map.
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+    /// Maps given up after tracking was lost for too long (oldest first).
+    pub fn archived_maps(&self) -> &[Map] {
+        &self.archived_maps
+    }
+    /// Takes the map out (the tracker starts again from scratch).
+    pub fn into_map(self) -> Map {
+        self.map
+    }
+
+    /// Extracts features from `image` and tracks it.
+    ///
+    /// # Errors
+    /// [`TrackError::ImageSize`] for an image that does not match the camera; extraction errors.
+    pub fn track_image(
+        &mut self,
+        extractor: &mut dyn FeatureExtractor,
+        image: &GrayImage,
+        timestamp_ns: i64,
+        pyramid: Pyramid,
+    ) -> Result<FrameReport> {
+        if image.width() != self.camera.width || image.height() != self.camera.height {
+            return Err(TrackError::ImageSize {
+                width: image.width(),
+                height: image.height(),
+                camera_width: self.camera.width,
+                camera_height: self.camera.height,
+            });
+        }
+        let t = Instant::now();
+        let features = extractor.extract(image)?;
+        let extract = t.elapsed();
+        let frame = Frame::new(
+            self.frames_seen,
+            timestamp_ns,
+            features,
+            pyramid,
+            &self.camera,
+            ImageF32::from_gray(image),
+        );
+        let mut report = self.track(frame)?;
+        report.times.extract = extract;
+        Ok(report)
+    }
+
+    /// Tracks a frame whose features were extracted by the caller.
+    ///
+    /// # Errors
+    /// Only on internal failures of the map or BA (bugs); tracking failures are states.
+    pub fn track(&mut self, mut frame: Frame) -> Result<FrameReport> {
+        self.frames_seen += 1;
+        let mut times = StageTimes::default();
+        let keypoints = frame.len();
+        let index = frame.index;
+        let timestamp_ns = frame.timestamp_ns;
+        let report = |state, pose, tracked, keyframe, times| FrameReport {
+            index,
+            timestamp_ns,
+            state,
+            world_from_cam: pose,
+            keypoints,
+            tracked,
+            keyframe,
+            times,
+        };
+        if self.last.is_none() {
+            let t = Instant::now();
+            let state = self.initialise(frame)?;
+            times.init = t.elapsed();
+            let (pose, tracked) = match (&state, &self.last) {
+                (TrackingState::Initialised, Some(l)) => (Some(l.world_from_cam), l.tracked()),
+                _ => (None, 0),
+            };
+            let kf = matches!(state, TrackingState::Initialised)
+                .then(|| self.map.last_keyframe().map(|k| k.id()))
+                .flatten();
+            return Ok(report(state, pose, tracked, kf, times));
+        }
+        let Some(last) = self.last.take() else {
+            return Ok(report(
+                TrackingState::Lost(LostReason::StillLost),
+                None,
+                0,
+                None,
+                times,
+            ));
+        };
+        // Constant velocity, over as many frames as separate this one from the last tracked.
+        let gap = frame.index.saturating_sub(last.index).max(1) as f64;
+        let predicted_cam_from_world = match &self.velocity {
+            Some(v) => Se3::exp(&(v.log() * gap)).compose(&last.world_from_cam.inverse()),
+            None => last.world_from_cam.inverse(),
+        };
+        // Coarse stage.
+        let t = Instant::now();
+        let coarse = if self.config.coarse_stage {
+            photometric::align(
+                &self.map,
+                &last,
+                &frame,
+                &self.camera,
+                &predicted_cam_from_world,
+            )
+        } else {
+            None
+        };
+        times.coarse = t.elapsed();
+        // Fine stage on the last frame, from the coarse pose; should that fail, from the
+        // constant-velocity prediction.
+        let t = Instant::now();
+        let start = coarse.as_ref().unwrap_or(&predicted_cam_from_world);
+        let mut fine = self.track_last_frame(&last, &mut frame, start);
+        if fine.is_err() && coarse.is_some() {
+            frame.landmarks.iter_mut().for_each(|l| *l = None);
+            frame.outliers.iter_mut().for_each(|o| *o = false);
+            fine = self.track_last_frame(&last, &mut frame, &predicted_cam_from_world);
+        }
+        times.fine = t.elapsed();
+        let state = match fine {
+            Err(reason) => Err(reason),
+            Ok(pose) => {
+                let t = Instant::now();
+                let r = self.track_local_map(&mut frame, &pose);
+                times.local_map = t.elapsed();
+                r
+            }
+        };
+        match state {
+            Err(reason) => {
+                self.lost_frames += 1;
+                self.map.record_lost_frame(timestamp_ns);
+                if self.lost_frames >= self.config.reset_after_lost_frames {
+                    self.reset()?;
+                } else {
+                    self.last = Some(last);
+                }
+                Ok(report(TrackingState::Lost(reason), None, 0, None, times))
+            }
+            Ok(cam_from_world) => {
+                self.lost_frames = 0;
+                frame.world_from_cam = cam_from_world.inverse();
+                let motion = cam_from_world.compose(&last.world_from_cam);
+                self.velocity = Some(Se3::exp(&(motion.log() / gap)));
+                if let Some(r) = self.reference {
+                    self.map
+                        .record_frame(timestamp_ns, &frame.world_from_cam, r)?;
+                }
+                let t = Instant::now();
+                let keyframe = if self.need_keyframe(&frame) {
+                    Some(self.insert_keyframe(&mut frame)?)
+                } else {
+                    None
+                };
+                times.keyframe = t.elapsed();
+                let pose = frame.world_from_cam;
+                let tracked = frame.tracked();
+                self.last = Some(frame);
+                Ok(report(
+                    TrackingState::Ok,
+                    Some(pose),
+                    tracked,
+                    keyframe,
+                    times,
+                ))
+            }
+        }
+    }
+
+    /// Gives up the map (kept in [`Tracker::archived_maps`]) and starts initialising again.
+    fn reset(&mut self) -> Result<()> {
+        tracing::warn!(
+            frames = self.lost_frames,
+            "tracking lost for too long: new map"
+        );
+        let old = std::mem::replace(&mut self.map, Self::fresh_map()?);
+        self.archived_maps.push(old);
+        self.first = None;
+        self.last = None;
+        self.velocity = None;
+        self.reference = None;
+        self.recent_landmarks.clear();
+        self.lost_frames = 0;
+        Ok(())
+    }
+
+    fn pose_matches(&self, frame: &Frame, cam_from_world: &Se3) -> (Vec<usize>, Vec<PoseMatch>) {
+        let _ = cam_from_world;
+        let mut idx = Vec::new();
+        let mut matches = Vec::new();
+        for (i, l) in frame.landmarks.iter().enumerate() {
+            let Some(lm) = l.and_then(|l| self.map.landmark(l)) else {
+                continue;
+            };
+            let kp = frame.keypoints[i];
+            idx.push(i);
+            matches.push(PoseMatch {
+                point_in_world: *lm.point_in_world(),
+                pixel: Vector2::new(f64::from(kp.x), f64::from(kp.y)),
+                information: Observation::information_at_level(
+                    u32::from(kp.level),
+                    f64::from(frame.pyramid.scale_factor),
+                ),
+            });
+        }
+        (idx, matches)
+    }
+
+    /// Refines the pose on the frame's current matches and marks outliers; returns the pose and
+    /// the number of inliers.
+    fn refine_pose(&self, frame: &mut Frame, cam_from_world: &Se3) -> (Se3, usize) {
+        let (idx, matches) = self.pose_matches(frame, cam_from_world);
+        let options = PoseOnlyOptions::default();
+        match optimize_pose(
+            &intrinsics(&self.camera),
+            cam_from_world,
+            &matches,
+            &options,
+        ) {
+            Ok(rep) => {
+                for (k, &i) in idx.iter().enumerate() {
+                    frame.outliers[i] = !rep.inliers[k];
+                }
+                (rep.cam_from_world, rep.num_inliers)
+            }
+            Err(_) => (*cam_from_world, 0),
+        }
+    }
+
+    fn project(&self, cam_from_world: &Se3, p: &Vector3<f64>) -> Option<Vector2<f64>> {
+        let pc = cam_from_world.transform_point(p);
+        if pc.z <= 0.0 {
+            return None;
+        }
+        let px = Vector2::new(
+            self.camera.fx * pc.x / pc.z + self.camera.cx,
+            self.camera.fy * pc.y / pc.z + self.camera.cy,
+        );
+        self.camera.is_in_image(&px, 0.0).then_some(px)
+    }
+
+    fn track_last_frame(
+        &self,
+        last: &Frame,
+        frame: &mut Frame,
+        cam_from_world: &Se3,
+    ) -> std::result::Result<Se3, LostReason> {
+        let m = &self.config.matching;
+        let mut projected = Vec::new();
+        for (i, l) in last.landmarks.iter().enumerate() {
+            if last.outliers[i] {
+                continue;
+            }
+            let Some(lm) = l.and_then(|l| self.map.landmark(l)) else {
+                continue;
+            };
+            let Some(px) = self.project(cam_from_world, lm.point_in_world()) else {
+                continue;
+            };
+            let kp = last.keypoints[i];
+            projected.push(Projected {
+                item: i,
+                x: px.x as f32,
+                y: px.y as f32,
+                level: kp.level,
+                descriptor: *lm.descriptor(),
+                angle: kp.angle,
+            });
+        }
+        let mut found = Vec::new();
+        for widen in [1.0, 2.0] {
+            found = search_by_projection(
+                frame,
+                &projected,
+                m.radius_px * widen,
+                1,
+                m.th_high,
+                m.ratio,
+                m.check_orientation,
+                false,
+            );
+            if found.len() >= self.config.min_frame_matches {
+                break;
+            }
+        }
+        if found.len() < self.config.min_frame_matches {
+            return Err(LostReason::TooFewMatches {
+                matches: found.len(),
+                required: self.config.min_frame_matches,
+            });
+        }
+        for &(i, k) in &found {
+            frame.landmarks[k] = last.landmarks[i];
+        }
+        let (pose, inliers) = self.refine_pose(frame, cam_from_world);
+        if inliers < self.config.min_frame_inliers {
+            return Err(LostReason::TooFewInliers {
+                inliers,
+                required: self.config.min_frame_inliers,
+            });
+        }
+        frame.drop_outliers();
+        Ok(pose)
+    }
+
+    /// The local keyframes of a frame: those observing its matched landmarks (the one with
+    /// most becomes the reference) and their best covisible neighbours.
+    fn local_keyframes(&self, frame: &Frame) -> Vec<KeyframeId> {
+        let mut votes: BTreeMap<KeyframeId, usize> = BTreeMap::new();
+        for l in frame.landmarks.iter().flatten() {
+            if let Some(lm) = self.map.landmark(*l) {
+                for &(k, _) in lm.observations() {
+                    *votes.entry(k).or_insert(0) += 1;
+                }
+            }
+        }
+        let mut ordered: Vec<(KeyframeId, usize)> = votes.into_iter().collect();
+        ordered.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        let max = self.config.local_map_keyframes;
+        let mut out: Vec<KeyframeId> = ordered.iter().take(max).map(|x| x.0).collect();
+        for &(k, _) in ordered.iter().take(max) {
+            if out.len() >= max {
+                break;
+            }
+            for n in self.map.best_covisible(k, 10).unwrap_or_default() {
+                if out.len() >= max {
+                    break;
+                }
+                if !out.contains(&n) {
+                    out.push(n);
+                }
+            }
+        }
+        out
+    }
+
+    fn track_local_map(
+        &mut self,
+        frame: &mut Frame,
+        cam_from_world: &Se3,
+    ) -> std::result::Result<Se3, LostReason> {
+        let local = self.local_keyframes(frame);
+        if let Some(&r) = local.first() {
+            self.reference = Some(r);
+        }
+        let landmarks = self.map.landmarks_seen_by(&local).unwrap_or_default();
+        let center = cam_from_world.inverse().translation;
+        let already: std::collections::BTreeSet<LandmarkId> =
+            frame.landmarks.iter().flatten().copied().collect();
+        let mut projected = Vec::new();
+        let mut ids = Vec::new();
+        let scale = frame.pyramid.scale_factor;
+        for l in landmarks {
+            if already.contains(&l) {
+                continue;
+            }
+            let Some(lm) = self.map.landmark(l) else {
+                continue;
+            };
+            let Some(px) = self.project(cam_from_world, lm.point_in_world()) else {
+                continue;
+            };
+            let ray = lm.point_in_world() - center;
+            let dist = ray.norm();
+            if !lm.in_distance_range(dist) || lm.normal().dot(&ray) < 0.5 * dist {
+                continue;
+            }
+            let level = lm.predict_level(dist, scale, frame.pyramid.levels);
+            projected.push(Projected {
+                item: ids.len(),
+                x: px.x as f32,
+                y: px.y as f32,
+                level,
+                descriptor: *lm.descriptor(),
+                angle: None,
+            });
+            ids.push(l);
+        }
+        for &l in &ids {
+            let _ = self.map.increase_visible(l, 1);
+        }
+        for l in &already {
+            let _ = self.map.increase_visible(*l, 1);
+        }
+        let m = &self.config.matching;
+        let found = search_by_projection(
+            frame,
+            &projected,
+            m.radius_px,
+            1,
+            m.th_high,
+            m.local_map_ratio,
+            false,
+            true,
+        );
+        for &(item, k) in &found {
+            frame.landmarks[k] = Some(ids[item]);
+        }
+        let (pose, inliers) = self.refine_pose(frame, cam_from_world);
+        for (l, o) in frame.landmarks.iter().zip(&frame.outliers) {
+            if let (Some(l), false) = (l, o) {
+                let _ = self.map.increase_found(*l, 1);
+            }
+        }
+        frame.drop_outliers();
+        if inliers < self.config.min_local_map_inliers {
+            return Err(LostReason::LocalMap {
+                inliers,
+                required: self.config.min_local_map_inliers,
+            });
+        }
+        Ok(pose)
+    }
+
+    fn need_keyframe(&self, frame: &Frame) -> bool {
+        let p = &self.config.keyframes;
+        let tracked = frame.tracked();
+        if tracked < p.min_tracked {
+            return false;
+        }
+        let since = frame.index.saturating_sub(self.last_keyframe_index);
+        let by_count = since >= p.max_frames;
+        let by_time = p.max_interval_ns > 0
+            && frame.timestamp_ns - self.last_keyframe_ns >= p.max_interval_ns;
+        let reference_tracked = self
+            .reference
+            .and_then(|r| self.map.keyframe(r))
+            .map(|kf| {
+                kf.landmarks()
+                    .iter()
+                    .flatten()
+                    .filter(|l| {
+                        self.map
+                            .landmark(**l)
+                            .is_some_and(|lm| lm.num_observations() >= p.min_observations)
+                    })
+                    .count()
+            })
+            .unwrap_or(0);
+        let by_ratio =
+            since >= p.min_frames && (tracked as f64) < p.tracked_ratio * reference_tracked as f64;
+        by_count || by_time || by_ratio
+    }
+
+    fn insert_keyframe(&mut self, frame: &mut Frame) -> Result<KeyframeId> {
+        let parent = self
+            .reference
+            .or_else(|| self.map.last_keyframe().map(|k| k.id()));
+        let kf = self
+            .map
+            .add_keyframe(frame.to_keyframe(&self.camera), parent)?;
+        for (i, l) in frame.landmarks.iter().enumerate() {
+            if let Some(l) = l {
+                if self.map.landmark(*l).is_some() {
+                    let _ = self.map.add_observation(*l, kf, i as u32);
+                }
+            }
+        }
+        self.map.reparent_to_best_covisible(kf)?;
+        self.last_keyframe_index = frame.index;
+        self.last_keyframe_ns = frame.timestamp_ns;
+        let recent = std::mem::take(&mut self.recent_landmarks);
+        self.recent_landmarks =
+            mapping::local_mapping(&mut self.map, kf, recent, &self.config, &self.camera)?;
+        // The frame's matches follow fusions and removals made by local mapping.
+        if let Some(k) = self.map.keyframe(kf) {
+            frame.landmarks = k.landmarks().to_vec();
+            frame.world_from_cam = *k.world_from_cam();
+        }
+        self.reference = Some(kf);
+        Ok(kf)
+    }
+
+    fn initialise(&mut self, frame: Frame) -> Result<TrackingState> {
+        let p = self.config.init;
+        if frame.len() < p.min_keypoints {
+            self.pending_untracked.push(frame.timestamp_ns);
+            return Ok(TrackingState::NotInitialised(InitStatus::TooFewKeypoints {
+                keypoints: frame.len(),
+                required: p.min_keypoints,
+            }));
+        }
+        let too_old = self
+            .first
+            .as_ref()
+            .is_some_and(|(f, _)| frame.index - f.index > p.max_frames_from_first);
+        let Some((first, mut prior)) = self.first.take().filter(|_| !too_old) else {
+            let prior = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
+            let n = frame.len();
+            self.pending_untracked.push(frame.timestamp_ns);
+            self.first = Some((frame, prior));
+            return Ok(TrackingState::NotInitialised(InitStatus::FirstFrame {
+                keypoints: n,
+            }));
+        };
+        let m = &self.config.matching;
+        let pairs = search_for_initialization(
+            &first,
+            &frame,
+            &prior,
+            m.init_window_px,
+            m.th_low,
+            m.ratio,
+            m.check_orientation,
+        );
+        if pairs.len() < p.min_matches {
+            let status = InitStatus::TooFewMatches {
+                matches: pairs.len(),
+                required: p.min_matches,
+            };
+            let prior = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
+            self.pending_untracked.push(frame.timestamp_ns);
+            self.first = Some((frame, prior));
+            return Ok(TrackingState::NotInitialised(status));
+        }
+        for &(i, j) in &pairs {
+            prior[i] = (frame.keypoints[j].x, frame.keypoints[j].y);
+        }
+        let to_px = |f: &Frame, i: usize| {
+            Vector2::new(f64::from(f.keypoints[i].x), f64::from(f.keypoints[i].y))
+        };
+        let p1: Vec<Vector2<f64>> = pairs.iter().map(|&(i, _)| to_px(&first, i)).collect();
+        let p2: Vec<Vector2<f64>> = pairs.iter().map(|&(_, j)| to_px(&frame, j)).collect();
+        let seed = self.config.seed ^ (frame.index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let sf = f64::from(frame.pyramid.scale_factor);
+        let scale: Vec<f64> = pairs
+            .iter()
+            .map(|&(i, j)| {
+                sf.powi(i32::from(
+                    first.keypoints[i].level.max(frame.keypoints[j].level),
+                ))
+            })
+            .collect();
+        match two_view::reconstruct(&p1, &p2, &scale, &k_matrix(&self.camera), &p.two_view, seed) {
+            Err(e) => {
+                self.pending_untracked.push(frame.timestamp_ns);
+                self.first = Some((first, prior));
+                Ok(TrackingState::NotInitialised(InitStatus::TwoView(e)))
+            }
+            Ok(view) => self.create_initial_map(first, frame, &pairs, &view, prior),
+        }
+    }
+
+    fn create_initial_map(
+        &mut self,
+        mut first: Frame,
+        mut frame: Frame,
+        pairs: &[(usize, usize)],
+        view: &two_view::TwoView,
+        prior: Vec<(f32, f32)>,
+    ) -> Result<TrackingState> {
+        let mut map = Self::fresh_map()?;
+        first.world_from_cam = Se3::identity();
+        let cam2_from_cam1 = Se3::from_rotation_matrix(&view.rotation, view.translation);
+        frame.world_from_cam = cam2_from_cam1.inverse();
+        let k1 = map.add_keyframe(first.to_keyframe(&self.camera), None)?;
+        let k2 = map.add_keyframe(frame.to_keyframe(&self.camera), Some(k1))?;
+        for (m, &(i, j)) in pairs.iter().enumerate() {
+            if let Some(x) = view.points[m] {
+                map.add_landmark(x, &[(k1, i as u32), (k2, j as u32)])?;
+            }
+        }
+        // Two-view BA with the first pose and the scale fixed.
+        let selection = BaSelection {
+            variable: [k1, k2].into_iter().collect(),
+            fixed: Default::default(),
+            fix_other_observers: false,
+        };
+        let export = map.export_ba(&selection, &BaExportOptions::default())?;
+        let mut problem = export.problem.clone();
+        let options = BaOptions {
+            max_iterations: self.config.init.ba_iterations,
+            gauge: Gauge::FixFirstPoseAndScale,
+            kernel: RobustKernel::Huber {
+                delta: CHI2_2DOF_95.sqrt(),
+            },
+            ..Default::default()
+        };
+        let report = solve(&mut problem, &options)?;
+        map.import_ba(&export, &problem, &report.outliers)?;
+        // Refuse maps with points behind the cameras, too few points, or a degenerate depth.
+        let k1_pose = map
+            .keyframe(k1)
+            .map(|k| k.cam_from_world())
+            .unwrap_or_default();
+        let k2_pose = map
+            .keyframe(k2)
+            .map(|k| k.cam_from_world())
+            .unwrap_or_default();
+        let mut depths = Vec::new();
+        let mut in_front = 0usize;
+        for lm in map.landmarks() {
+            let d1 = k1_pose.transform_point(lm.point_in_world()).z;
+            let d2 = k2_pose.transform_point(lm.point_in_world()).z;
+            if d1 > 0.0 && d2 > 0.0 {
+                in_front += 1;
+            }
+            depths.push(d1);
+        }
+        let n = depths.len();
+        let front = if n == 0 {
+            0.0
+        } else {
+            in_front as f64 / n as f64
+        };
+        depths.sort_by(f64::total_cmp);
+        let median = depths.get(n / 2).copied().unwrap_or(0.0);
+        let tracked_in_2 = map.keyframe(k2).map_or(0, |k| k.tracked_landmarks());
+        if n < self.config.init.min_landmarks
+            || tracked_in_2 < self.config.init.min_landmarks
+            || front < 0.9
+            || median <= 0.0
+        {
+            self.pending_untracked.push(frame.timestamp_ns);
+            self.first = Some((first, prior));
+            return Ok(TrackingState::NotInitialised(InitStatus::BadMap {
+                landmarks: n,
+                in_front: front,
+            }));
+        }
+        // Median depth 1.
+        let s = 1.0 / median;
+        if let Some(kf) = map.keyframe(k2) {
+            let mut pose = *kf.world_from_cam();
+            pose.translation *= s;
+            map.set_keyframe_pose(k2, pose)?;
+        }
+        let ids: Vec<LandmarkId> = map.landmark_ids().collect();
+        for l in ids {
+            if let Some(p) = map.landmark(l).map(|lm| *lm.point_in_world()) {
+                map.set_landmark_position(l, p * s)?;
+            }
+        }
+        // BoW vectors of the two keyframes.
+        for k in [k1, k2] {
+            let descriptors = map
+                .keyframe(k)
+                .map(|kf| kf.binary_descriptors().to_vec())
+                .unwrap_or_default();
+            if let Some(bow) = map.bow_mut() {
+                let out = bow.add_image(&descriptors);
+                let v = bow
+                    .bow_vector(out.image)
+                    .map(<[_]>::to_vec)
+                    .unwrap_or_default();
+                map.set_keyframe_bow(k, out.image, v)?;
+            }
+        }
+        // Trajectory: frames before the first are untracked, the two keyframes tracked.
+        for &ts in self
+            .pending_untracked
+            .iter()
+            .filter(|&&t| t < first.timestamp_ns)
+        {
+            map.record_lost_frame(ts);
+        }
+        map.record_frame(first.timestamp_ns, &Se3::identity(), k1)?;
+        for &ts in self
+            .pending_untracked
+            .iter()
+            .filter(|&&t| t > first.timestamp_ns)
+        {
+            map.record_lost_frame(ts);
+        }
+        self.pending_untracked.clear();
+        let kf2 = map
+            .keyframe(k2)
+            .ok_or(dkslam_map::MapError::UnknownKeyframe(k2))?;
+        frame.world_from_cam = *kf2.world_from_cam();
+        frame.landmarks = kf2.landmarks().to_vec();
+        frame.outliers = vec![false; frame.len()];
+        map.record_frame(frame.timestamp_ns, &frame.world_from_cam, k2)?;
+        // Constant velocity over the frames between the two keyframes.
+        let gap = (frame.index - first.index).max(1) as f64;
+        let cam2_from_cam1 = frame.world_from_cam.inverse();
+        self.velocity = Some(Se3::exp(&(cam2_from_cam1.log() / gap)));
+        tracing::info!(
+            model = ?view.model,
+            landmarks = map.num_landmarks(),
+            parallax_deg = view.parallax_deg,
+            "map initialised"
+        );
+        self.map = map;
+        self.reference = Some(k2);
+        self.last_keyframe_index = frame.index;
+        self.last_keyframe_ns = frame.timestamp_ns;
+        self.recent_landmarks.clear();
+        self.last = Some(frame);
+        Ok(TrackingState::Initialised)
+    }
+}

@@ -1,0 +1,185 @@
+//! The tracker on rendered synthetic sequences: refusals with reasons on the degenerate ones,
+//! initialisation and tracking with a bounded error on the room orbit.
+
+use dkslam_data::metrics::{associate, ate, Association};
+use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
+use dkslam_data::trajectory::Trajectory;
+use dkslam_features::{ExtractorConfig, OrbExtractor};
+use dkslam_geom::AlignmentKind;
+use dkslam_map::Pyramid;
+use dkslam_track::two_view::TwoViewFailure;
+use dkslam_track::{FrameReport, InitStatus, Tracker, TrackerConfig, TrackingState};
+
+fn run(
+    preset: Preset,
+    width: u32,
+    height: u32,
+    frames: usize,
+    keypoints: usize,
+) -> (Sequence, Tracker, Vec<FrameReport>) {
+    run_with(
+        preset,
+        width,
+        height,
+        frames,
+        keypoints,
+        TrackerConfig::default(),
+    )
+}
+
+fn run_with(
+    preset: Preset,
+    width: u32,
+    height: u32,
+    frames: usize,
+    keypoints: usize,
+    config: TrackerConfig,
+) -> (Sequence, Tracker, Vec<FrameReport>) {
+    let mut spec = SequenceSpec::new(preset);
+    spec.width = width;
+    spec.height = height;
+    spec.frames = Some(frames);
+    spec.texture_size = 256;
+    let seq = Sequence::new(&spec).expect("sequence");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let ex = ExtractorConfig {
+        levels: 8,
+        max_keypoints: keypoints,
+        threads: 1,
+        ..Default::default()
+    };
+    let pyramid = Pyramid {
+        scale_factor: ex.scale_factor,
+        levels: ex.levels as u8,
+    };
+    let mut extractor = OrbExtractor::new(ex).expect("orb");
+    let mut tracker = Tracker::new(config, seq.camera).expect("tracker");
+    let mut reports = Vec::new();
+    for i in 0..seq.len() {
+        let image = seq.render_frame(&mut renderer, i);
+        reports.push(
+            tracker
+                .track_image(&mut extractor, &image, seq.timestamps_ns[i], pyramid)
+                .expect("track"),
+        );
+    }
+    (seq, tracker, reports)
+}
+
+#[test]
+fn static_camera_and_pure_rotation_never_initialise() {
+    for preset in [Preset::Static, Preset::PureRotation] {
+        let (_, tracker, reports) = run(preset, 320, 240, 20, 500);
+        assert!(tracker.map().is_empty(), "{preset}: a map was made");
+        let mut rotation = 0;
+        for r in &reports {
+            match &r.state {
+                TrackingState::NotInitialised(InitStatus::TwoView(
+                    TwoViewFailure::PureRotation { .. },
+                )) => rotation += 1,
+                TrackingState::NotInitialised(_) => {}
+                other => panic!("{preset} frame {}: {other:?}", r.index),
+            }
+            assert!(r.world_from_cam.is_none());
+        }
+        assert!(rotation > 0, "{preset}: never refused as a rotation");
+    }
+}
+
+#[test]
+fn textureless_corridor_reports_too_few_keypoints() {
+    let (_, tracker, reports) = run(Preset::TexturelessCorridor, 320, 240, 10, 500);
+    assert!(tracker.map().is_empty());
+    assert!(reports.iter().any(|r| matches!(
+        r.state,
+        TrackingState::NotInitialised(InitStatus::TooFewKeypoints { .. })
+    )));
+}
+
+#[test]
+fn room_orbit_initialises_and_tracks() {
+    let (seq, tracker, reports) = run(Preset::RoomOrbit, 640, 480, 60, 1000);
+    let init = reports
+        .iter()
+        .position(|r| matches!(r.state, TrackingState::Initialised))
+        .expect("initialised");
+    assert!(init < 15, "initialised at frame {init}");
+    let after = &reports[init..];
+    let tracked = after.iter().filter(|r| r.state.is_tracked()).count();
+    assert!(
+        tracked as f64 >= 0.9 * after.len() as f64,
+        "{tracked} of {}",
+        after.len()
+    );
+    let map = tracker.map();
+    map.check().expect("map invariants");
+    assert!(
+        map.num_keyframes() >= 4,
+        "{} keyframes",
+        map.num_keyframes()
+    );
+    let est = Trajectory::from_se3(
+        map.trajectory()
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
+    );
+    let pairs = associate(
+        &seq.ground_truth(),
+        &est,
+        Association::Timestamp {
+            max_diff_ns: 1_000_000,
+            offset_ns: 0,
+        },
+    )
+    .expect("associate");
+    let a = ate(&pairs, Some(AlignmentKind::Sim3)).expect("ate");
+    // Measured 0.062 m on this 2.3 m path (see docs/benchmarks.md); the bound catches a broken
+    // tracker, not the target.
+    assert!(a.stats.rmse < 0.12, "ATE {} m", a.stats.rmse);
+}
+
+#[test]
+fn coarse_stage_tracks_the_start_of_the_room_orbit() {
+    let config = TrackerConfig {
+        coarse_stage: true,
+        ..Default::default()
+    };
+    let (_, tracker, reports) = run_with(Preset::RoomOrbit, 640, 480, 30, 1000, config);
+    let init = reports
+        .iter()
+        .position(|r| matches!(r.state, TrackingState::Initialised))
+        .expect("initialised");
+    let after = &reports[init..];
+    let tracked = after.iter().filter(|r| r.state.is_tracked()).count();
+    assert!(
+        tracked as f64 >= 0.9 * after.len() as f64,
+        "{tracked} of {}",
+        after.len()
+    );
+    // The stage ran on the tracked frames.
+    assert!(after
+        .iter()
+        .skip(1)
+        .any(|r| r.times.coarse > std::time::Duration::ZERO));
+    tracker.map().check().expect("invariants");
+}
+
+#[test]
+fn configuration_reads_toml_and_refuses_unknown_fields() {
+    let defaults = TrackerConfig::default();
+    let text = toml::to_string(&defaults).expect("serialise");
+    let back = TrackerConfig::from_toml(&text, "defaults.toml").expect("parse");
+    assert_eq!(back, defaults);
+    let err =
+        TrackerConfig::from_toml("version = 1\nradius = 3\n", "bad.toml").expect_err("unknown");
+    assert!(
+        err.to_string().contains("bad.toml") && err.to_string().contains("radius"),
+        "{err}"
+    );
+    let err = TrackerConfig::from_toml("version = 7\n", "v.toml").expect_err("version");
+    assert!(err.to_string().contains("version"), "{err}");
+    let err = TrackerConfig::from_toml("[matching]\nratio = 1.5\n", "r.toml").expect_err("range");
+    assert!(err.to_string().contains("matching.ratio"), "{err}");
+}
