@@ -14,6 +14,7 @@ mod loops_eval;
 mod ort_setup;
 mod plot;
 mod synth;
+mod track_eval;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -150,6 +151,13 @@ enum EvalSub {
     Loops {
         /// Output folder for report.md.
         #[arg(long, default_value = "out/eval-loops")]
+        out: PathBuf,
+    },
+    /// The tracker on the synthetic presets (with and without the coarse stage) and the KITTI 06
+    /// snippet: tracked frames, ATE (Sim(3)), refusal reasons, time per stage.
+    Track {
+        /// Output folder for report.md.
+        #[arg(long, default_value = "out/eval-track")]
         out: PathBuf,
     },
     /// The KITTI odometry table (t_rel/r_rel per sequence and the average).
@@ -391,6 +399,10 @@ fn run_eval(cmd: EvalCmd) -> Result<()> {
             sub: Some(EvalSub::Loops { out }),
             ..
         } => loops_eval::run(&workspace_root(), &out),
+        EvalCmd {
+            sub: Some(EvalSub::Track { out }),
+            ..
+        } => track_eval::run(&workspace_root(), &out),
         EvalCmd {
             sub:
                 Some(EvalSub::Kitti {

@@ -23,6 +23,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut keypoints = 1000usize;
     let mut config = TrackerConfig::default();
     let mut verbose = false;
+    let mut levels = 8usize;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -38,6 +39,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     args.next().ok_or("--min-parallax DEG")?.parse()?
             }
             "--verbose" => verbose = true,
+            "--levels" => levels = args.next().ok_or("--levels N")?.parse()?,
             other => return Err(format!("unknown argument {other}").into()),
         }
     }
@@ -50,7 +52,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let textures = seq.textures();
     let mut renderer = seq.renderer(&textures);
     let ex_config = ExtractorConfig {
-        levels: 8,
+        levels,
         max_keypoints: keypoints,
         threads: 1,
         ..Default::default()

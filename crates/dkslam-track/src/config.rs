@@ -136,7 +136,7 @@ impl Default for MappingParams {
             fuse_neighbours: 10,
             min_baseline_ratio: 0.01,
             local_ba_min_weight: 1,
-            local_ba_iterations: 10,
+            local_ba_iterations: 25,
             cull_keyframes: true,
         }
     }

@@ -40,6 +40,38 @@ pub fn rotation_consistent(angle_diffs: &[Option<f32>]) -> Vec<bool> {
     keep
 }
 
+/// `(item, keypoint)` pairs from each keypoint's best item, sorted by item.
+fn pairs_from_best(best_for_kp: &[Option<(usize, u32)>]) -> Vec<(usize, usize)> {
+    let mut pairs: Vec<(usize, usize)> = best_for_kp
+        .iter()
+        .enumerate()
+        .filter_map(|(k, b)| b.map(|(item, _)| (item, k)))
+        .collect();
+    pairs.sort_unstable();
+    pairs
+}
+
+/// Keeps the pairs whose angle difference (`angles(pair)` gives both angles) passes
+/// [`rotation_consistent`].
+fn keep_rotation_consistent(
+    pairs: Vec<(usize, usize)>,
+    angles: impl Fn(&(usize, usize)) -> (Option<f32>, Option<f32>),
+) -> Vec<(usize, usize)> {
+    let diffs: Vec<Option<f32>> = pairs
+        .iter()
+        .map(|p| match angles(p) {
+            (Some(a), Some(b)) => Some(b - a),
+            _ => None,
+        })
+        .collect();
+    let keep = rotation_consistent(&diffs);
+    pairs
+        .into_iter()
+        .zip(keep)
+        .filter_map(|(p, k)| k.then_some(p))
+        .collect()
+}
+
 /// The best and second-best Hamming distance of `d` among `candidates`.
 fn best_two(
     d: &BinaryDescriptor,
@@ -86,28 +118,11 @@ pub fn search_for_initialization(
             best_for_2[j] = Some((i, d1));
         }
     }
-    let mut pairs: Vec<(usize, usize)> = best_for_2
-        .iter()
-        .enumerate()
-        .filter_map(|(j, b)| b.map(|(i, _)| (i, j)))
-        .collect();
-    pairs.sort_unstable();
+    let mut pairs = pairs_from_best(&best_for_2);
     if check_orientation {
-        let diffs: Vec<Option<f32>> = pairs
-            .iter()
-            .map(
-                |&(i, j)| match (f1.keypoints[i].angle, f2.keypoints[j].angle) {
-                    (Some(a), Some(b)) => Some(b - a),
-                    _ => None,
-                },
-            )
-            .collect();
-        let keep = rotation_consistent(&diffs);
-        pairs = pairs
-            .into_iter()
-            .zip(keep)
-            .filter_map(|(p, k)| k.then_some(p))
-            .collect();
+        pairs = keep_rotation_consistent(pairs, |&(i, k)| {
+            (f1.keypoints[i].angle, f2.keypoints[k].angle)
+        });
     }
     pairs
 }
@@ -165,33 +180,47 @@ pub fn search_by_projection(
             best_for_kp[k] = Some((pi, d1));
         }
     }
-    let mut pairs: Vec<(usize, usize)> = best_for_kp
-        .iter()
-        .enumerate()
-        .filter_map(|(k, b)| b.map(|(pi, _)| (pi, k)))
-        .collect();
-    pairs.sort_unstable();
+    let mut pairs = pairs_from_best(&best_for_kp);
     if check_orientation {
-        let diffs: Vec<Option<f32>> = pairs
-            .iter()
-            .map(
-                |&(pi, k)| match (projected[pi].angle, frame.keypoints[k].angle) {
-                    (Some(a), Some(b)) => Some(b - a),
-                    _ => None,
-                },
-            )
-            .collect();
-        let keep = rotation_consistent(&diffs);
-        pairs = pairs
-            .into_iter()
-            .zip(keep)
-            .filter_map(|(p, k)| k.then_some(p))
-            .collect();
+        pairs = keep_rotation_consistent(pairs, |&(i, k)| {
+            (projected[i].angle, frame.keypoints[k].angle)
+        });
     }
     pairs
         .into_iter()
         .map(|(pi, k)| (projected[pi].item, k))
         .collect()
+}
+
+/// Matches items (`(index, descriptor, angle)`) to the keypoints of `frame` by descriptor only
+/// (all keypoints are candidates): best distance `<= th`, ratio test, each keypoint to its best
+/// item, rotation check. Returns `(item position, keypoint)` pairs sorted by item.
+pub fn search_by_descriptor(
+    frame: &Frame,
+    items: &[(usize, BinaryDescriptor, Option<f32>)],
+    th: u32,
+    ratio: f32,
+    check_orientation: bool,
+) -> Vec<(usize, usize)> {
+    let all: Vec<usize> = (0..frame.len()).collect();
+    let mut best_for_kp: Vec<Option<(usize, u32)>> = vec![None; frame.len()];
+    for (pi, (_, d, _)) in items.iter().enumerate() {
+        let Some((k, d1, d2)) = best_two(d, &all, &frame.binary) else {
+            continue;
+        };
+        if d1 > th || (d2 != u32::MAX && d1 as f32 >= ratio * d2 as f32) {
+            continue;
+        }
+        if best_for_kp[k].is_none_or(|(_, d)| d1 < d) {
+            best_for_kp[k] = Some((pi, d1));
+        }
+    }
+    let pairs = pairs_from_best(&best_for_kp);
+    if check_orientation {
+        keep_rotation_consistent(pairs, |&(pi, k)| (items[pi].2, frame.keypoints[k].angle))
+    } else {
+        pairs
+    }
 }
 
 #[cfg(test)]

@@ -22,6 +22,14 @@ use crate::matching::{search_by_projection, search_for_initialization, Projected
 use crate::photometric;
 use crate::two_view::{self, TwoViewFailure};
 
+/// Below this fraction of the reference keyframe's landmarks a keyframe is inserted at once.
+const WEAK_TRACKING_RATIO: f64 = 0.5;
+/// BoW candidates tried when tracking has no motion prior.
+const RELOCALISATION_CANDIDATES: usize = 5;
+/// Ratio test of the descriptor-only matching (ORB-SLAM: 0.7 for the reference keyframe,
+/// 0.75 for relocalisation).
+const RELOCALISATION_RATIO: f32 = 0.75;
+
 /// Where initialisation stands.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum InitStatus {
@@ -348,6 +356,15 @@ impl Tracker {
             frame.outliers.iter_mut().for_each(|o| *o = false);
             fine = self.track_last_frame(&last, &mut frame, &predicted_cam_from_world);
         }
+        if fine.is_err() {
+            // No usable motion prior (a sharp turn, or lost): match against keyframes by
+            // descriptor alone, the reference keyframe first, then BoW candidates.
+            frame.landmarks.iter_mut().for_each(|l| *l = None);
+            frame.outliers.iter_mut().for_each(|o| *o = false);
+            if let Some(pose) = self.track_by_keyframes(&mut frame, &last) {
+                fine = Ok(pose);
+            }
+        }
         times.fine = t.elapsed();
         let state = match fine {
             Err(reason) => Err(reason),
@@ -535,6 +552,64 @@ impl Tracker {
         Ok(pose)
     }
 
+    /// ORB-SLAM's `TrackReferenceKeyFrame` and relocalisation without a motion prior: the
+    /// frame's keypoints are matched by descriptor (strict threshold, ratio test, rotation
+    /// check) to the landmarks of the reference keyframe, then to those of the best BoW
+    /// candidates, and the pose is refined from the last pose or the candidate's.
+    fn track_by_keyframes(&self, frame: &mut Frame, last: &Frame) -> Option<Se3> {
+        let mut candidates: Vec<(KeyframeId, Se3)> = Vec::new();
+        if let Some(r) = self.reference {
+            candidates.push((r, last.world_from_cam.inverse()));
+        }
+        if let Some(bow) = self.map.bow() {
+            for s in bow.query(&frame.binary, RELOCALISATION_CANDIDATES) {
+                if let Some(k) = self.map.keyframe_of_bow_image(s.image) {
+                    if let Some(kf) = self.map.keyframe(k) {
+                        if !candidates.iter().any(|c| c.0 == k) {
+                            candidates.push((k, kf.cam_from_world()));
+                        }
+                    }
+                }
+            }
+        }
+        let m = &self.config.matching;
+        for (k, start) in candidates {
+            let Some(kf) = self.map.keyframe(k) else {
+                continue;
+            };
+            let mut projected = Vec::new();
+            let mut ids = Vec::new();
+            for (i, l) in kf.landmarks().iter().enumerate() {
+                let Some(lm) = l.and_then(|l| self.map.landmark(l)) else {
+                    continue;
+                };
+                projected.push((i, *lm.descriptor(), kf.keypoints()[i].angle));
+                ids.push(lm.id());
+            }
+            let matches = crate::matching::search_by_descriptor(
+                frame,
+                &projected,
+                m.th_low,
+                RELOCALISATION_RATIO,
+                m.check_orientation,
+            );
+            if matches.len() < self.config.min_frame_matches {
+                continue;
+            }
+            for &(item, kp) in &matches {
+                frame.landmarks[kp] = Some(ids[item]);
+            }
+            let (pose, inliers) = self.refine_pose(frame, &start);
+            if inliers >= self.config.min_frame_inliers {
+                frame.drop_outliers();
+                return Some(pose);
+            }
+            frame.landmarks.iter_mut().for_each(|l| *l = None);
+            frame.outliers.iter_mut().for_each(|o| *o = false);
+        }
+        None
+    }
+
     /// The local keyframes of a frame: those observing its matched landmarks (the one with
     /// most becomes the reference) and their best covisible neighbours.
     fn local_keyframes(&self, frame: &Frame) -> Vec<KeyframeId> {
@@ -671,7 +746,9 @@ impl Tracker {
             .unwrap_or(0);
         let by_ratio =
             since >= p.min_frames && (tracked as f64) < p.tracked_ratio * reference_tracked as f64;
-        by_count || by_time || by_ratio
+        // Tracking is fading: insert now, whatever the spacing.
+        let weak = since >= 1 && (tracked as f64) < WEAK_TRACKING_RATIO * reference_tracked as f64;
+        by_count || by_time || by_ratio || weak
     }
 
     fn insert_keyframe(&mut self, frame: &mut Frame) -> Result<KeyframeId> {
