@@ -159,6 +159,11 @@ enum EvalSub {
         /// Output folder for report.md.
         #[arg(long, default_value = "out/eval-track")]
         out: PathBuf,
+        /// Only the cases whose name contains this (room-orbit, city-loop, exposure-jump,
+        /// pure-rotation, static, textureless-corridor, fast-motion, city-loop-kitti-like,
+        /// kitti-06).
+        #[arg(long)]
+        only: Option<String>,
     },
     /// The KITTI odometry table (t_rel/r_rel per sequence and the average).
     Kitti {
@@ -400,9 +405,9 @@ fn run_eval(cmd: EvalCmd) -> Result<()> {
             ..
         } => loops_eval::run(&workspace_root(), &out),
         EvalCmd {
-            sub: Some(EvalSub::Track { out }),
+            sub: Some(EvalSub::Track { out, only }),
             ..
-        } => track_eval::run(&workspace_root(), &out),
+        } => track_eval::run(&workspace_root(), &out, only.as_deref()),
         EvalCmd {
             sub:
                 Some(EvalSub::Kitti {

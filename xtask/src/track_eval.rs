@@ -165,13 +165,17 @@ fn synthetic(preset: Preset, width: u32, height: u32, coarse: bool) -> Result<Ou
     )
 }
 
-/// Runs the evaluation and writes `out/report.md`.
-pub fn run(root: &Path, out: &Path) -> Result<()> {
+/// Runs the evaluation (the cases whose name contains `only`, when given) and writes
+/// `out/report.md`.
+pub fn run(root: &Path, out: &Path, only: Option<&str>) -> Result<()> {
+    let wanted = |name: &str| only.is_none_or(|o| name.contains(o));
     let mut outcomes = Vec::new();
     for coarse in [false, true] {
         for preset in [Preset::RoomOrbit, Preset::CityLoop, Preset::ExposureJump] {
-            eprintln!("{preset} (coarse {coarse})");
-            outcomes.push((coarse, synthetic(preset, 640, 480, coarse)?));
+            if wanted(preset.name()) {
+                eprintln!("{preset} (coarse {coarse})");
+                outcomes.push((coarse, synthetic(preset, 640, 480, coarse)?));
+            }
         }
     }
     for preset in [
@@ -180,13 +184,17 @@ pub fn run(root: &Path, out: &Path) -> Result<()> {
         Preset::TexturelessCorridor,
         Preset::FastMotion,
     ] {
-        eprintln!("{preset}");
-        outcomes.push((false, synthetic(preset, 640, 480, false)?));
+        if wanted(preset.name()) {
+            eprintln!("{preset}");
+            outcomes.push((false, synthetic(preset, 640, 480, false)?));
+        }
     }
-    eprintln!("city-loop kitti-like");
-    outcomes.push((false, synthetic(Preset::CityLoop, 1226, 370, false)?));
+    if wanted("city-loop-kitti-like") {
+        eprintln!("city-loop kitti-like");
+        outcomes.push((false, synthetic(Preset::CityLoop, 1226, 370, false)?));
+    }
     let kitti_dir = root.join("../shared/data/kitti/06-first51");
-    if kitti_dir.is_dir() {
+    if kitti_dir.is_dir() && wanted("kitti-06") {
         for coarse in [false, true] {
             eprintln!("kitti 06 (coarse {coarse})");
             let ds = KittiOdometry::open(&kitti_dir).context("KITTI 06 snippet")?;

@@ -15,6 +15,8 @@ use crate::two_view::{projection, triangulate};
 const CHI2_1DOF_95: f64 = 3.841;
 /// Rays closer than this `cos` of parallax are not triangulated (ORB-SLAM: 0.9998).
 const COS_MAX_PARALLAX: f64 = 0.9998;
+/// Ratio test of the triangulation matches among the candidates on the epipolar line.
+const TRIANGULATION_RATIO: f32 = 0.9;
 /// Search radius of the fusion, pixels at level 0 (ORB-SLAM: 3).
 const FUSE_RADIUS_PX: f32 = 3.0;
 
@@ -132,7 +134,9 @@ fn triangulate_new(
                 continue;
             }
             let da = &a.binary_descriptors()[i];
-            let mut best: Option<(usize, u32)> = None;
+            // Best and second best among the candidates on the epipolar line.
+            let mut best = (usize::MAX, u32::MAX);
+            let mut second = u32::MAX;
             for &j in &free_b {
                 if taken[j] {
                     continue;
@@ -142,7 +146,7 @@ fn triangulate_new(
                     continue;
                 }
                 let d = hamming(da, &b.binary_descriptors()[j]);
-                if d > config.matching.th_low || best.is_some_and(|(_, bd)| d >= bd) {
+                if d >= second {
                     continue;
                 }
                 let xb = Vector3::new(f64::from(kpb.x), f64::from(kpb.y), 1.0);
@@ -150,9 +154,20 @@ fn triangulate_new(
                 if line.dot(&xb).powi(2) / den > CHI2_1DOF_95 * sigma2 {
                     continue;
                 }
-                best = Some((j, d));
+                if d < best.1 {
+                    second = best.1;
+                    best = (j, d);
+                } else {
+                    second = d;
+                }
             }
-            let Some((j, _)) = best else { continue };
+            let (j, d) = best;
+            if j == usize::MAX
+                || d > config.matching.th_low
+                || (second != u32::MAX && d as f32 >= TRIANGULATION_RATIO * second as f32)
+            {
+                continue;
+            }
             let kpb = b.keypoints()[j];
             let pxa = Vector2::new(f64::from(kpa.x), f64::from(kpa.y));
             let pxb = Vector2::new(f64::from(kpb.x), f64::from(kpb.y));
@@ -198,7 +213,28 @@ fn triangulate_new(
             taken[j] = true;
             new_points.push((x, i as u32, j as u32));
         }
-        for (x, i, j) in new_points {
+        // Rotation consistency of the pair's matches (ORB-SLAM's orientation check).
+        let diffs: Vec<Option<f32>> = new_points
+            .iter()
+            .map(|&(_, i, j)| {
+                match (
+                    a.keypoints()[i as usize].angle,
+                    b.keypoints()[j as usize].angle,
+                ) {
+                    (Some(x), Some(y)) => Some(y - x),
+                    _ => None,
+                }
+            })
+            .collect();
+        let keep = if config.matching.check_orientation {
+            crate::matching::rotation_consistent(&diffs)
+        } else {
+            vec![true; new_points.len()]
+        };
+        for ((x, i, j), keep) in new_points.into_iter().zip(keep) {
+            if !keep {
+                continue;
+            }
             if let Ok(l) = map.add_landmark(x, &[(kf, i), (n, j)]) {
                 created.push(l);
             }

@@ -183,3 +183,81 @@ fn configuration_reads_toml_and_refuses_unknown_fields() {
     let err = TrackerConfig::from_toml("[matching]\nratio = 1.5\n", "r.toml").expect_err("range");
     assert!(err.to_string().contains("matching.ratio"), "{err}");
 }
+
+/// `../shared/data/kitti/06-first51`; its absence fails on CI (env `CI` set) and is said on
+/// stderr elsewhere.
+fn kitti_06() -> Option<std::path::PathBuf> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/kitti/06-first51");
+    if p.is_dir() {
+        return Some(p);
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "CI is set but the KITTI 06 snippet is missing at {}",
+        p.display()
+    );
+    eprintln!(
+        "SKIPPED: {} not found (outside CI this is allowed)",
+        p.display()
+    );
+    None
+}
+
+#[test]
+fn kitti_06_snippet_is_tracked_end_to_end_within_the_target() {
+    use dkslam_data::{Dataset, KittiOdometry};
+    let Some(dir) = kitti_06() else { return };
+    let ds = KittiOdometry::open(&dir).expect("KITTI 06 snippet");
+    let ex = ExtractorConfig {
+        levels: 8,
+        max_keypoints: 2000,
+        threads: 1,
+        ..Default::default()
+    };
+    let pyramid = Pyramid {
+        scale_factor: ex.scale_factor,
+        levels: ex.levels as u8,
+    };
+    let mut orb = OrbExtractor::new(ex).expect("orb");
+    let mut tracker = Tracker::new(TrackerConfig::default(), *ds.camera()).expect("tracker");
+    let mut states = Vec::new();
+    for f in ds.frames() {
+        let image = f.load_gray().expect("image");
+        states.push(
+            tracker
+                .track_image(&mut orb, &image, f.timestamp_ns, pyramid)
+                .expect("track")
+                .state,
+        );
+    }
+    let init = states
+        .iter()
+        .position(|s| matches!(s, TrackingState::Initialised))
+        .expect("initialised");
+    assert!(init <= 5, "initialised at frame {init}");
+    for (i, s) in states.iter().enumerate().skip(init) {
+        assert!(s.is_tracked(), "frame {i}: {s:?}");
+    }
+    let map = tracker.map();
+    map.check().expect("invariants");
+    let est = Trajectory::from_se3(
+        map.trajectory()
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
+    );
+    let gt = ds.ground_truth().expect("ground truth");
+    let pairs = associate(
+        gt,
+        &est,
+        Association::Timestamp {
+            max_diff_ns: 1_000_000,
+            offset_ns: 0,
+        },
+    )
+    .expect("pairs");
+    let a = ate(&pairs, Some(AlignmentKind::Sim3)).expect("ate");
+    // The target (libviso2: 0.30 m); measured 0.104 m.
+    assert!(a.stats.rmse <= 0.15, "ATE {} m", a.stats.rmse);
+}
