@@ -40,6 +40,7 @@ mod frame;
 mod mapping;
 pub mod matching;
 mod photometric;
+pub mod pnp;
 mod tracker;
 pub mod two_view;
 

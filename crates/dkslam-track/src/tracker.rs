@@ -24,6 +24,8 @@ use crate::two_view::{self, TwoViewFailure};
 
 /// Below this fraction of the reference keyframe's landmarks a keyframe is inserted at once.
 const WEAK_TRACKING_RATIO: f64 = 0.5;
+/// RANSAC iterations of the relocalisation PnP.
+const PNP_ITERATIONS: usize = 300;
 /// BoW candidates tried when tracking has no motion prior.
 const RELOCALISATION_CANDIDATES: usize = 5;
 /// Ratio test of the descriptor-only matching (ORB-SLAM: 0.7 for the reference keyframe,
@@ -557,17 +559,16 @@ impl Tracker {
     /// check) to the landmarks of the reference keyframe, then to those of the best BoW
     /// candidates, and the pose is refined from the last pose or the candidate's.
     fn track_by_keyframes(&self, frame: &mut Frame, last: &Frame) -> Option<Se3> {
-        let mut candidates: Vec<(KeyframeId, Se3)> = Vec::new();
+        // (keyframe, start pose; None: estimate it by PnP RANSAC)
+        let mut candidates: Vec<(KeyframeId, Option<Se3>)> = Vec::new();
         if let Some(r) = self.reference {
-            candidates.push((r, last.world_from_cam.inverse()));
+            candidates.push((r, Some(last.world_from_cam.inverse())));
         }
         if let Some(bow) = self.map.bow() {
             for s in bow.query(&frame.binary, RELOCALISATION_CANDIDATES) {
                 if let Some(k) = self.map.keyframe_of_bow_image(s.image) {
-                    if let Some(kf) = self.map.keyframe(k) {
-                        if !candidates.iter().any(|c| c.0 == k) {
-                            candidates.push((k, kf.cam_from_world()));
-                        }
+                    if self.map.keyframe(k).is_some() && !candidates.iter().any(|c| c.0 == k) {
+                        candidates.push((k, None));
                     }
                 }
             }
@@ -596,8 +597,28 @@ impl Tracker {
             if matches.len() < self.config.min_frame_matches {
                 continue;
             }
-            for &(item, kp) in &matches {
-                frame.landmarks[kp] = Some(ids[item]);
+            let start = match start {
+                Some(s) => s,
+                None => {
+                    let Some((pose, inl)) = self.pnp_start(frame, &matches, &ids) else {
+                        continue;
+                    };
+                    let mut kept = Vec::with_capacity(matches.len());
+                    for (m, ok) in matches.iter().zip(inl) {
+                        if ok {
+                            kept.push(*m);
+                        }
+                    }
+                    for &(item, kp) in &kept {
+                        frame.landmarks[kp] = Some(ids[item]);
+                    }
+                    pose
+                }
+            };
+            if frame.landmarks.iter().all(Option::is_none) {
+                for &(item, kp) in &matches {
+                    frame.landmarks[kp] = Some(ids[item]);
+                }
             }
             let (pose, inliers) = self.refine_pose(frame, &start);
             if inliers >= self.config.min_frame_inliers {
@@ -608,6 +629,35 @@ impl Tracker {
             frame.outliers.iter_mut().for_each(|o| *o = false);
         }
         None
+    }
+
+    /// A pose from descriptor matches `(item, keypoint)` to landmarks `ids[item]` by seeded PnP
+    /// RANSAC, with the inlier flags of the matches.
+    fn pnp_start(
+        &self,
+        frame: &Frame,
+        matches: &[(usize, usize)],
+        ids: &[LandmarkId],
+    ) -> Option<(Se3, Vec<bool>)> {
+        let c = &self.camera;
+        let mut points = Vec::with_capacity(matches.len());
+        let mut normalised = Vec::with_capacity(matches.len());
+        let mut threshold = Vec::with_capacity(matches.len());
+        let sf = f64::from(frame.pyramid.scale_factor);
+        for &(item, kp) in matches {
+            let lm = self.map.landmark(ids[item])?;
+            let k = frame.keypoints[kp];
+            points.push(*lm.point_in_world());
+            normalised.push(Vector2::new(
+                (f64::from(k.x) - c.cx) / c.fx,
+                (f64::from(k.y) - c.cy) / c.fy,
+            ));
+            threshold.push(CHI2_2DOF_95.sqrt() * sf.powi(i32::from(k.level)) / c.fx);
+        }
+        let seed = self.config.seed ^ (frame.index as u64).wrapping_mul(0xD1B5_4A32_D192_ED03);
+        let (pose, inl) =
+            crate::pnp::pnp_ransac(&points, &normalised, &threshold, PNP_ITERATIONS, seed)?;
+        (inl.iter().filter(|&&b| b).count() >= self.config.min_frame_inliers).then_some((pose, inl))
     }
 
     /// The local keyframes of a frame: those observing its matched landmarks (the one with
