@@ -28,6 +28,8 @@ struct Outcome {
     init: Option<usize>,
     tracked_after_init: usize,
     after_init: usize,
+    tracked_all: usize,
+    maps: usize,
     ate: Option<(f64, usize)>,
     last_state: String,
     keyframes: usize,
@@ -132,12 +134,16 @@ fn run_one(
         .find(|r| !r.state.is_tracked())
         .map(|r| format!("{:?}", r.state))
         .unwrap_or_else(|| "-".into());
+    let tracked_all = reports.iter().filter(|r| r.state.is_tracked()).count();
+    let maps = tracker.archived_maps().len() + usize::from(!tracker.map().is_empty());
     Ok(Outcome {
         name,
         frames,
         init,
         tracked_after_init,
         after_init,
+        tracked_all,
+        maps,
         ate,
         last_state,
         keyframes: map.num_keyframes(),
@@ -214,8 +220,11 @@ pub fn run(root: &Path, out: &Path, only: Option<&str>) -> Result<()> {
     let mut md = String::new();
     writeln!(md, "# Tracking evaluation (`cargo xtask eval track`)\n")?;
     writeln!(md, "ORB extractor (8 levels, scale 1.2, 1000 keypoints at 640x480, 2000 at 1226x370), default `TrackerConfig` apart from the coarse stage; ATE after Sim(3) alignment over the frames of the final map; times are means over tracked frames (ms).\n")?;
-    writeln!(md, "| sequence | coarse | frames | initialised at | tracked after init | ATE rmse (m) | keyframes | last untracked state | extract | coarse | fine | local map | keyframe |")?;
-    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(md, "| sequence | coarse | frames | tracked (all) | maps | last initialised at | tracked after it | ATE rmse (m) | keyframes | last untracked state | extract | coarse | fine | local map | keyframe |")?;
+    writeln!(
+        md,
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )?;
     for (coarse, o) in &outcomes {
         let ate = o
             .ate
@@ -224,10 +233,12 @@ pub fn run(root: &Path, out: &Path, only: Option<&str>) -> Result<()> {
         state.truncate(90);
         writeln!(
             md,
-            "| {} | {} | {} | {} | {} / {} | {} | {} | {} | {:.1} | {:.1} | {:.2} | {:.2} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {} | {} / {} | {} | {} | {} | {:.1} | {:.1} | {:.2} | {:.2} | {:.1} |",
             o.name,
             if *coarse { "on" } else { "off" },
             o.frames,
+            o.tracked_all,
+            o.maps,
             o.init.map_or("never".into(), |i| i.to_string()),
             o.tracked_after_init,
             o.after_init,

@@ -123,7 +123,7 @@ pub struct MappingParams {
     pub min_baseline_ratio: f64,
     /// Covisibility weight of the keyframes a local BA moves (default 1: all covisible).
     pub local_ba_min_weight: u32,
-    /// Iterations of a local BA (default 10).
+    /// Iterations of a local BA (default 25).
     pub local_ba_iterations: usize,
     /// Run keyframe culling after each keyframe.
     pub cull_keyframes: bool,
