@@ -393,7 +393,7 @@ impl Tracker {
                 frame.world_from_cam = cam_from_world.inverse();
                 let motion = cam_from_world.compose(&last.world_from_cam);
                 self.velocity = Some(Se3::exp(&(motion.log() / gap)));
-                if let Some(r) = self.reference {
+                if let Some(r) = self.live_reference() {
                     self.map
                         .record_frame(timestamp_ns, &frame.world_from_cam, r)?;
                 }
@@ -561,7 +561,7 @@ impl Tracker {
     fn track_by_keyframes(&self, frame: &mut Frame, last: &Frame) -> Option<Se3> {
         // (keyframe, start pose; None: estimate it by PnP RANSAC)
         let mut candidates: Vec<(KeyframeId, Option<Se3>)> = Vec::new();
-        if let Some(r) = self.reference {
+        if let Some(r) = self.live_reference() {
             candidates.push((r, Some(last.world_from_cam.inverse())));
         }
         if let Some(bow) = self.map.bow() {
@@ -801,10 +801,16 @@ impl Tracker {
         by_count || by_time || by_ratio || weak
     }
 
+    /// The reference keyframe if it is still in the map (local mapping may have culled it),
+    /// else the newest keyframe.
+    fn live_reference(&self) -> Option<KeyframeId> {
+        self.reference
+            .filter(|r| self.map.keyframe(*r).is_some())
+            .or_else(|| self.map.last_keyframe().map(|k| k.id()))
+    }
+
     fn insert_keyframe(&mut self, frame: &mut Frame) -> Result<KeyframeId> {
-        let parent = self
-            .reference
-            .or_else(|| self.map.last_keyframe().map(|k| k.id()));
+        let parent = self.live_reference();
         let kf = self
             .map
             .add_keyframe(frame.to_keyframe(&self.camera), parent)?;
