@@ -18,7 +18,6 @@ use dkslam_data::trajectory::Trajectory;
 use dkslam_data::{Dataset, KittiOdometry};
 use dkslam_features::{ExtractorConfig, OrbExtractor};
 use dkslam_geom::{AlignmentKind, PinholeCamera};
-use dkslam_map::Pyramid;
 use dkslam_track::{FrameReport, Tracker, TrackerConfig, TrackingState};
 use image::GrayImage;
 
@@ -52,10 +51,7 @@ fn run_one(
         threads: 1,
         ..Default::default()
     };
-    let pyramid = Pyramid {
-        scale_factor: ex.scale_factor,
-        levels: ex.levels as u8,
-    };
+    let pyramid = dkslam_track::pyramid_of(&ex);
     let mut extractor = OrbExtractor::new(ex)?;
     let config = TrackerConfig {
         coarse_stage: coarse,

@@ -13,7 +13,6 @@ use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 use dkslam_data::trajectory::Trajectory;
 use dkslam_features::{ExtractorConfig, OrbExtractor};
 use dkslam_geom::AlignmentKind;
-use dkslam_map::Pyramid;
 use dkslam_track::{Tracker, TrackerConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -57,10 +56,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         threads: 1,
         ..Default::default()
     };
-    let pyramid = Pyramid {
-        scale_factor: ex_config.scale_factor,
-        levels: ex_config.levels as u8,
-    };
+    let pyramid = dkslam_track::pyramid_of(&ex_config);
     let mut extractor = OrbExtractor::new(ex_config)?;
     let mut tracker = Tracker::new(config, seq.camera)?;
     let mut tracked = 0usize;

@@ -8,7 +8,6 @@
 
 use dkslam_data::{Dataset, KittiOdometry};
 use dkslam_features::{ExtractorConfig, OrbExtractor};
-use dkslam_map::Pyramid;
 use dkslam_track::{Tracker, TrackerConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -23,10 +22,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         threads: 1,
         ..Default::default()
     };
-    let pyramid = Pyramid {
-        scale_factor: ex.scale_factor,
-        levels: ex.levels as u8,
-    };
+    let pyramid = dkslam_track::pyramid_of(&ex);
     let mut orb = OrbExtractor::new(ex)?;
     let mut tracker = Tracker::new(TrackerConfig::default(), *ds.camera())?;
     for f in ds.frames().take(frames.parse()?) {

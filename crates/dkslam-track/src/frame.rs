@@ -7,6 +7,14 @@ use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_map::{BinaryDescriptor, Keypoint, LandmarkId, NewKeyframe, Pyramid};
 use nalgebra::Vector2;
 
+/// The map's description of the pyramid an extractor configuration builds.
+pub fn pyramid_of(config: &dkslam_features::ExtractorConfig) -> Pyramid {
+    Pyramid {
+        scale_factor: config.scale_factor,
+        levels: u8::try_from(config.levels).unwrap_or(u8::MAX),
+    }
+}
+
 /// Grid cell of the keypoint index, pixels.
 const GRID_CELL_PX: f32 = 16.0;
 

@@ -48,5 +48,5 @@ pub use config::{
     InitParams, KeyframeParams, MappingParams, MatchParams, TrackerConfig, CONFIG_VERSION,
 };
 pub use error::{Result, TrackError};
-pub use frame::Frame;
+pub use frame::{pyramid_of, Frame};
 pub use tracker::{FrameReport, InitStatus, LostReason, StageTimes, Tracker, TrackingState};

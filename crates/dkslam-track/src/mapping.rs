@@ -24,10 +24,6 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
-fn k_of(c: &PinholeCamera) -> Matrix3<f64> {
-    Matrix3::new(c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0)
-}
-
 /// Runs local mapping for keyframe `kf` (just inserted, with its tracked observations);
 /// `recent` are the landmarks created by the last keyframes. Returns the new recent list.
 ///
@@ -91,7 +87,7 @@ fn triangulate_new(
 ) -> Result<Vec<LandmarkId>> {
     let mut created = Vec::new();
     let neighbours = map.best_covisible(kf, config.mapping.triangulation_neighbours)?;
-    let k = k_of(camera);
+    let k = camera.k_matrix();
     let Some(k_inv) = k.try_inverse() else {
         return Ok(created);
     };

@@ -56,14 +56,7 @@ pub fn pnp_dlt(points: &[Vector3<f64>], normalised: &[Vector2<f64>]) -> Option<S
         ata += r1 * r1.transpose() + r2 * r2.transpose();
     }
     let eig = SymmetricEigen::new(ata);
-    let (i, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
-        );
+    let i = crate::two_view::index_of_smallest(eig.eigenvalues.as_slice());
     let v = eig.eigenvectors.column(i);
     let m = Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
     let t = Vector3::new(v[3], v[7], v[11]);

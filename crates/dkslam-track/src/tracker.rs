@@ -12,7 +12,7 @@ use dkslam_features::{FeatureExtractor, ImageF32};
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_map::{BaExportOptions, BaSelection, KeyframeId, LandmarkId, Map, MapBow, Pyramid};
 use image::GrayImage;
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{Vector2, Vector3};
 
 use crate::config::TrackerConfig;
 use crate::error::{Result, TrackError};
@@ -189,12 +189,6 @@ fn intrinsics(camera: &PinholeCamera) -> Intrinsics {
         cx: camera.cx,
         cy: camera.cy,
     }
-}
-
-fn k_matrix(camera: &PinholeCamera) -> Matrix3<f64> {
-    Matrix3::new(
-        camera.fx, 0.0, camera.cx, 0.0, camera.fy, camera.cy, 0.0, 0.0, 1.0,
-    )
 }
 
 impl Tracker {
@@ -896,7 +890,7 @@ impl Tracker {
                 ))
             })
             .collect();
-        match two_view::reconstruct(&p1, &p2, &scale, &k_matrix(&self.camera), &p.two_view, seed) {
+        match two_view::reconstruct(&p1, &p2, &scale, &self.camera.k_matrix(), &p.two_view, seed) {
             Err(e) => {
                 self.pending_untracked.push(frame.timestamp_ns);
                 self.first = Some((first, prior));

@@ -142,6 +142,19 @@ fn normalise(points: &[Vector2<f64>]) -> (Vec<Vector2<f64>>, Matrix3<f64>) {
     (points.iter().map(|p| (p - mean) * s).collect(), t)
 }
 
+/// Index of the smallest value (the first on ties): picks the eigenvector of the smallest
+/// eigenvalue, the least-squares null vector of `A` when decomposing `A^T A`.
+pub(crate) fn index_of_smallest(values: &[f64]) -> usize {
+    values
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
+        )
+        .0
+}
+
 /// The unit vector minimising `|A x|` for the rows given (smallest eigenvector of `A^T A`).
 fn null_vector_9(rows: &[[f64; 9]]) -> SMatrix<f64, 9, 1> {
     let mut ata = SMatrix::<f64, 9, 9>::zeros();
@@ -150,14 +163,7 @@ fn null_vector_9(rows: &[[f64; 9]]) -> SMatrix<f64, 9, 1> {
         ata += v * v.transpose();
     }
     let eig = SymmetricEigen::new(ata);
-    let (i, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
-        );
+    let i = index_of_smallest(eig.eigenvalues.as_slice());
     eig.eigenvectors.column(i).into_owned()
 }
 
@@ -344,14 +350,7 @@ pub fn triangulate(
     a.set_row(2, &(x2.x * p2.row(2) - p2.row(0)));
     a.set_row(3, &(x2.y * p2.row(2) - p2.row(1)));
     let eig = SymmetricEigen::new(a.transpose() * a);
-    let (i, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
-        );
+    let i = index_of_smallest(eig.eigenvalues.as_slice());
     let v = eig.eigenvectors.column(i);
     if v[3].abs() < 1e-12 {
         return None;

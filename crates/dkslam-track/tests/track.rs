@@ -6,7 +6,6 @@ use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 use dkslam_data::trajectory::Trajectory;
 use dkslam_features::{ExtractorConfig, OrbExtractor};
 use dkslam_geom::AlignmentKind;
-use dkslam_map::Pyramid;
 use dkslam_track::two_view::TwoViewFailure;
 use dkslam_track::{FrameReport, InitStatus, Tracker, TrackerConfig, TrackingState};
 
@@ -49,10 +48,7 @@ fn run_with(
         threads: 1,
         ..Default::default()
     };
-    let pyramid = Pyramid {
-        scale_factor: ex.scale_factor,
-        levels: ex.levels as u8,
-    };
+    let pyramid = dkslam_track::pyramid_of(&ex);
     let mut extractor = OrbExtractor::new(ex).expect("orb");
     let mut tracker = Tracker::new(config, seq.camera).expect("tracker");
     let mut reports = Vec::new();
@@ -215,10 +211,7 @@ fn kitti_06_snippet_is_tracked_end_to_end_within_the_target() {
         threads: 1,
         ..Default::default()
     };
-    let pyramid = Pyramid {
-        scale_factor: ex.scale_factor,
-        levels: ex.levels as u8,
-    };
+    let pyramid = dkslam_track::pyramid_of(&ex);
     let mut orb = OrbExtractor::new(ex).expect("orb");
     let mut tracker = Tracker::new(TrackerConfig::default(), *ds.camera()).expect("tracker");
     let mut states = Vec::new();
