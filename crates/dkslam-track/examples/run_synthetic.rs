@@ -3,7 +3,8 @@
 //!
 //! ```text
 //! cargo run --release -p dkslam-track --example run_synthetic -- [--preset room-orbit]
-//!     [--frames N] [--width 640 --height 480] [--keypoints 1000] [--coarse | --no-coarse] [--min-parallax DEG] [--verbose]
+//!     [--frames N] [--width 640 --height 480] [--keypoints 1000] [--coarse | --no-coarse] [--min-parallax DEG]
+//!     [--config TRACKER.toml] [--verbose]
 //! ```
 
 use std::time::Duration;
@@ -36,6 +37,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "--min-parallax" => {
                 config.init.two_view.min_parallax_deg =
                     args.next().ok_or("--min-parallax DEG")?.parse()?
+            }
+            "--config" => {
+                let path = args.next().ok_or("--config FILE")?;
+                let text = std::fs::read_to_string(&path)?;
+                config = TrackerConfig::from_toml(&text, &path)?;
             }
             "--verbose" => verbose = true,
             "--levels" => levels = args.next().ok_or("--levels N")?.parse()?,
