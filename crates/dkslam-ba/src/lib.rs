@@ -38,6 +38,7 @@ mod options;
 mod pose_graph;
 mod pose_only;
 mod problem;
+mod sim3_pair;
 mod solver;
 pub mod synthetic;
 mod trust_region;
@@ -55,4 +56,5 @@ pub use problem::{
     Intrinsics, Observation, ObservationIndex, Point, PointIndex, ReprojectionJacobians,
     MIN_PROJECTION_DEPTH,
 };
+pub use sim3_pair::{optimize_sim3, Sim3Match, Sim3Options, Sim3Report};
 pub use solver::solve;
