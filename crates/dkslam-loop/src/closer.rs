@@ -1,0 +1,172 @@
+//! The loop closer: candidate selection from the BoW database's result, verification, and the
+//! correction, for one keyframe at a time (the facade calls it after local mapping, in sync mode
+//! before the next frame).
+
+use std::collections::BTreeSet;
+use std::time::Instant;
+
+use dkslam_bow::{LoopResult, NoLoopReason};
+use dkslam_geom::Sim3;
+use dkslam_map::{KeyframeId, Map};
+
+use crate::config::LoopConfig;
+use crate::correct::correct;
+use crate::error::Result;
+use crate::outcome::{LoopClosure, LoopOutcome, LoopTimings, Rejection};
+use crate::verify::verify;
+
+enum Candidates {
+    Some(Vec<KeyframeId>, f64),
+    None(NoLoopReason),
+    AllCovisible(Vec<(KeyframeId, Rejection)>),
+}
+
+/// Loop closing over one map (see the crate docs).
+#[derive(Clone, Debug)]
+pub struct LoopCloser {
+    config: LoopConfig,
+    closures: Vec<(KeyframeId, KeyframeId)>,
+}
+
+impl LoopCloser {
+    /// A loop closer; the configuration is validated.
+    ///
+    /// # Errors
+    /// [`crate::LoopError::InvalidConfig`].
+    pub fn new(config: LoopConfig) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            closures: Vec::new(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LoopConfig {
+        &self.config
+    }
+
+    /// `(current, loop keyframe)` of every loop closed so far.
+    pub fn closures(&self) -> &[(KeyframeId, KeyframeId)] {
+        &self.closures
+    }
+
+    /// The keyframes to verify for `current`, best first: the BoW candidate's image, then the
+    /// rest of its island by distance to it, without `current`, its covisible keyframes and
+    /// keyframes no longer in the map.
+    fn candidates(&self, map: &Map, current: KeyframeId, bow: &LoopResult) -> Candidates {
+        let c = match bow {
+            LoopResult::NoLoop(r) => return Candidates::None(*r),
+            LoopResult::Loop(c) => *c,
+        };
+        let covisible: BTreeSet<KeyframeId> = map
+            .covisible_keyframes(current)
+            .unwrap_or_default()
+            .into_iter()
+            .map(|(k, _)| k)
+            .collect();
+        let mut images: Vec<u32> = (c.island.0..=c.island.1).collect();
+        images.sort_by_key(|&i| (i.abs_diff(c.image), i));
+        let mut out = Vec::new();
+        let mut rejected = Vec::new();
+        for i in images {
+            let Some(k) = map.keyframe_of_bow_image(i) else {
+                continue;
+            };
+            if k == current || out.contains(&k) {
+                continue;
+            }
+            if covisible.contains(&k) {
+                rejected.push((k, Rejection::Covisible));
+                continue;
+            }
+            out.push(k);
+            if out.len() >= self.config.max_candidates {
+                break;
+            }
+        }
+        if out.is_empty() {
+            return Candidates::AllCovisible(rejected);
+        }
+        Candidates::Some(out, c.score)
+    }
+
+    /// Runs loop closing for the keyframe `current` just added to `map`, given the loop result
+    /// the BoW database returned when the keyframe's descriptors were added. On a verified loop
+    /// the map is corrected in place (poses, landmarks, fused observations, the loop edge,
+    /// frame trajectory through the keyframes).
+    ///
+    /// # Errors
+    /// Only when the map refuses an operation of the correction (an inconsistency of the map
+    /// itself); a loop that does not verify is a [`LoopOutcome::Rejected`], not an error.
+    pub fn process(
+        &mut self,
+        map: &mut Map,
+        current: KeyframeId,
+        bow: &LoopResult,
+    ) -> Result<LoopOutcome> {
+        if !self.config.enabled {
+            return Ok(LoopOutcome::Disabled);
+        }
+        let mut timings = LoopTimings::default();
+        let t0 = Instant::now();
+        let (candidates, score) = match self.candidates(map, current, bow) {
+            Candidates::Some(c, score) => (c, score),
+            Candidates::None(reason) => return Ok(LoopOutcome::NoCandidate(reason)),
+            Candidates::AllCovisible(candidates) => {
+                timings.detect = t0.elapsed();
+                return Ok(LoopOutcome::Rejected {
+                    candidates,
+                    timings,
+                });
+            }
+        };
+        timings.detect = t0.elapsed();
+        let mut rejected = Vec::new();
+        for k in candidates {
+            let t1 = Instant::now();
+            let verified = verify(map, current, k, &self.config);
+            timings.verify += t1.elapsed();
+            let v = match verified {
+                Ok(v) => v,
+                Err(r) => {
+                    tracing::debug!(%current, candidate = %k, reason = %r, "loop rejected");
+                    rejected.push((k, r));
+                    continue;
+                }
+            };
+            let before = map
+                .keyframe(current)
+                .map(|kf| Sim3::from_se3(kf.world_from_cam()))
+                .unwrap_or_else(Sim3::identity);
+            let correction = v
+                .corrected_cam_from_world
+                .inverse()
+                .compose(&before.inverse());
+            let stats = correct(map, current, &v, &self.config, &mut timings)?;
+            self.closures.push((current, k));
+            tracing::info!(%current, loop_keyframe = %k, matches = v.matches.len(), scale = correction.scale, "loop closed");
+            return Ok(LoopOutcome::Closed(Box::new(LoopClosure {
+                current,
+                loop_keyframe: k,
+                score,
+                gms_inliers: v.gms_inliers,
+                ransac_inliers: v.ransac_inliers,
+                sim3_inliers: v.sim3_inliers,
+                matches: v.matches.len(),
+                correction,
+                corrected_keyframes: stats.corrected_keyframes,
+                fused: stats.fused,
+                loop_connections: stats.loop_connections,
+                essential_keyframes: stats.essential_keyframes,
+                essential_edges: stats.essential_edges,
+                global_ba: stats.global_ba,
+                timings,
+            })));
+        }
+        Ok(LoopOutcome::Rejected {
+            candidates: rejected,
+            timings,
+        })
+    }
+}

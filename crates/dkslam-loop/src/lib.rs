@@ -1,0 +1,52 @@
+//! Loop closing for the dkslam monocular SLAM (DK-SLAM, paper section III.C).
+//!
+//! For each new keyframe, [`LoopCloser::process`] takes the loop result that the map's online
+//! BoW database ([`dkslam_bow`]) returned when the keyframe was added, and:
+//!
+//! 1. **Detection**: the candidate image and the rest of its temporal island (the database
+//!    already skips the recent window and asks for temporal consistency), without keyframes
+//!    covisible with the current one.
+//! 2. **Verification** ([`verify()`]): brute-force mutual Hamming matches filtered by GMS
+//!    (fewer than `min_gms_inliers`, the paper's 20, rejects); a seeded Sim(3) RANSAC on the
+//!    matches with landmarks on both sides (Umeyama on 3 points, inliers by reprojection in
+//!    both images); Sim(3)-guided matching; [`dkslam_ba::optimize_sim3`]; the loop keyframe's
+//!    neighbourhood projected into the current keyframe with the corrected pose, which must
+//!    match `min_total_matches` landmarks.
+//! 3. **Correction**: the Sim(3) is propagated to the current keyframe's covisible keyframes,
+//!    the loop landmarks are fused into them, new covisibility links across the loop become
+//!    loop connections, the essential graph (spanning tree, strong covisibility, loop edges and
+//!    the new connections) is optimised in Sim(3) with the loop keyframe fixed, every keyframe
+//!    and landmark follows its similarity ([`dkslam_map::Map::apply_sim3_correction`], which
+//!    also moves the frame trajectory), the loop edge is added, and a global BA runs.
+//!
+//! Every rejection has a typed reason ([`Rejection`]) and every outcome a [`LoopOutcome`].
+//!
+//! ```no_run
+//! use dkslam_loop::{LoopCloser, LoopConfig, LoopOutcome};
+//! # fn run(map: &mut dkslam_map::Map, kf: dkslam_map::KeyframeId, bow: dkslam_bow::LoopResult) -> dkslam_loop::Result<()> {
+//! let mut closer = LoopCloser::new(LoopConfig::default())?;
+//! match closer.process(map, kf, &bow)? {
+//!     LoopOutcome::Closed(c) => println!("loop {} -> {}: scale {:.3}", c.current, c.loop_keyframe, c.correction.scale),
+//!     LoopOutcome::Rejected { candidates, .. } => {
+//!         for (k, why) in candidates {
+//!             println!("candidate {k} rejected: {why}");
+//!         }
+//!     }
+//!     LoopOutcome::NoCandidate(reason) => println!("no candidate: {reason:?}"),
+//!     LoopOutcome::Disabled => {}
+//! }
+//! # Ok(()) }
+//! ```
+
+mod closer;
+mod config;
+mod correct;
+mod error;
+mod outcome;
+mod verify;
+
+pub use closer::LoopCloser;
+pub use config::{LoopConfig, LOOP_CONFIG_VERSION};
+pub use error::{LoopError, Result};
+pub use outcome::{LoopClosure, LoopOutcome, LoopTimings, Rejection};
+pub use verify::{verify, VerifiedLoop};
