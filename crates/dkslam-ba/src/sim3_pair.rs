@@ -51,6 +51,10 @@ pub struct Sim3Options {
     /// Chi-square threshold of one side (default 10, ORB-SLAM's `th2`), also the Huber
     /// threshold (`delta = sqrt`).
     pub chi2_threshold: f64,
+    /// Keep the scale of the start (default false; ORB-SLAM fixes it for stereo and RGB-D).
+    /// Reprojections alone do not observe the scale when the two camera centres (nearly)
+    /// coincide; a caller that knows the scale from the 3D points can hold it.
+    pub fix_scale: bool,
 }
 
 impl Default for Sim3Options {
@@ -59,6 +63,7 @@ impl Default for Sim3Options {
             robust_iterations: 5,
             final_iterations: 10,
             chi2_threshold: 10.0,
+            fix_scale: false,
         }
     }
 }
@@ -118,7 +123,12 @@ fn residuals(
     s12: &Sim3,
     s21: &Sim3,
     m: &Sim3Match,
-) -> Option<(Vector2<f64>, Vector2<f64>, SMatrix<f64, 2, 7>, SMatrix<f64, 2, 7>)> {
+) -> Option<(
+    Vector2<f64>,
+    Vector2<f64>,
+    SMatrix<f64, 2, 7>,
+    SMatrix<f64, 2, 7>,
+)> {
     let x1 = s12.transform_point(&m.point2);
     let x2 = s21.transform_point(&m.point1);
     let r1 = project(k1, &x1)? - m.pixel1;
@@ -166,6 +176,7 @@ fn lm(
     active: &[bool],
     kernel: &RobustKernel,
     iterations: usize,
+    fix_scale: bool,
 ) -> Sim3 {
     let mut s12 = start;
     let mut lambda: Option<f64> = None;
@@ -188,8 +199,16 @@ fn lm(
                 c += 0.5 * kernel.rho(chi2);
             }
         }
-        let lam = *lambda
-            .get_or_insert_with(|| 1e-5 * (0..7).map(|d| h[(d, d)]).fold(0.0, f64::max));
+        if fix_scale {
+            for d in 0..7 {
+                h[(6, d)] = 0.0;
+                h[(d, 6)] = 0.0;
+            }
+            h[(6, 6)] = 1.0;
+            g[6] = 0.0;
+        }
+        let lam =
+            *lambda.get_or_insert_with(|| 1e-5 * (0..7).map(|d| h[(d, d)]).fold(0.0, f64::max));
         let mut damped = h;
         for d in 0..7 {
             damped[(d, d)] += lam.max(1e-12);
@@ -262,8 +281,15 @@ pub fn optimize_sim3(
         ));
     }
     for (i, m) in matches.iter().enumerate() {
-        let finite = m.point1.iter().chain(m.point2.iter()).all(|v| v.is_finite())
-            && m.pixel1.iter().chain(m.pixel2.iter()).all(|v| v.is_finite())
+        let finite = m
+            .point1
+            .iter()
+            .chain(m.point2.iter())
+            .all(|v| v.is_finite())
+            && m.pixel1
+                .iter()
+                .chain(m.pixel2.iter())
+                .all(|v| v.is_finite())
             && m.information1.is_finite()
             && m.information1 > 0.0
             && m.information2.is_finite()
@@ -285,6 +311,7 @@ pub fn optimize_sim3(
         &active,
         &huber,
         options.robust_iterations,
+        options.fix_scale,
     );
     for (m, a) in matches.iter().zip(active.iter_mut()) {
         let (e1, e2) = chi2s(intrinsics1, intrinsics2, &s, m);
@@ -298,6 +325,7 @@ pub fn optimize_sim3(
         &active,
         &RobustKernel::None,
         options.final_iterations,
+        options.fix_scale,
     );
     for (m, a) in matches.iter().zip(active.iter_mut()) {
         let (e1, e2) = chi2s(intrinsics1, intrinsics2, &s, m);
@@ -343,7 +371,11 @@ mod tests {
         let mut rng = SplitMix64::new(seed);
         let mut out = Vec::new();
         while out.len() < n {
-            let p1 = Vector3::new(rng.range(-3.0, 3.0), rng.range(-2.0, 2.0), rng.range(4.0, 9.0));
+            let p1 = Vector3::new(
+                rng.range(-3.0, 3.0),
+                rng.range(-2.0, 2.0),
+                rng.range(4.0, 9.0),
+            );
             let p2 = s21.transform_point(&p1);
             let (Some(u1), Some(u2)) = (project(&k(), &p1), project(&k(), &p2)) else {
                 continue;
@@ -387,8 +419,14 @@ mod tests {
             let n1 = (a1 - b1) / (2.0 * h);
             let n2 = (a2 - b2) / (2.0 * h);
             for r in 0..2 {
-                assert!((n1[r] - j1[(r, d)]).abs() < 1e-4 * (1.0 + n1[r].abs()), "j1 {r},{d}");
-                assert!((n2[r] - j2[(r, d)]).abs() < 1e-4 * (1.0 + n2[r].abs()), "j2 {r},{d}");
+                assert!(
+                    (n1[r] - j1[(r, d)]).abs() < 1e-4 * (1.0 + n1[r].abs()),
+                    "j1 {r},{d}"
+                );
+                assert!(
+                    (n2[r] - j2[(r, d)]).abs() < 1e-4 * (1.0 + n2[r].abs()),
+                    "j2 {r},{d}"
+                );
             }
         }
     }
@@ -406,6 +444,19 @@ mod tests {
         assert!((r.s12.scale / truth().scale - 1.0).abs() < 5e-3);
         assert!(r.inliers[..12].iter().all(|i| !i), "outliers kept");
         assert!(r.num_inliers >= 66, "inliers {}", r.num_inliers);
+        assert!(r.final_cost <= r.initial_cost);
+    }
+
+    #[test]
+    fn a_fixed_scale_stays_fixed() {
+        let matches = problem(60, 0.5, 0, 9);
+        let start = Sim3::new(truth().rotation, truth().translation, 1.5);
+        let options = Sim3Options {
+            fix_scale: true,
+            ..Default::default()
+        };
+        let r = optimize_sim3(&k(), &k(), &start, &matches, &options).unwrap();
+        assert!((r.s12.scale - 1.5).abs() < 1e-12, "{}", r.s12.scale);
         assert!(r.final_cost <= r.initial_cost);
     }
 

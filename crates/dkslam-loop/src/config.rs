@@ -36,6 +36,10 @@ pub struct LoopConfig {
     /// Chi-square threshold of a RANSAC inlier, each image (default 9.21, 2 DoF 99 %), scaled
     /// by the keypoint's level variance.
     pub ransac_chi2: f64,
+    /// A RANSAC (and final) inlier's two 3D points may differ by at most this fraction of its
+    /// depth after the similarity (default 0.2): reprojection alone cannot tell the scale when
+    /// the two camera centres are close.
+    pub max_relative_3d_error: f64,
     /// RANSAC inliers needed (default 20).
     pub min_ransac_inliers: usize,
     /// Radius of the Sim(3)-guided matching at level 0, pixels, scaled by the level
@@ -82,6 +86,7 @@ impl Default for LoopConfig {
             min_landmark_matches: 20,
             ransac_iterations: 300,
             ransac_chi2: 9.21,
+            max_relative_3d_error: 0.2,
             min_ransac_inliers: 20,
             guided_radius_px: 7.5,
             guided_max_distance: 100,
@@ -143,6 +148,7 @@ impl LoopConfig {
         for (field, v) in [
             ("gms_alpha", f64::from(self.gms_alpha)),
             ("ransac_chi2", self.ransac_chi2),
+            ("max_relative_3d_error", self.max_relative_3d_error),
             ("guided_radius_px", f64::from(self.guided_radius_px)),
             ("projection_radius_px", f64::from(self.projection_radius_px)),
             ("fuse_radius_px", f64::from(self.fuse_radius_px)),

@@ -43,6 +43,7 @@ mod config;
 mod correct;
 mod error;
 mod outcome;
+pub mod synthetic;
 mod verify;
 
 pub use closer::LoopCloser;

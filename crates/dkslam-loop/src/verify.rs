@@ -132,28 +132,43 @@ fn sim3_match(map: &Map, cur: &Keyframe, cand: &Keyframe, p: Pair) -> Option<Sim
     })
 }
 
+/// Reprojection in both images within the chi-square, and the 3D points within
+/// `max_relative_3d_error` of each other (relative to the depth): reprojection alone cannot see
+/// the scale when the two camera centres are close, so a wrong-scale similarity could collect
+/// reprojection inliers.
 fn is_inlier(
     cur: &Keyframe,
     cand: &Keyframe,
     s12: &Sim3,
     s21: &Sim3,
     m: &Sim3Match,
-    chi2: f64,
+    config: &LoopConfig,
 ) -> bool {
+    let chi2 = config.ransac_chi2;
     let ok = |kf: &Keyframe, p: Vector3<f64>, obs: &Vector2<f64>, info: f64| {
         project(kf, &p).is_some_and(|u| info * (u - obs).norm_squared() <= chi2)
     };
-    ok(
-        cur,
-        s12.transform_point(&m.point2),
-        &m.pixel1,
-        m.information1,
-    ) && ok(
-        cand,
-        s21.transform_point(&m.point1),
-        &m.pixel2,
-        m.information2,
-    )
+    let p1 = s12.transform_point(&m.point2);
+    (p1 - m.point1).norm() <= config.max_relative_3d_error * m.point1.norm()
+        && ok(cur, p1, &m.pixel1, m.information1)
+        && ok(
+            cand,
+            s21.transform_point(&m.point1),
+            &m.pixel2,
+            m.information2,
+        )
+}
+
+/// Umeyama (Sim(3)) over the pairs marked in `use_`.
+fn fit(matches: &[Sim3Match], use_: &[bool]) -> Option<Sim3> {
+    let (src, dst): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = matches
+        .iter()
+        .zip(use_)
+        .filter(|(_, u)| **u)
+        .map(|(m, _)| (m.point2, m.point1))
+        .unzip();
+    let s = umeyama(&src, &dst, AlignmentKind::Sim3).ok()?.to_sim3();
+    (s.scale.is_finite() && s.scale > 0.0).then_some(s)
 }
 
 /// Seeded RANSAC over minimal samples of 3 (Umeyama = Horn's closed form on 3 points).
@@ -192,7 +207,7 @@ fn ransac(
         let s21 = s12.inverse();
         let inl: Vec<bool> = matches
             .iter()
-            .map(|m| is_inlier(cur, cand, &s12, &s21, m, config.ransac_chi2))
+            .map(|m| is_inlier(cur, cand, &s12, &s21, m, config))
             .collect();
         let count = inl.iter().filter(|v| **v).count();
         if best.as_ref().is_none_or(|b| count > b.2) {
@@ -200,7 +215,22 @@ fn ransac(
         }
     }
     let (s, inl, count) = best?;
-    (count >= 3).then_some((s, inl))
+    if count < 3 {
+        return None;
+    }
+    // Refit on all inliers (the scale is best conditioned by the 3D spread of many points)
+    // and keep the refit when it holds at least as many inliers.
+    if let Some(r) = fit(matches, &inl) {
+        let r21 = r.inverse();
+        let rinl: Vec<bool> = matches
+            .iter()
+            .map(|m| is_inlier(cur, cand, &r, &r21, m, config))
+            .collect();
+        if rinl.iter().filter(|v| **v).count() >= count {
+            return Some((r, rinl));
+        }
+    }
+    Some((s, inl))
 }
 
 /// Sim(3)-guided matching (ORB-SLAM's `SearchBySim3`): landmarks of each keyframe not yet
@@ -377,7 +407,7 @@ pub fn verify(
         .iter()
         .filter_map(|&p| sim3_match(map, cur, cand, p))
         .collect();
-    let opt = optimize_sim3(
+    let mut opt = optimize_sim3(
         &intrinsics(cur),
         &intrinsics(cand),
         &s12,
@@ -388,9 +418,33 @@ pub fn verify(
         inliers: 0,
         required: config.min_sim3_inliers,
     })?;
-    if opt.num_inliers < config.min_sim3_inliers {
+    // The optimisation sees only reprojections; its inliers must also agree in 3D. When they
+    // do not (the scale drifted: nearly coincident camera centres leave it unobserved), it is
+    // run again with the scale of the 3D fit held.
+    let agreement = |o: &dkslam_ba::Sim3Report| {
+        let o21 = o.s12.inverse();
+        sm.iter()
+            .zip(&o.inliers)
+            .filter(|(m, i)| **i && is_inlier(cur, cand, &o.s12, &o21, m, config))
+            .count()
+    };
+    let mut agreeing = agreement(&opt);
+    if agreeing < config.min_sim3_inliers {
+        let fixed = Sim3Options {
+            fix_scale: true,
+            ..Default::default()
+        };
+        if let Ok(o) = optimize_sim3(&intrinsics(cur), &intrinsics(cand), &s12, &sm, &fixed) {
+            let a = agreement(&o);
+            if a > agreeing {
+                agreeing = a;
+                opt = o;
+            }
+        }
+    }
+    if agreeing < config.min_sim3_inliers {
         return Err(Rejection::Sim3Optimisation {
-            inliers: opt.num_inliers,
+            inliers: agreeing,
             required: config.min_sim3_inliers,
         });
     }
