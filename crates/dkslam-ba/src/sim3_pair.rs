@@ -168,6 +168,7 @@ fn cost(
 }
 
 /// LM on `S12` over the active matches; returns the new estimate.
+#[allow(clippy::too_many_arguments)]
 fn lm(
     k1: &Intrinsics,
     k2: &Intrinsics,
