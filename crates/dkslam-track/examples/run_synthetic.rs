@@ -4,7 +4,7 @@
 //! ```text
 //! cargo run --release -p dkslam-track --example run_synthetic -- [--preset room-orbit]
 //!     [--frames N] [--width 640 --height 480] [--keypoints 1000] [--coarse | --no-coarse] [--min-parallax DEG]
-//!     [--config TRACKER.toml] [--verbose]
+//!     [--config TRACKER.toml] [--loop] [--verbose]
 //! ```
 
 use std::time::Duration;
@@ -23,6 +23,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut keypoints = 1000usize;
     let mut config = TrackerConfig::default();
     let mut verbose = false;
+    let mut loop_closing = false;
     let mut levels = 8usize;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -43,6 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let text = std::fs::read_to_string(&path)?;
                 config = TrackerConfig::from_toml(&text, &path)?;
             }
+            "--loop" => loop_closing = true,
             "--verbose" => verbose = true,
             "--levels" => levels = args.next().ok_or("--levels N")?.parse()?,
             other => return Err(format!("unknown argument {other}").into()),
@@ -65,6 +67,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let pyramid = dkslam_track::pyramid_of(&ex_config);
     let mut extractor = OrbExtractor::new(ex_config)?;
     let mut tracker = Tracker::new(config, seq.camera)?;
+    let mut closer = dkslam_loop::LoopCloser::new(dkslam_loop::LoopConfig {
+        enabled: loop_closing,
+        ..Default::default()
+    })?;
+    let mut loops = 0usize;
     let mut tracked = 0usize;
     let mut sums = [Duration::ZERO; 6];
     let mut counted = 0u32;
@@ -75,6 +82,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let r = tracker.track_image(&mut extractor, &image, seq.timestamps_ns[i], pyramid)?;
         if r.state.is_tracked() {
             tracked += 1;
+        }
+        if let (Some(kf), Some(q)) = (r.keyframe, r.loop_query.as_ref()) {
+            let outcome = closer.process(tracker.map_mut(), kf, q)?;
+            match &outcome {
+                dkslam_loop::LoopOutcome::Closed(c) => {
+                    tracker.map_corrected();
+                    loops += 1;
+                    println!(
+                        "frame {i}: loop {} -> {} (matches {}, scale {:.3}, {:.0} ms)",
+                        c.current,
+                        c.loop_keyframe,
+                        c.matches,
+                        c.correction.scale,
+                        c.timings.total().as_secs_f64() * 1e3
+                    );
+                }
+                dkslam_loop::LoopOutcome::Rejected { candidates, .. } if verbose => {
+                    for (k, why) in candidates {
+                        println!("frame {i}: loop candidate {k} rejected: {why}");
+                    }
+                }
+                _ => {}
+            }
         }
         if let Some(p) = r.world_from_cam {
             if let Some((j, q)) = prev {
@@ -254,6 +284,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ms(sums[4]),
             ms(sums[5])
         );
+    }
+    if loop_closing {
+        println!("loops closed: {loops}");
     }
     Ok(())
 }

@@ -3,6 +3,7 @@
 //! covisible keyframes, fusion of duplicates, local BA, keyframe culling.
 
 use dkslam_ba::{solve, BaOptions, Gauge, RobustKernel, CHI2_2DOF_95};
+use dkslam_bow::LoopResult;
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_map::{hamming, BaExportOptions, BaSelection, CullParams, KeyframeId, LandmarkId, Map};
 use nalgebra::{Matrix3, Vector2, Vector3};
@@ -35,8 +36,9 @@ pub fn local_mapping(
     recent: Vec<LandmarkId>,
     config: &TrackerConfig,
     camera: &PinholeCamera,
-) -> Result<Vec<LandmarkId>> {
-    // BoW vector.
+) -> Result<(Vec<LandmarkId>, Option<LoopResult>)> {
+    // BoW vector, and the database's loop result for loop closing.
+    let mut loop_result = None;
     let descriptors = map
         .keyframe(kf)
         .map(|k| k.binary_descriptors().to_vec())
@@ -48,6 +50,7 @@ pub fn local_mapping(
             .map(<[_]>::to_vec)
             .unwrap_or_default();
         map.set_keyframe_bow(kf, out.image, v)?;
+        loop_result = Some(out.result);
     }
     let cull = CullParams::default();
     let mut recent = map.cull_recent_landmarks(kf, &recent, &cull).still_recent;
@@ -57,7 +60,7 @@ pub fn local_mapping(
     if config.mapping.cull_keyframes {
         map.cull_keyframes(kf, &cull)?;
     }
-    Ok(recent)
+    Ok((recent, loop_result))
 }
 
 fn median_depth(map: &Map, kf: KeyframeId) -> Option<f64> {

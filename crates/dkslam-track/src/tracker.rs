@@ -147,6 +147,8 @@ pub struct FrameReport {
     pub tracked: usize,
     /// The keyframe made from this frame.
     pub keyframe: Option<KeyframeId>,
+    /// The BoW database's loop result for that keyframe (for loop closing, `dkslam-loop`).
+    pub loop_query: Option<dkslam_bow::LoopResult>,
     /// Stage times.
     pub times: StageTimes,
 }
@@ -170,6 +172,7 @@ pub struct Tracker {
     frames_seen: usize,
     pending_untracked: Vec<i64>,
     archived_maps: Vec<Map>,
+    last_loop_result: Option<dkslam_bow::LoopResult>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -213,6 +216,7 @@ impl Tracker {
             frames_seen: 0,
             pending_untracked: Vec::new(),
             archived_maps: Vec::new(),
+            last_loop_result: None,
         })
     }
 
@@ -236,6 +240,38 @@ impl Tracker {
     pub fn map(&self) -> &Map {
         &self.map
     }
+    /// The map, for a loop closer (`dkslam-loop`) or another back end that corrects it in
+    /// place. After changing keyframe poses call [`Tracker::map_corrected`] so that tracking
+    /// goes on from the corrected last frame.
+    pub fn map_mut(&mut self) -> &mut Map {
+        &mut self.map
+    }
+
+    /// Re-reads the last frame's pose from the map's trajectory (frames are stored relative to
+    /// their reference keyframe, so a correction of the keyframes moves them) and forgets the
+    /// landmarks that the correction fused away.
+    pub fn map_corrected(&mut self) {
+        let Some(last) = self.last.as_mut() else {
+            return;
+        };
+        if let Some((t, Some(pose))) = self.map.trajectory().last().copied() {
+            if t == last.timestamp_ns {
+                last.world_from_cam = pose;
+            }
+        }
+        for l in last.landmarks.iter_mut() {
+            if l.is_some_and(|id| self.map.landmark(id).is_none()) {
+                *l = None;
+            }
+        }
+        if self
+            .reference
+            .is_some_and(|r| self.map.keyframe(r).is_none())
+        {
+            self.reference = self.live_reference();
+        }
+    }
+
     /// Maps given up after tracking was lost for too long (oldest first).
     pub fn archived_maps(&self) -> &[Map] {
         &self.archived_maps
@@ -298,6 +334,7 @@ impl Tracker {
             keypoints,
             tracked,
             keyframe,
+            loop_query: None,
             times,
         };
         if self.last.is_none() {
@@ -401,13 +438,11 @@ impl Tracker {
                 let pose = frame.world_from_cam;
                 let tracked = frame.tracked();
                 self.last = Some(frame);
-                Ok(report(
-                    TrackingState::Ok,
-                    Some(pose),
-                    tracked,
-                    keyframe,
-                    times,
-                ))
+                let mut r = report(TrackingState::Ok, Some(pose), tracked, keyframe, times);
+                if keyframe.is_some() {
+                    r.loop_query = self.last_loop_result.take();
+                }
+                Ok(r)
             }
         }
     }
@@ -423,6 +458,7 @@ impl Tracker {
         self.first = None;
         self.last = None;
         self.velocity = None;
+        self.last_loop_result = None;
         self.reference = None;
         self.recent_landmarks.clear();
         self.lost_frames = 0;
@@ -819,8 +855,10 @@ impl Tracker {
         self.last_keyframe_index = frame.index;
         self.last_keyframe_ns = frame.timestamp_ns;
         let recent = std::mem::take(&mut self.recent_landmarks);
-        self.recent_landmarks =
+        let (recent, loop_result) =
             mapping::local_mapping(&mut self.map, kf, recent, &self.config, &self.camera)?;
+        self.recent_landmarks = recent;
+        self.last_loop_result = loop_result;
         // The frame's matches follow fusions and removals made by local mapping.
         if let Some(k) = self.map.keyframe(kf) {
             frame.landmarks = k.landmarks().to_vec();
