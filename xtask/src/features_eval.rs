@@ -175,7 +175,7 @@ fn warp_image(img: &GrayImage, h: &Matrix3<f64>) -> Option<GrayImage> {
 }
 
 /// The extractors under test.
-fn extractors(
+pub(crate) fn extractors(
     which: &str,
     cfg: ExtractorConfig,
 ) -> Result<Vec<(Box<dyn FeatureExtractor>, String)>> {

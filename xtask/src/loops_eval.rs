@@ -22,6 +22,8 @@ use dkslam_features::{ExtractorConfig, FeatureExtractor, OrbExtractor};
 const MATCH_TOLERANCE: i64 = 2;
 /// Thresholds tried in the `min_score` sweep.
 const SWEEP_STEPS: usize = 12;
+/// Extra `min_score` thresholds of the sweep, below the default 0.05.
+const LOW_THRESHOLDS: [f64; 6] = [0.005, 0.01, 0.015, 0.02, 0.03, 0.04];
 /// Keypoints per image.
 const KEYPOINTS: usize = 1000;
 
@@ -86,6 +88,9 @@ fn evaluate(
             .map(|k| thresholds[k * (n - 1) / (SWEEP_STEPS - 1)])
             .collect();
     }
+    // Also thresholds below the default, where a descriptor with lower scores (the learned
+    // one) starts to detect.
+    thresholds.extend(LOW_THRESHOLDS.iter().filter(|&&t| t < params.min_score));
     let mut best = if s.precision >= 1.0 {
         (s.recall, params.min_score)
     } else {
@@ -143,53 +148,62 @@ fn read_pairs(path: &Path) -> Result<BTreeSet<(usize, usize)>> {
     Ok(pairs)
 }
 
-pub fn run(root: &Path, out: &Path) -> Result<()> {
+pub fn run(root: &Path, extractors: &str, out: &Path) -> Result<()> {
     let rtabmap = root.join("../shared/data/loops/rtabmap");
     let mut rows = Vec::new();
     let header = "| sequence | images | queries with a loop | detections | correct | precision | recall | max recall at 100 % precision |\n|---|---|---|---|---|---|---|---|";
     if rtabmap.is_dir() {
         let pairs = read_pairs(&rtabmap.join("samples_GT_pairs.txt"))?;
-        let mut ex = OrbExtractor::new(ExtractorConfig {
+        let cfg = ExtractorConfig {
             max_keypoints: KEYPOINTS,
             ..ExtractorConfig::default()
-        })?;
-        let mut images = Vec::new();
-        for k in 1..=84 {
-            let path: PathBuf = rtabmap.join(format!("samples/{k}.jpg"));
-            let img = image::open(&path)
-                .with_context(|| format!("reading {}", path.display()))?
-                .to_luma8();
-            let f = ex.extract(&img)?;
-            images.push(f.binary.iter().map(|d| d.0).collect::<Vec<[u64; 4]>>());
+        };
+        for (mut ex, weights) in crate::features_eval::extractors(extractors, cfg)? {
+            let mut images = Vec::new();
+            for k in 1..=84 {
+                let path: PathBuf = rtabmap.join(format!("samples/{k}.jpg"));
+                let img = image::open(&path)
+                    .with_context(|| format!("reading {}", path.display()))?
+                    .to_luma8();
+                let f = ex.extract(&img)?;
+                images.push(f.binary.iter().map(|d| d.0).collect::<Vec<[u64; 4]>>());
+            }
+            let queries: BTreeSet<usize> = pairs.iter().map(|p| p.0).collect();
+            let truth = |q: usize, c: usize| {
+                pairs
+                    .iter()
+                    .any(|&(pq, pr)| pq == q && (pr as i64 - c as i64).abs() <= MATCH_TOLERANCE)
+            };
+            // 84 images of a slow indoor walk: a short recent window, islands of neighbours.
+            let params = BowParams {
+                recent_window: 10,
+                ..BowParams::default()
+            };
+            let name = if weights == "handcrafted" {
+                "ORB".to_string()
+            } else {
+                format!("learned {weights}")
+            };
+            rows.push(evaluate(
+                &format!("rtabmap (real, {name}, 1000 keypoints)"),
+                &images,
+                params,
+                &truth,
+                queries.len(),
+            )?);
+            // The descriptors, for timing in a release build:
+            // cargo run --release -p dkslam-bow --example bench_bow -- --descriptor-file FILE
+            std::fs::create_dir_all(out)
+                .with_context(|| format!("creating {}", out.display()))?;
+            let tag = if weights == "handcrafted" { "orb" } else { "learned" };
+            let file = out.join(format!("rtabmap-{tag}.desc"));
+            std::fs::write(
+                &file,
+                dkslam_bow::synthetic::encode_descriptor_file(&images),
+            )
+            .with_context(|| format!("writing {}", file.display()))?;
+            eprintln!("wrote {}", file.display());
         }
-        let queries: BTreeSet<usize> = pairs.iter().map(|p| p.0).collect();
-        let truth = |q: usize, c: usize| {
-            pairs
-                .iter()
-                .any(|&(pq, pr)| pq == q && (pr as i64 - c as i64).abs() <= MATCH_TOLERANCE)
-        };
-        // 84 images of a slow indoor walk: a short recent window, islands of neighbours.
-        let params = BowParams {
-            recent_window: 10,
-            ..BowParams::default()
-        };
-        rows.push(evaluate(
-            "rtabmap (real, ORB 1000)",
-            &images,
-            params,
-            &truth,
-            queries.len(),
-        )?);
-        // The descriptors, for timing in a release build:
-        // cargo run --release -p dkslam-bow --example bench_bow -- --descriptor-file FILE
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        let file = out.join("rtabmap-orb.desc");
-        std::fs::write(
-            &file,
-            dkslam_bow::synthetic::encode_descriptor_file(&images),
-        )
-        .with_context(|| format!("writing {}", file.display()))?;
-        eprintln!("wrote {}", file.display());
     } else {
         eprintln!("SKIPPED rtabmap: {} not found", rtabmap.display());
     }

@@ -149,6 +149,10 @@ enum EvalSub {
     /// Loop detection precision/recall of the online BoW (rtabmap loop images with ORB
     /// descriptors, and the synthetic descriptor stream).
     Loops {
+        /// Extractors for the real rtabmap images, comma-separated (as `eval features`: orb,
+        /// default, a .onnx file ...); the synthetic rows use ORB.
+        #[arg(long, default_value = "orb,default")]
+        extractor: String,
         /// Output folder for report.md.
         #[arg(long, default_value = "out/eval-loops")]
         out: PathBuf,
@@ -401,9 +405,16 @@ fn run_eval(cmd: EvalCmd) -> Result<()> {
             features_eval::run(&root, &extractor, &out)
         }
         EvalCmd {
-            sub: Some(EvalSub::Loops { out }),
+            sub: Some(EvalSub::Loops { extractor, out }),
             ..
-        } => loops_eval::run(&workspace_root(), &out),
+        } => {
+            let root = workspace_root();
+            if extractor.split(',').any(|e| e != "orb") {
+                let lib = ort_setup::ensure_onnxruntime(&root)?;
+                std::env::set_var("ORT_DYLIB_PATH", &lib);
+            }
+            loops_eval::run(&root, &extractor, &out)
+        }
         EvalCmd {
             sub: Some(EvalSub::Track { out, only }),
             ..
