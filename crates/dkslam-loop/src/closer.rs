@@ -60,10 +60,9 @@ impl LoopCloser {
             LoopResult::Loop(c) => *c,
         };
         let covisible: BTreeSet<KeyframeId> = map
-            .covisible_keyframes(current)
+            .covisible_above(current, self.config.min_neighbour_weight)
             .unwrap_or_default()
             .into_iter()
-            .map(|(k, _)| k)
             .collect();
         let mut images: Vec<u32> = (c.island.0..=c.island.1).collect();
         images.sort_by_key(|&i| (i.abs_diff(c.image), i));

@@ -18,6 +18,11 @@ pub struct LoopConfig {
     pub seed: u64,
     /// Loop closing on (default true); false keeps only the BoW database (the ablation).
     pub enabled: bool,
+    /// Keyframes sharing at least this many landmarks with the current one are its neighbours
+    /// (default 15, ORB-SLAM's connection threshold): they are not loop candidates, and the
+    /// correction moves them with the current keyframe. Weaker links (a few landmarks that the
+    /// tracker re-found across a drifted revisit) do not hide a loop.
+    pub min_neighbour_weight: u32,
     /// Candidates of the BoW island tried per keyframe, best score first (default 3).
     pub max_candidates: usize,
     /// Brute-force Hamming matches fed to GMS: at most this many bits (default 100 of 256,
@@ -78,6 +83,7 @@ impl Default for LoopConfig {
             version: LOOP_CONFIG_VERSION,
             seed: 1,
             enabled: true,
+            min_neighbour_weight: 15,
             max_candidates: 3,
             match_max_distance: 100,
             gms_grid: 20,
@@ -126,8 +132,9 @@ impl LoopConfig {
                 ),
             ));
         }
-        let positive: [(&'static str, usize); 6] = [
+        let positive: [(&'static str, usize); 7] = [
             ("max_candidates", self.max_candidates),
+            ("min_neighbour_weight", self.min_neighbour_weight as usize),
             ("gms_grid", self.gms_grid),
             ("ransac_iterations", self.ransac_iterations),
             ("min_sim3_inliers", self.min_sim3_inliers),

@@ -81,7 +81,11 @@ pub(crate) fn correct(
     };
     // 1. The corrected poses of the current keyframe's neighbourhood.
     let mut connected: Vec<KeyframeId> = vec![current];
-    connected.extend(neighbours(map, current));
+    connected.extend(
+        map.covisible_above(current, config.min_neighbour_weight.max(1))?
+            .into_iter()
+            .filter(|k| *k != v.loop_keyframe),
+    );
     let world_from_cur_corrected = v.corrected_cam_from_world.inverse();
     let cur_from_world = Sim3::from_se3(&world_from_cur.inverse());
     let corrected: BTreeMap<KeyframeId, Sim3> = connected

@@ -4,7 +4,7 @@
 //! ```text
 //! cargo run --release -p dkslam-track --example run_synthetic -- [--preset room-orbit]
 //!     [--frames N] [--width 640 --height 480] [--keypoints 1000] [--coarse | --no-coarse] [--min-parallax DEG]
-//!     [--config TRACKER.toml] [--loop] [--verbose]
+//!     [--config TRACKER.toml] [--speed S] [--loop] [--verbose]
 //! ```
 
 use std::time::Duration;
@@ -24,6 +24,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut config = TrackerConfig::default();
     let mut verbose = false;
     let mut loop_closing = false;
+    let mut speed = 1.0f64;
     let mut levels = 8usize;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -45,6 +46,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 config = TrackerConfig::from_toml(&text, &path)?;
             }
             "--loop" => loop_closing = true,
+            "--speed" => speed = args.next().ok_or("--speed S")?.parse()?,
             "--verbose" => verbose = true,
             "--levels" => levels = args.next().ok_or("--levels N")?.parse()?,
             other => return Err(format!("unknown argument {other}").into()),
@@ -55,6 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     spec.height = height;
     spec.frames = frames;
     spec.texture_size = 512;
+    spec.speed = speed;
     let seq = Sequence::new(&spec)?;
     let textures = seq.textures();
     let mut renderer = seq.renderer(&textures);
@@ -102,6 +105,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     for (k, why) in candidates {
                         println!("frame {i}: loop candidate {k} rejected: {why}");
                     }
+                    if candidates.is_empty() {
+                        println!("frame {i}: loop candidates all culled: {q:?}");
+                    }
+                }
+                dkslam_loop::LoopOutcome::NoCandidate(reason) if verbose => {
+                    println!("frame {i}: no loop candidate: {reason:?}");
                 }
                 _ => {}
             }

@@ -1,0 +1,203 @@
+//! The one configuration file of a run: extractor, tracker and loop closing, with a `version`
+//! field, unknown fields refused and every default documented.
+
+use std::path::PathBuf;
+
+use dkslam_features::ExtractorConfig;
+use dkslam_loop::LoopConfig;
+use dkslam_track::TrackerConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::slam::SlamError;
+
+/// The configuration format version this build reads.
+pub const SLAM_CONFIG_VERSION: u32 = 1;
+
+/// Which keypoint extractor.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ExtractorKind {
+    /// ORB (FAST + rotated BRIEF) of `dkslam-features`. The default for now: the shipped
+    /// learned model is below ORB on real images (docs/training.md).
+    #[default]
+    Orb,
+    /// The learned SuperPoint-like network (the bundled model, or `model`), on ONNX Runtime.
+    Learned,
+}
+
+/// Keypoint extraction.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ExtractorSettings {
+    /// The extractor (default `orb`).
+    pub kind: ExtractorKind,
+    /// A model file for `learned` (default: the model bundled into `dkslam-features`).
+    pub model: Option<PathBuf>,
+    /// Keypoints per image; 0 (the default) picks by image size as ORB-SLAM's example
+    /// settings do: 500 below 120k pixels, 1000 below 400k (TUM, EuRoC), else 2000 (KITTI).
+    pub max_keypoints: usize,
+    /// Pyramid levels (default 8).
+    pub levels: usize,
+    /// Pyramid scale factor (default 1.2).
+    pub scale_factor: f32,
+    /// Extraction threads (default 1; the other core runs mapping in async mode).
+    pub threads: usize,
+}
+
+impl Default for ExtractorSettings {
+    fn default() -> Self {
+        Self {
+            kind: ExtractorKind::Orb,
+            model: None,
+            max_keypoints: 0,
+            levels: 8,
+            scale_factor: 1.2,
+            threads: 1,
+        }
+    }
+}
+
+impl ExtractorSettings {
+    /// The extractor configuration for images of `width x height`.
+    pub fn extractor_config(&self, width: u32, height: u32) -> ExtractorConfig {
+        let pixels = u64::from(width) * u64::from(height);
+        let auto = match pixels {
+            0..120_000 => 500,
+            120_000..400_000 => 1000,
+            _ => 2000,
+        };
+        ExtractorConfig {
+            levels: self.levels,
+            scale_factor: self.scale_factor,
+            max_keypoints: if self.max_keypoints == 0 {
+                auto
+            } else {
+                self.max_keypoints
+            },
+            threads: self.threads,
+            ..ExtractorConfig::default()
+        }
+    }
+}
+
+/// Everything a run reads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SlamConfig {
+    /// Format version; must be [`SLAM_CONFIG_VERSION`].
+    pub version: u32,
+    /// Keypoint extraction.
+    pub extractor: ExtractorSettings,
+    /// Tracking and local mapping (see [`TrackerConfig`]).
+    pub tracker: TrackerConfig,
+    /// Loop closing (see [`LoopConfig`]; `enabled = false` switches it off).
+    pub loop_closing: LoopConfig,
+}
+
+impl Default for SlamConfig {
+    fn default() -> Self {
+        Self {
+            version: SLAM_CONFIG_VERSION,
+            extractor: ExtractorSettings::default(),
+            tracker: TrackerConfig::default(),
+            loop_closing: LoopConfig::default(),
+        }
+    }
+}
+
+impl SlamConfig {
+    /// Checks the version and the sections.
+    ///
+    /// # Errors
+    /// [`SlamError::Config`] naming the field.
+    pub fn validate(&self) -> Result<(), SlamError> {
+        if self.version != SLAM_CONFIG_VERSION {
+            return Err(SlamError::Config(format!(
+                "`version` is {} (this build reads {SLAM_CONFIG_VERSION})",
+                self.version
+            )));
+        }
+        let e = &self.extractor;
+        if e.levels == 0 || !(e.scale_factor > 1.0 && e.scale_factor.is_finite()) {
+            return Err(SlamError::Config(
+                "`extractor.levels` must be >= 1 and `extractor.scale_factor` > 1".into(),
+            ));
+        }
+        if e.threads == 0 {
+            return Err(SlamError::Config("`extractor.threads` must be >= 1".into()));
+        }
+        self.tracker
+            .validate()
+            .map_err(|err| SlamError::Config(format!("[tracker]: {err}")))?;
+        self.loop_closing
+            .validate()
+            .map_err(|err| SlamError::Config(format!("[loop_closing]: {err}")))?;
+        Ok(())
+    }
+
+    /// Parses TOML (unknown fields refused) and validates; `source` names the file in errors.
+    ///
+    /// # Errors
+    /// [`SlamError::Config`].
+    pub fn from_toml(text: &str, source: &str) -> Result<Self, SlamError> {
+        let c: Self =
+            toml::from_str(text).map_err(|e| SlamError::Config(format!("{source}: {e}")))?;
+        c.validate()
+            .map_err(|e| SlamError::Config(format!("{source}: {e}")))?;
+        Ok(c)
+    }
+
+    /// Reads and parses a file.
+    ///
+    /// # Errors
+    /// [`SlamError::Config`] naming the file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, SlamError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SlamError::Config(format!("{}: {e}", path.display())))?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The configuration as TOML, every field written.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_and_typos_are_named() {
+        let c = SlamConfig::default();
+        c.validate().unwrap();
+        assert_eq!(SlamConfig::from_toml(&c.to_toml(), "defaults").unwrap(), c);
+        let e = SlamConfig::from_toml(
+            "version = 1\n[tracker]\nmin_frame_matchez = 3\n",
+            "run.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("run.toml") && e.contains("min_frame_matchez"),
+            "{e}"
+        );
+        let e = SlamConfig::from_toml("version = 3\n", "run.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("version"), "{e}");
+        let e = SlamConfig::from_toml("[extractor]\nkind = \"sift\"\n", "run.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sift"), "{e}");
+    }
+
+    #[test]
+    fn keypoints_scale_with_the_image() {
+        let s = ExtractorSettings::default();
+        assert_eq!(s.extractor_config(320, 240).max_keypoints, 500);
+        assert_eq!(s.extractor_config(640, 480).max_keypoints, 1000);
+        assert_eq!(s.extractor_config(752, 480).max_keypoints, 1000);
+        assert_eq!(s.extractor_config(1241, 376).max_keypoints, 2000);
+    }
+}

@@ -1,0 +1,29 @@
+//! DK-SLAM monocular visual SLAM: the facade that ties extraction ([`dkslam_features`]),
+//! tracking and local mapping ([`dkslam_track`]) and loop closing ([`dkslam_loop`]) into one
+//! [`Slam`] that takes images and gives poses, and the `dkslam` command line.
+//!
+//! ```no_run
+//! use dkslam::{Slam, SlamConfig};
+//! # fn run(camera: dkslam_geom::PinholeCamera, images: Vec<(i64, image::GrayImage)>) -> dkslam::Result<()> {
+//! let mut slam = Slam::new(SlamConfig::default(), camera)?;
+//! for (t_ns, image) in &images {
+//!     let out = slam.process(image, *t_ns)?;
+//!     println!("{} {:?} {:?}", out.index, out.state, out.world_from_cam.map(|p| p.translation));
+//! }
+//! slam.save_map(std::path::Path::new("map.dkmap"))?;
+//! # Ok(()) }
+//! ```
+//!
+//! The mode is synchronous: local mapping and loop closing finish before
+//! [`Slam::process`] returns, so two runs on the same input give byte-identical results.
+
+mod config;
+mod observer;
+mod slam;
+
+pub use config::{ExtractorKind, ExtractorSettings, SlamConfig, SLAM_CONFIG_VERSION};
+pub use observer::{LogObserver, Observer};
+pub use slam::{FrameOutcome, Slam, SlamError};
+
+/// Result alias of the facade.
+pub type Result<T> = std::result::Result<T, SlamError>;

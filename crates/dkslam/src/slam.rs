@@ -1,0 +1,302 @@
+//! [`Slam`]: images in, poses and a map out.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use dkslam_features::{FeatureExtractor, ModelSource, NetworkExtractor, OrbExtractor};
+use dkslam_geom::{PinholeCamera, Se3};
+use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome};
+use dkslam_map::{KeyframeId, Map, Pyramid};
+use dkslam_track::{pyramid_of, StageTimes, Tracker, TrackingState};
+use image::GrayImage;
+
+use crate::config::{ExtractorKind, SlamConfig};
+use crate::observer::Observer;
+
+/// What can go wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum SlamError {
+    /// The configuration is invalid (the message names the file and field).
+    #[error("configuration: {0}")]
+    Config(String),
+    /// An image does not fit the camera.
+    #[error(
+        "frame {index}: image is {width}x{height}, the camera is {camera_width}x{camera_height}"
+    )]
+    ImageSize {
+        /// Frame index.
+        index: usize,
+        /// Image width.
+        width: u32,
+        /// Image height.
+        height: u32,
+        /// Camera width.
+        camera_width: u32,
+        /// Camera height.
+        camera_height: u32,
+    },
+    /// Frames must come in increasing time.
+    #[error(
+        "frame {index}: timestamp {timestamp_ns} ns is not after the previous {previous_ns} ns"
+    )]
+    Timestamp {
+        /// Frame index.
+        index: usize,
+        /// Its timestamp.
+        timestamp_ns: i64,
+        /// The previous one.
+        previous_ns: i64,
+    },
+    /// Feature extraction failed (model, runtime).
+    #[error(transparent)]
+    Features(#[from] dkslam_features::FeatureError),
+    /// Tracking or local mapping failed.
+    #[error(transparent)]
+    Track(#[from] dkslam_track::TrackError),
+    /// Loop closing failed.
+    #[error(transparent)]
+    Loop(#[from] dkslam_loop::LoopError),
+    /// The map refused an operation, or a map file could not be saved or loaded.
+    #[error(transparent)]
+    Map(#[from] dkslam_map::MapError),
+}
+
+/// What happened to one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameOutcome {
+    /// Index of the frame (0-based, in the order given).
+    pub index: usize,
+    /// Its timestamp.
+    pub timestamp_ns: i64,
+    /// The tracking state, with the reason when not tracked.
+    pub state: TrackingState,
+    /// The pose when tracked (before any later correction; [`Slam::trajectory`] has the
+    /// corrected one).
+    pub world_from_cam: Option<Se3>,
+    /// Keypoints extracted.
+    pub keypoints: usize,
+    /// Landmarks tracked.
+    pub tracked: usize,
+    /// The keyframe made from this frame.
+    pub keyframe: Option<KeyframeId>,
+    /// The loop closed at that keyframe.
+    pub loop_closure: Option<Box<LoopClosure>>,
+    /// Tracking stage times (extraction, initialisation, coarse, fine, local map, keyframe and
+    /// local mapping).
+    pub times: StageTimes,
+    /// Loop closing time (detection, verification, correction).
+    pub loop_time: Duration,
+}
+
+/// The SLAM system (synchronous mode).
+pub struct Slam {
+    config: SlamConfig,
+    camera: PinholeCamera,
+    extractor: Box<dyn FeatureExtractor>,
+    pyramid: Pyramid,
+    tracker: Tracker,
+    closer: LoopCloser,
+    observers: Vec<Box<dyn Observer>>,
+    frames: usize,
+    last_timestamp: Option<i64>,
+    last_state: Option<TrackingState>,
+    loops: Vec<(KeyframeId, KeyframeId)>,
+}
+
+impl std::fmt::Debug for Slam {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Slam")
+            .field("frames", &self.frames)
+            .field("keyframes", &self.tracker.map().num_keyframes())
+            .field("landmarks", &self.tracker.map().num_landmarks())
+            .field("loops", &self.loops.len())
+            .finish()
+    }
+}
+
+fn same_kind(a: &TrackingState, b: &TrackingState) -> bool {
+    std::mem::discriminant(a) == std::mem::discriminant(b)
+}
+
+impl Slam {
+    /// A SLAM for images of `camera`.
+    ///
+    /// # Errors
+    /// [`SlamError::Config`]; [`SlamError::Features`] when the extractor cannot be built (a
+    /// missing or corrupt model, no ONNX Runtime for the learned extractor).
+    pub fn new(config: SlamConfig, camera: PinholeCamera) -> crate::Result<Self> {
+        config.validate()?;
+        let ex_config = config
+            .extractor
+            .extractor_config(camera.width, camera.height);
+        let extractor: Box<dyn FeatureExtractor> = match config.extractor.kind {
+            ExtractorKind::Orb => Box::new(OrbExtractor::new(ex_config)?),
+            ExtractorKind::Learned => {
+                let source = match &config.extractor.model {
+                    Some(p) => ModelSource::File(p.clone()),
+                    None => ModelSource::embedded_default(),
+                };
+                Box::new(NetworkExtractor::new(&source, ex_config)?)
+            }
+        };
+        let tracker = Tracker::new(config.tracker, camera)?;
+        let closer = LoopCloser::new(config.loop_closing)?;
+        Ok(Self {
+            pyramid: pyramid_of(&ex_config),
+            config,
+            camera,
+            extractor,
+            tracker,
+            closer,
+            observers: Vec::new(),
+            frames: 0,
+            last_timestamp: None,
+            last_state: None,
+            loops: Vec::new(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SlamConfig {
+        &self.config
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &PinholeCamera {
+        &self.camera
+    }
+
+    /// The extractor's name (for reports).
+    pub fn extractor_name(&self) -> String {
+        self.extractor.name()
+    }
+
+    /// Adds an observer.
+    pub fn add_observer(&mut self, observer: Box<dyn Observer>) {
+        self.observers.push(observer);
+    }
+
+    /// Processes one image (8-bit grayscale, the camera's size, timestamps increasing).
+    ///
+    /// # Errors
+    /// [`SlamError::ImageSize`], [`SlamError::Timestamp`]; errors of extraction, tracking or
+    /// loop closing (internal failures, not "lost": that is a [`TrackingState`]).
+    pub fn process(&mut self, image: &GrayImage, timestamp_ns: i64) -> crate::Result<FrameOutcome> {
+        let index = self.frames;
+        if image.width() != self.camera.width || image.height() != self.camera.height {
+            return Err(SlamError::ImageSize {
+                index,
+                width: image.width(),
+                height: image.height(),
+                camera_width: self.camera.width,
+                camera_height: self.camera.height,
+            });
+        }
+        if let Some(previous_ns) = self.last_timestamp.filter(|&p| timestamp_ns <= p) {
+            return Err(SlamError::Timestamp {
+                index,
+                timestamp_ns,
+                previous_ns,
+            });
+        }
+        self.frames += 1;
+        self.last_timestamp = Some(timestamp_ns);
+        let report =
+            self.tracker
+                .track_image(self.extractor.as_mut(), image, timestamp_ns, self.pyramid)?;
+        let mut outcome = FrameOutcome {
+            index,
+            timestamp_ns,
+            state: report.state.clone(),
+            world_from_cam: report.world_from_cam,
+            keypoints: report.keypoints,
+            tracked: report.tracked,
+            keyframe: report.keyframe,
+            loop_closure: None,
+            times: report.times,
+            loop_time: Duration::ZERO,
+        };
+        if let Some(kf) = report.keyframe {
+            for o in &mut self.observers {
+                o.keyframe_inserted(kf, self.tracker.map());
+            }
+            if let Some(q) = report.loop_query.as_ref() {
+                let t = Instant::now();
+                let result = self.closer.process(self.tracker.map_mut(), kf, q)?;
+                outcome.loop_time = t.elapsed();
+                if let LoopOutcome::Closed(c) = result {
+                    self.tracker.map_corrected();
+                    self.loops.push((c.current, c.loop_keyframe));
+                    for o in &mut self.observers {
+                        o.loop_closed(&c, self.tracker.map());
+                    }
+                    outcome.loop_closure = Some(c);
+                }
+            }
+        }
+        if self
+            .last_state
+            .as_ref()
+            .is_none_or(|s| !same_kind(s, &outcome.state))
+        {
+            let from = self
+                .last_state
+                .clone()
+                .unwrap_or(TrackingState::NotInitialised(
+                    dkslam_track::InitStatus::FirstFrame { keypoints: 0 },
+                ));
+            for o in &mut self.observers {
+                o.state_changed(&from, &outcome.state);
+            }
+        }
+        self.last_state = Some(outcome.state.clone());
+        for o in &mut self.observers {
+            o.frame(&outcome);
+        }
+        Ok(outcome)
+    }
+
+    /// Every frame of the current map, `(timestamp, world_from_cam)` (`None` when not tracked),
+    /// with loop corrections applied.
+    pub fn trajectory(&self) -> Vec<(i64, Option<Se3>)> {
+        self.tracker.map().trajectory()
+    }
+
+    /// The keyframes of the current map, `(timestamp, world_from_cam)`.
+    pub fn keyframe_trajectory(&self) -> Vec<(i64, Se3)> {
+        self.tracker.map().keyframe_trajectory()
+    }
+
+    /// The current map.
+    pub fn map(&self) -> &Map {
+        self.tracker.map()
+    }
+
+    /// Maps given up after tracking was lost for too long (oldest first).
+    pub fn archived_maps(&self) -> &[Map] {
+        self.tracker.archived_maps()
+    }
+
+    /// Loops closed, `(current, loop keyframe)`.
+    pub fn loops(&self) -> &[(KeyframeId, KeyframeId)] {
+        &self.loops
+    }
+
+    /// Frames processed.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// Saves the current map (atomic: a complete file or none).
+    ///
+    /// # Errors
+    /// [`SlamError::Map`] naming the file.
+    pub fn save_map(&self, path: &Path) -> crate::Result<()> {
+        Ok(self.tracker.map().save(path)?)
+    }
+
+    /// Ends the run and returns the map.
+    pub fn shutdown(self) -> Map {
+        self.tracker.into_map()
+    }
+}

@@ -1,0 +1,118 @@
+//! The facade on a short rendered sequence: outcomes, determinism, input errors, map file.
+
+use dkslam::{Observer, Slam, SlamConfig, SlamError};
+use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
+use dkslam_track::TrackingState;
+
+fn sequence(frames: usize) -> Sequence {
+    let mut spec = SequenceSpec::new(Preset::RoomOrbit);
+    spec.width = 640;
+    spec.height = 480;
+    spec.frames = Some(frames);
+    spec.texture_size = 512;
+    Sequence::new(&spec).expect("sequence")
+}
+
+#[derive(Default)]
+struct Counter {
+    frames: usize,
+    keyframes: usize,
+    changes: Vec<String>,
+}
+
+struct Shared(std::sync::Arc<std::sync::Mutex<Counter>>);
+
+impl Observer for Shared {
+    fn frame(&mut self, _: &dkslam::FrameOutcome) {
+        self.0.lock().expect("lock").frames += 1;
+    }
+    fn keyframe_inserted(&mut self, _: dkslam_map::KeyframeId, _: &dkslam_map::Map) {
+        self.0.lock().expect("lock").keyframes += 1;
+    }
+    fn state_changed(&mut self, _: &TrackingState, to: &TrackingState) {
+        let kind = format!("{to:?}");
+        let kind = kind.split(['(', ' ']).next().unwrap_or("").to_string();
+        self.0.lock().expect("lock").changes.push(kind);
+    }
+}
+
+fn run(seq: &Sequence) -> (Slam, Vec<dkslam::FrameOutcome>) {
+    let mut slam = Slam::new(SlamConfig::default(), seq.camera).expect("slam");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let mut out = Vec::new();
+    for i in 0..seq.len() {
+        let image = seq.render_frame(&mut renderer, i);
+        out.push(slam.process(&image, seq.timestamps_ns[i]).expect("frame"));
+    }
+    (slam, out)
+}
+
+#[test]
+fn tracks_a_short_sequence_deterministically_and_saves_the_map() {
+    let seq = sequence(30);
+    let counter = std::sync::Arc::new(std::sync::Mutex::new(Counter::default()));
+    let mut slam = Slam::new(SlamConfig::default(), seq.camera).unwrap();
+    slam.add_observer(Box::new(Shared(counter.clone())));
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let mut outcomes = Vec::new();
+    for i in 0..seq.len() {
+        let image = seq.render_frame(&mut renderer, i);
+        outcomes.push(slam.process(&image, seq.timestamps_ns[i]).unwrap());
+    }
+    let tracked = outcomes.iter().filter(|o| o.state.is_tracked()).count();
+    assert!(tracked >= 20, "tracked {tracked} of 30");
+    assert!(slam.map().num_keyframes() >= 2);
+    let c = counter.lock().unwrap();
+    assert_eq!(c.frames, 30);
+    assert!(c.keyframes >= 1);
+    assert_eq!(
+        c.changes.first().map(String::as_str),
+        Some("NotInitialised")
+    );
+    assert!(c.changes.iter().any(|k| k == "Ok"), "{:?}", c.changes);
+    // Every frame is in the trajectory; tracked ones have poses.
+    let traj = slam.trajectory();
+    assert!(traj.iter().filter(|(_, p)| p.is_some()).count() >= 20);
+    // The same input gives the same trajectory, bit for bit.
+    let (again, _) = run(&seq);
+    assert_eq!(again.trajectory(), traj);
+    assert_eq!(again.map(), slam.map());
+    // The map file round-trips.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("map.dkmap");
+    slam.save_map(&path).unwrap();
+    assert_eq!(&dkslam_map::Map::load(&path).unwrap(), slam.map());
+}
+
+#[test]
+fn bad_input_is_refused_with_a_reason() {
+    let seq = sequence(2);
+    let mut slam = Slam::new(SlamConfig::default(), seq.camera).unwrap();
+    let wrong = image::GrayImage::new(100, 80);
+    let e = slam.process(&wrong, 0).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            SlamError::ImageSize {
+                width: 100,
+                height: 80,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let image = seq.render_frame(&mut renderer, 0);
+    slam.process(&image, 1000).unwrap();
+    let e = slam.process(&image, 1000).unwrap_err();
+    assert!(matches!(e, SlamError::Timestamp { .. }), "{e}");
+    assert!(e.to_string().contains("1000"));
+    // A configuration error names the field.
+    let mut config = SlamConfig::default();
+    config.extractor.levels = 0;
+    let e = Slam::new(config, seq.camera).unwrap_err();
+    assert!(e.to_string().contains("extractor.levels"), "{e}");
+}
