@@ -193,9 +193,12 @@ pub fn run(root: &Path, extractors: &str, out: &Path) -> Result<()> {
             )?);
             // The descriptors, for timing in a release build:
             // cargo run --release -p dkslam-bow --example bench_bow -- --descriptor-file FILE
-            std::fs::create_dir_all(out)
-                .with_context(|| format!("creating {}", out.display()))?;
-            let tag = if weights == "handcrafted" { "orb" } else { "learned" };
+            std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+            let tag = if weights == "handcrafted" {
+                "orb"
+            } else {
+                "learned"
+            };
             let file = out.join(format!("rtabmap-{tag}.desc"));
             std::fs::write(
                 &file,

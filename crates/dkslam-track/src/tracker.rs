@@ -31,6 +31,8 @@ const RELOCALISATION_CANDIDATES: usize = 5;
 /// Ratio test of the descriptor-only matching (ORB-SLAM: 0.7 for the reference keyframe,
 /// 0.75 for relocalisation).
 const RELOCALISATION_RATIO: f32 = 0.75;
+/// Covisible keyframes of the reference that may take over tracking while not lost.
+const LOCAL_RETRACK_NEIGHBOURS: usize = 20;
 
 /// Where initialisation stands.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -594,10 +596,33 @@ impl Tracker {
         if let Some(r) = self.live_reference() {
             candidates.push((r, Some(last.world_from_cam.inverse())));
         }
+        // While tracking (the last frame was tracked) only keyframes near the reference may
+        // take over: an old keyframe of a revisited place would pull the pose onto the drifted
+        // old map without a loop correction, and hide the loop from loop closing (it would be
+        // covisible). Once lost, every BoW candidate may relocalise.
+        let local: Option<std::collections::BTreeSet<KeyframeId>> =
+            (self.lost_frames == 0).then(|| {
+                self.live_reference()
+                    .map(|r| {
+                        let mut s: std::collections::BTreeSet<KeyframeId> = self
+                            .map
+                            .best_covisible(r, LOCAL_RETRACK_NEIGHBOURS)
+                            .unwrap_or_default()
+                            .into_iter()
+                            .collect();
+                        s.insert(r);
+                        s
+                    })
+                    .unwrap_or_default()
+            });
         if let Some(bow) = self.map.bow() {
             for s in bow.query(&frame.binary, RELOCALISATION_CANDIDATES) {
                 if let Some(k) = self.map.keyframe_of_bow_image(s.image) {
-                    if self.map.keyframe(k).is_some() && !candidates.iter().any(|c| c.0 == k) {
+                    let allowed = local.as_ref().is_none_or(|l| l.contains(&k));
+                    if allowed
+                        && self.map.keyframe(k).is_some()
+                        && !candidates.iter().any(|c| c.0 == k)
+                    {
                         candidates.push((k, None));
                     }
                 }
