@@ -213,11 +213,37 @@ fn run(cli: Cli) -> Result<()> {
                 all_pairs: false,
                 max_diff_s: 0.01,
                 offset_s: 0.0,
-                out,
+                out: out.clone(),
                 title: Some("dkslam demo: bundled drive, Sim(3) aligned".into()),
             };
+            // 1. The SLAM itself on the built-in sequence (a release build: the debug build of
+            // the extractor is too slow for 600 frames).
             println!(
-                "dkslam demo: evaluating the bundled demo estimate against its ground truth\n"
+                "dkslam demo: the SLAM on the built-in synthetic sequence (two orbits of the rendered room, 640x480), `dkslam run`\n"
+            );
+            let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+            let status = std::process::Command::new(cargo)
+                .current_dir(&root)
+                .args([
+                    "run",
+                    "--quiet",
+                    "--release",
+                    "-p",
+                    "dkslam",
+                    "--bin",
+                    "dkslam",
+                    "--",
+                    "run",
+                    "--out",
+                ])
+                .arg(out.join("slam"))
+                .status()
+                .context("running `cargo run --release -p dkslam -- run`")?;
+            if !status.success() {
+                bail!("`dkslam run` failed ({status})");
+            }
+            println!(
+                "\ndkslam demo: evaluating the bundled demo estimate against its ground truth\n"
             );
             eval::run_pair(&opts)?;
             let lib = ort_setup::ensure_onnxruntime(&root)?;
@@ -386,7 +412,7 @@ fn demo_keypoints(seq_dir: &Path) -> Result<()> {
     );
     println!(
         "(network:lite is the embedded default model, training run {}; docs/training.md has its \
-         quality against ORB; the SLAM itself joins this demo as its crates land)",
+         quality against ORB; `cargo run --release -p dkslam -- run --learned` runs the SLAM with it)",
         dkslam_features::model::DEFAULT_MODEL_RUN
     );
     Ok(())

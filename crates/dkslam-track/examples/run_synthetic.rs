@@ -89,7 +89,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let (Some(kf), true) = (r.keyframe, verbose) {
             let cov = tracker.map().covisible_keyframes(kf).unwrap_or_default();
             if let Some(old) = cov.iter().min_by_key(|c| c.0) {
-                println!("frame {i}: keyframe {kf} oldest covisible {} (weight {})", old.0, old.1);
+                println!(
+                    "frame {i}: keyframe {kf} oldest covisible {} (weight {})",
+                    old.0, old.1
+                );
             }
         }
         if let (Some(kf), Some(q)) = (r.keyframe, r.loop_query.as_ref()) {

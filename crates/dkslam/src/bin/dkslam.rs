@@ -11,9 +11,11 @@ use clap::{Parser, Subcommand, ValueEnum};
 use dkslam::{ExtractorKind, Slam, SlamConfig};
 use dkslam_data::dataset::{Dataset, EurocMav, KittiOdometry, TumRgbd};
 use dkslam_data::metrics::{associate, ate, kitti_odometry, Association};
+use dkslam_data::synth::{Preset, Sequence, SequenceSpec, ROOM_ORBIT_FRAMES};
 use dkslam_data::trajectory::{write_trajectory, Trajectory, TrajectoryFormat};
-use dkslam_geom::{AlignmentKind, Se3};
+use dkslam_geom::{AlignmentKind, PinholeCamera, Se3};
 use dkslam_map::Map;
+use image::GrayImage;
 
 #[derive(Parser, Debug)]
 #[command(name = "dkslam", version, about = "DK-SLAM monocular visual SLAM")]
@@ -31,12 +33,20 @@ enum Kind {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Runs a sequence end to end; without --dataset, the bundled synthetic sequence.
+    /// Runs a sequence end to end; without --dataset, the built-in synthetic sequence (two
+    /// orbits of the rendered room, 640x480, 600 frames, rendered on the fly).
     Run {
         /// Dataset kind and folder: `--dataset kitti PATH` (a KITTI odometry sequence folder
         /// with image_0, times.txt, calib.txt), `euroc PATH` (mav0/), `tum PATH`.
         #[arg(long, num_args = 2, value_names = ["KIND", "PATH"])]
         dataset: Option<Vec<String>>,
+        /// The built-in synthetic sequence to render when no --dataset is given: room-orbit,
+        /// city-loop, exposure-jump, fast-motion, pure-rotation, static, textureless-corridor.
+        #[arg(long, default_value = "room-orbit")]
+        synthetic: String,
+        /// Speed factor of the synthetic sequence (frames scale with 1/speed).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
         /// Configuration file (`dkslam config defaults` prints every field).
         #[arg(long)]
         config: Option<PathBuf>,
@@ -85,34 +95,66 @@ enum MapCommand {
     },
 }
 
-/// The bundled synthetic sequence (KITTI layout), relative to the workspace root.
-const BUNDLED: &str = "fixtures/synth/city-loop";
-
-fn bundled_sequence() -> Result<PathBuf> {
-    let here = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(BUNDLED);
-    for p in [PathBuf::from(BUNDLED), here] {
-        if p.join("times.txt").is_file() {
-            return Ok(p);
-        }
-    }
-    bail!("the bundled sequence {BUNDLED} was not found; run from the repository root or pass --dataset")
+/// Where the images come from: a dataset on disk, or the synthetic renderer of `dkslam-data`.
+enum Source<'a> {
+    Dataset(Box<dyn Dataset>),
+    Synthetic {
+        seq: &'a Sequence,
+        renderer: dkslam_data::synth::Renderer<'a>,
+        ground_truth: Trajectory,
+    },
 }
 
-fn open_dataset(dataset: &Option<Vec<String>>) -> Result<Box<dyn Dataset>> {
-    let (kind, path) = match dataset {
-        None => (Kind::Kitti, bundled_sequence()?),
-        Some(v) => {
-            let kind = Kind::from_str(&v[0], true).map_err(|_| {
-                anyhow::anyhow!(
-                    "--dataset: unknown kind `{}` (expected kitti, euroc or tum)",
-                    v[0]
-                )
-            })?;
-            (kind, PathBuf::from(&v[1]))
+impl Source<'_> {
+    fn name(&self) -> String {
+        match self {
+            Self::Dataset(d) => d.name().to_string(),
+            Self::Synthetic { seq, .. } => format!("synthetic/{}", seq.spec.preset.name()),
         }
+    }
+    fn camera(&self) -> PinholeCamera {
+        match self {
+            Self::Dataset(d) => *d.camera(),
+            Self::Synthetic { seq, .. } => seq.camera,
+        }
+    }
+    fn len(&self) -> usize {
+        match self {
+            Self::Dataset(d) => d.len(),
+            Self::Synthetic { seq, .. } => seq.len(),
+        }
+    }
+    /// Frame `i`: its index in the sequence, timestamp and image.
+    fn frame(&mut self, i: usize) -> Result<(u64, i64, GrayImage)> {
+        match self {
+            Self::Dataset(d) => {
+                let f = d.frame(i).context("frame index past the end")?;
+                let image = f.load_gray().with_context(|| format!("frame {i}"))?;
+                Ok((f.index as u64, f.timestamp_ns, image))
+            }
+            Self::Synthetic { seq, renderer, .. } => Ok((
+                i as u64,
+                seq.timestamps_ns[i],
+                seq.render_frame(renderer, i),
+            )),
+        }
+    }
+    fn ground_truth(&self) -> Option<&Trajectory> {
+        match self {
+            Self::Dataset(d) => d.ground_truth(),
+            Self::Synthetic { ground_truth, .. } => Some(ground_truth),
+        }
+    }
+}
+
+fn open_dataset(v: &[String]) -> Result<Box<dyn Dataset>> {
+    let [kind, path] = v else {
+        bail!("--dataset needs KIND PATH");
     };
+    let kind = Kind::from_str(kind, true).map_err(|_| {
+        anyhow::anyhow!("--dataset: unknown kind `{kind}` (expected kitti, euroc or tum)")
+    })?;
+    let path = PathBuf::from(path);
     if !path.is_dir() {
         bail!("--dataset: {} is not a folder", path.display());
     }
@@ -140,6 +182,8 @@ fn to_trajectory(poses: &[(u64, i64, Se3)]) -> Trajectory {
 #[allow(clippy::too_many_arguments)]
 fn run(
     dataset: &Option<Vec<String>>,
+    synthetic: &str,
+    speed: f64,
     config: &Option<PathBuf>,
     out: &Path,
     frames: Option<usize>,
@@ -156,8 +200,30 @@ fn run(
     if no_loop {
         cfg.loop_closing.enabled = false;
     }
-    let data = open_dataset(dataset)?;
-    let camera = *data.camera();
+    let seq;
+    let textures;
+    let mut data = match dataset {
+        Some(d) => Source::Dataset(open_dataset(d)?),
+        None => {
+            let preset: Preset = synthetic
+                .parse()
+                .map_err(|e| anyhow::anyhow!("--synthetic: {e}"))?;
+            let mut spec = SequenceSpec::new(preset);
+            spec.speed = speed;
+            if preset == Preset::RoomOrbit {
+                // Two orbits, so that the second one revisits the first.
+                spec.frames = Some((2.0 * ROOM_ORBIT_FRAMES as f64 / speed).round() as usize);
+            }
+            seq = Sequence::new(&spec).context("the synthetic sequence")?;
+            textures = seq.textures();
+            Source::Synthetic {
+                seq: &seq,
+                renderer: seq.renderer(&textures),
+                ground_truth: seq.ground_truth(),
+            }
+        }
+    };
+    let camera = data.camera();
     let mut slam = Slam::new(cfg.clone(), camera)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let n = frames.unwrap_or(data.len()).min(data.len());
@@ -185,10 +251,12 @@ fn run(
     let start = Instant::now();
     let mut index_of: BTreeMap<i64, u64> = BTreeMap::new();
     let mut tracked = 0usize;
-    for (k, frame) in data.frames().take(n).enumerate() {
-        let image = frame.load_gray().with_context(|| format!("frame {k}"))?;
-        let o = slam.process(&image, frame.timestamp_ns)?;
-        index_of.insert(frame.timestamp_ns, frame.index as u64);
+    let mut inputs: Vec<(u64, i64)> = Vec::with_capacity(n);
+    for k in 0..n {
+        let (frame_index, timestamp_ns, image) = data.frame(k)?;
+        let o = slam.process(&image, timestamp_ns)?;
+        index_of.insert(timestamp_ns, frame_index);
+        inputs.push((frame_index, timestamp_ns));
         tracked += usize::from(o.state.is_tracked());
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         let state = format!("{:?}", o.state);
@@ -242,11 +310,7 @@ fn run(
     if let Some(&first) = by_index.values().next() {
         let mut last = first;
         let mut every = Vec::with_capacity(n);
-        for (i, t) in data
-            .frames()
-            .take(n)
-            .map(|f| (f.index as u64, f.timestamp_ns))
-        {
+        for &(i, t) in &inputs {
             if let Some(p) = by_index.get(&i) {
                 last = *p;
             }
@@ -343,12 +407,16 @@ fn main() {
     let result = match &cli.command {
         Command::Run {
             dataset,
+            synthetic,
+            speed,
             config,
             out,
             frames,
             learned,
             no_loop,
-        } => run(dataset, config, out, *frames, *learned, *no_loop),
+        } => run(
+            dataset, synthetic, *speed, config, out, *frames, *learned, *no_loop,
+        ),
         Command::Config {
             command: ConfigCommand::Defaults,
         } => {
