@@ -10,6 +10,7 @@
 mod eval;
 mod features_eval;
 mod fixtures;
+mod kitti_eval;
 mod loops_eval;
 mod ort_setup;
 mod plot;
@@ -169,17 +170,25 @@ enum EvalSub {
         #[arg(long)]
         only: Option<String>,
     },
-    /// The KITTI odometry table (t_rel/r_rel per sequence and the average).
+    /// The paper's KITTI experiment: without --results, runs `dkslam run` (release) on each
+    /// sequence of a KITTI odometry root (`sequences/NN/` with `poses/NN.txt`, or one sequence
+    /// folder with `poses.txt`) and prints t_rel / r_rel per sequence and on average, ATE,
+    /// tracked frames and frames/s, with plots; `--ablation` adds the coarse stage on, loop
+    /// closing off and the learned extractor. With --results, evaluates existing result files.
     Kitti {
         /// KITTI odometry root holding poses/XX.txt (or dataset/poses/XX.txt, or XX.txt).
         #[arg(long)]
         root: PathBuf,
-        /// Folder of result files XX.txt (12 numbers per line, or 13 with a frame index).
+        /// Folder of result files XX.txt (12 numbers per line, or 13 with a frame index); when
+        /// given, nothing is run.
         #[arg(long)]
-        results: PathBuf,
-        /// Sequences to evaluate (default: every XX.txt in the results folder).
+        results: Option<PathBuf>,
+        /// Sequences (default: every one found).
         #[arg(long, num_args = 1..)]
         seq: Vec<String>,
+        /// Also run the ablation variants (runs only).
+        #[arg(long)]
+        ablation: bool,
         /// Alignment (monocular results need sim3).
         #[arg(long, value_enum, default_value = "sim3")]
         align: Align,
@@ -451,17 +460,27 @@ fn run_eval(cmd: EvalCmd) -> Result<()> {
                     root,
                     results,
                     seq,
+                    ablation,
                     align,
                     out,
                 }),
             ..
-        } => eval::run_kitti(&eval::KittiOptions {
-            root,
-            results,
-            seqs: seq,
-            align,
-            out,
-        }),
+        } => match results {
+            Some(results) => eval::run_kitti(&eval::KittiOptions {
+                root,
+                results,
+                seqs: seq,
+                align,
+                out,
+            }),
+            None => {
+                if ablation {
+                    let lib = ort_setup::ensure_onnxruntime(&workspace_root())?;
+                    std::env::set_var("ORT_DYLIB_PATH", &lib);
+                }
+                kitti_eval::run(&root, &seq, ablation, &out)
+            }
+        },
         EvalCmd { sub: None, pair } => {
             let (Some(gt), Some(est)) = (pair.gt, pair.est) else {
                 bail!(

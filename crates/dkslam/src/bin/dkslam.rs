@@ -62,6 +62,10 @@ enum Command {
         /// Switch loop closing off.
         #[arg(long)]
         no_loop: bool,
+        /// Switch the photometric coarse stage on (the paper's coarse-to-fine tracking; off by
+        /// default, see docs/benchmarks.md "Tracking").
+        #[arg(long)]
+        coarse: bool,
     },
     /// Configuration files.
     Config {
@@ -189,6 +193,7 @@ fn run(
     frames: Option<usize>,
     learned: bool,
     no_loop: bool,
+    coarse: bool,
 ) -> Result<()> {
     let mut cfg = match config {
         Some(p) => SlamConfig::from_file(p)?,
@@ -199,6 +204,9 @@ fn run(
     }
     if no_loop {
         cfg.loop_closing.enabled = false;
+    }
+    if coarse {
+        cfg.tracker.coarse_stage = true;
     }
     let seq;
     let textures;
@@ -347,6 +355,21 @@ fn run(
         wall,
         n as f64 / wall.max(1e-9)
     );
+    let mut json = serde_json::json!({
+        "sequence": data.name(),
+        "extractor": slam.extractor_name(),
+        "loop_closing": cfg.loop_closing.enabled,
+        "coarse_stage": cfg.tracker.coarse_stage,
+        "frames": n,
+        "tracked": tracked,
+        "maps": slam.archived_maps().len() + 1,
+        "final_map_frames": poses.len(),
+        "keyframes": slam.map().num_keyframes(),
+        "landmarks": slam.map().num_landmarks(),
+        "loops": slam.loops().len(),
+        "wall_s": wall,
+        "frames_per_s": n as f64 / wall.max(1e-9),
+    });
     if let Some(gt) = data.ground_truth() {
         let pairs = associate(gt, &est, Association::Frame);
         let pairs = if gt.has_timestamps() {
@@ -355,27 +378,40 @@ fn run(
             pairs
         };
         match pairs.and_then(|p| ate(&p, Some(AlignmentKind::Sim3))) {
-            Ok(a) => summary.push_str(&format!(
-                "ATE Sim(3) rmse {:.4} m over {} poses (scale {:.4})\n",
-                a.stats.rmse,
-                a.errors.len(),
-                a.scale
-            )),
+            Ok(a) => {
+                json["ate_sim3_m"] = a.stats.rmse.into();
+                json["ate_poses"] = a.errors.len().into();
+                summary.push_str(&format!(
+                    "ATE Sim(3) rmse {:.4} m over {} poses (scale {:.4})\n",
+                    a.stats.rmse,
+                    a.errors.len(),
+                    a.scale
+                ))
+            }
             Err(e) => summary.push_str(&format!("ATE: {e}\n")),
         }
         if data.name().starts_with("kitti") {
             match kitti_odometry(gt, &est, Some(AlignmentKind::Sim3)) {
-                Ok(k) if !k.segments.is_empty() => summary.push_str(&format!(
-                    "KITTI t_rel {:.3} %, r_rel {:.3} deg/100 m ({} segments)\n",
-                    k.t_rel_percent,
-                    k.r_rel_deg_per_100m,
-                    k.segments.len()
-                )),
+                Ok(k) if !k.segments.is_empty() => {
+                    json["t_rel_percent"] = k.t_rel_percent.into();
+                    json["r_rel_deg_per_100m"] = k.r_rel_deg_per_100m.into();
+                    summary.push_str(&format!(
+                        "KITTI t_rel {:.3} %, r_rel {:.3} deg/100 m ({} segments)\n",
+                        k.t_rel_percent,
+                        k.r_rel_deg_per_100m,
+                        k.segments.len()
+                    ))
+                }
                 Ok(_) => summary.push_str("KITTI t_rel/r_rel: the path is shorter than 100 m\n"),
                 Err(e) => summary.push_str(&format!("KITTI t_rel/r_rel: {e}\n")),
             }
         }
     }
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&json).unwrap_or_default(),
+    )
+    .with_context(|| format!("writing {}", out.join("summary.json").display()))?;
     std::fs::write(out.join("summary.txt"), &summary)
         .with_context(|| format!("writing {}", out.join("summary.txt").display()))?;
     print!("{summary}");
@@ -414,8 +450,9 @@ fn main() {
             frames,
             learned,
             no_loop,
+            coarse,
         } => run(
-            dataset, synthetic, *speed, config, out, *frames, *learned, *no_loop,
+            dataset, synthetic, *speed, config, out, *frames, *learned, *no_loop, *coarse,
         ),
         Command::Config {
             command: ConfigCommand::Defaults,

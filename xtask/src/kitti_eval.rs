@@ -1,0 +1,204 @@
+//! `cargo xtask eval kitti`: the paper's KITTI experiment. Runs `dkslam run` (release build) on
+//! each sequence of a KITTI odometry root, prints the table of t_rel / r_rel per sequence and
+//! their average, with ATE (Sim(3)), frames tracked and frames/s, and writes per sequence the
+//! run's outputs and a top-view plot against the ground truth. `--ablation` adds the paper's
+//! variants: the coarse photometric stage on, loop closing off, the learned extractor.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+use crate::eval::{Align, Format, PairOptions};
+
+/// One variant of the ablation.
+struct Variant {
+    name: &'static str,
+    flags: &'static [&'static str],
+}
+
+const DEFAULT: Variant = Variant {
+    name: "dkslam (ORB, coarse off, loops on)",
+    flags: &[],
+};
+const ABLATION: [Variant; 3] = [
+    Variant {
+        name: "coarse stage on",
+        flags: &["--coarse"],
+    },
+    Variant {
+        name: "loop closing off",
+        flags: &["--no-loop"],
+    },
+    Variant {
+        name: "learned extractor",
+        flags: &["--learned"],
+    },
+];
+
+/// The sequence folder and its ground truth: `<root>/sequences/<seq>` with
+/// `<root>/poses/<seq>.txt`, or `<root>/<seq>` with `poses.txt` inside, or `root` itself when
+/// it is one sequence.
+fn sequence_dir(root: &Path, seq: &str) -> Result<PathBuf> {
+    for d in [root.join("sequences").join(seq), root.join(seq)] {
+        if d.join("times.txt").is_file() {
+            return Ok(d);
+        }
+    }
+    if seq.is_empty() && root.join("times.txt").is_file() {
+        return Ok(root.to_path_buf());
+    }
+    bail!(
+        "no KITTI sequence {seq} under {} (expected sequences/{seq}/times.txt or {seq}/times.txt)",
+        root.display()
+    )
+}
+
+fn ground_truth(root: &Path, dir: &Path, seq: &str) -> Option<PathBuf> {
+    [
+        root.join("poses").join(format!("{seq}.txt")),
+        dir.join("poses.txt"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
+}
+
+fn number(v: &serde_json::Value, key: &str) -> Option<f64> {
+    v.get(key).and_then(serde_json::Value::as_f64)
+}
+
+fn fmt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("-".into(), |x| format!("{x:.digits$}"))
+}
+
+/// Runs the experiment; `seqs` empty means every sequence folder found (or `root` itself).
+pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<()> {
+    let workspace = crate::workspace_root();
+    let seqs: Vec<String> = if seqs.is_empty() {
+        let mut found: Vec<String> = std::fs::read_dir(root.join("sequences"))
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .filter(|e| e.path().join("times.txt").is_file())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        found.sort();
+        if found.is_empty() {
+            vec![String::new()]
+        } else {
+            found
+        }
+    } else {
+        seqs.to_vec()
+    };
+    let mut variants = vec![&DEFAULT];
+    if ablation {
+        variants.extend(ABLATION.iter());
+    }
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let mut table = String::from(
+        "| sequence | variant | frames | tracked | maps | loops | t_rel (%) | r_rel (deg/100 m) | ATE Sim(3) (m) | frames/s |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut averages: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
+    for v in &variants {
+        averages.push((v.name.to_string(), Vec::new(), Vec::new()));
+    }
+    for seq in &seqs {
+        let dir = sequence_dir(root, seq)?;
+        let label = if seq.is_empty() {
+            dir.file_name()
+                .map_or("sequence".into(), |n| n.to_string_lossy().into_owned())
+        } else {
+            seq.clone()
+        };
+        for (vi, v) in variants.iter().enumerate() {
+            let run_out = out
+                .join(&label)
+                .join(v.name.replace([' ', '(', ')', ','], "_"));
+            eprintln!("== {label}: {}", v.name);
+            let status = std::process::Command::new(&cargo)
+                .current_dir(&workspace)
+                .args([
+                    "run",
+                    "--quiet",
+                    "--release",
+                    "-p",
+                    "dkslam",
+                    "--bin",
+                    "dkslam",
+                    "--",
+                ])
+                .args(["run", "--dataset", "kitti"])
+                .arg(&dir)
+                .arg("--out")
+                .arg(&run_out)
+                .args(v.flags)
+                .status()
+                .context("running `cargo run --release -p dkslam -- run`")?;
+            if !status.success() {
+                bail!("`dkslam run` failed on {} ({status})", dir.display());
+            }
+            let summary_path = run_out.join("summary.json");
+            let text = std::fs::read_to_string(&summary_path)
+                .with_context(|| format!("reading {}", summary_path.display()))?;
+            let s: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("parsing {}", summary_path.display()))?;
+            let t_rel = number(&s, "t_rel_percent");
+            let r_rel = number(&s, "r_rel_deg_per_100m");
+            if let (Some(t), Some(r)) = (t_rel, r_rel) {
+                averages[vi].1.push(t);
+                averages[vi].2.push(r);
+            }
+            table.push_str(&format!(
+                "| {label} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                v.name,
+                fmt(number(&s, "frames"), 0),
+                fmt(number(&s, "tracked"), 0),
+                fmt(number(&s, "maps"), 0),
+                fmt(number(&s, "loops"), 0),
+                fmt(t_rel, 2),
+                fmt(r_rel, 2),
+                fmt(number(&s, "ate_sim3_m"), 3),
+                fmt(number(&s, "frames_per_s"), 1),
+            ));
+            // Top-view plot and the full metric report against the ground truth.
+            if let Some(gt) = ground_truth(root, &dir, seq) {
+                let est = run_out.join("trajectory_kitti.txt");
+                if est.is_file() {
+                    let opts = PairOptions {
+                        gt,
+                        est,
+                        format: Some(Format::Kitti),
+                        align: Align::Sim3,
+                        delta: 1.0,
+                        delta_meters: false,
+                        all_pairs: false,
+                        max_diff_s: 0.01,
+                        offset_s: 0.0,
+                        out: run_out.join("eval"),
+                        title: Some(format!("KITTI {label}: {}", v.name)),
+                    };
+                    if let Err(e) = crate::eval::run_pair(&opts) {
+                        eprintln!("plot for {label}: {e:#}");
+                    }
+                }
+            }
+        }
+    }
+    for (name, t, r) in &averages {
+        if !t.is_empty() {
+            table.push_str(&format!(
+                "| average ({} sequences) | {name} | | | | | {:.2} | {:.2} | | |\n",
+                t.len(),
+                t.iter().sum::<f64>() / t.len() as f64,
+                r.iter().sum::<f64>() / r.len() as f64
+            ));
+        }
+    }
+    println!("{table}");
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::write(out.join("report.md"), &table)
+        .with_context(|| format!("writing {}", out.join("report.md").display()))?;
+    eprintln!("wrote {}", out.join("report.md").display());
+    Ok(())
+}
