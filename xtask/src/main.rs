@@ -39,6 +39,9 @@ enum Cmd {
         /// Output folder.
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
+        /// Frames of the SLAM run (default: the whole built-in sequence, 600).
+        #[arg(long)]
+        slam_frames: Option<usize>,
     },
     /// Install ONNX Runtime for the keypoint network under target/onnxruntime (from PyPI).
     SetupOrt,
@@ -209,7 +212,7 @@ fn cargo() -> Command {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Cmd::Demo { out } => {
+        Cmd::Demo { out, slam_frames } => {
             let root = workspace_root();
             let dir = root.join("fixtures/demo");
             let opts = eval::PairOptions {
@@ -225,32 +228,16 @@ fn run(cli: Cli) -> Result<()> {
                 out: out.clone(),
                 title: Some("dkslam demo: bundled drive, Sim(3) aligned".into()),
             };
-            // 1. The SLAM itself on the built-in sequence (a release build: the debug build of
-            // the extractor is too slow for 600 frames).
+            // 1. The SLAM itself on the built-in sequence.
             println!(
-                "dkslam demo: the SLAM on the built-in synthetic sequence (two orbits of the rendered room, 640x480), `dkslam run`\n"
+                "dkslam demo: the SLAM on the built-in synthetic sequence (two orbits of the rendered room, 640x480), as `dkslam run`\n"
             );
-            let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-            let status = std::process::Command::new(cargo)
-                .current_dir(&root)
-                .args([
-                    "run",
-                    "--quiet",
-                    "--release",
-                    "-p",
-                    "dkslam",
-                    "--bin",
-                    "dkslam",
-                    "--",
-                    "run",
-                    "--out",
-                ])
-                .arg(out.join("slam"))
-                .status()
-                .context("running `cargo run --release -p dkslam -- run`")?;
-            if !status.success() {
-                bail!("`dkslam run` failed ({status})");
-            }
+            let summary = dkslam::runner::run(&dkslam::runner::RunOptions {
+                out: out.join("slam"),
+                frames: slam_frames,
+                ..Default::default()
+            })?;
+            print!("{}", summary.text);
             println!(
                 "\ndkslam demo: evaluating the bundled demo estimate against its ground truth\n"
             );

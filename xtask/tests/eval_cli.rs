@@ -76,9 +76,19 @@ fn eval_prints_evo_reference_ate_and_writes_reports() {
 #[test]
 fn demo_runs_on_the_bundled_fixtures() {
     let out = tempfile::tempdir().unwrap();
-    let o = xtask(&["demo", "--out", out.path().to_str().unwrap()]);
+    // 150 frames of the SLAM (the README's demo runs all 600) keep the test short.
+    let o = xtask(&[
+        "demo",
+        "--out",
+        out.path().to_str().unwrap(),
+        "--slam-frames",
+        "150",
+    ]);
     let (stdout, stderr) = text(&o);
     assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("sequence synthetic/room-orbit"), "{stdout}");
+    assert!(stdout.contains("ATE Sim(3) rmse"), "{stdout}");
+    assert!(out.path().join("slam/trajectory_tum.txt").is_file());
     assert!(stdout.contains("KITTI t_rel [%]"), "{stdout}");
     assert!(out.path().join("trajectory.png").is_file());
     assert!(

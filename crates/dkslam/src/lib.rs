@@ -19,6 +19,7 @@
 
 mod config;
 mod observer;
+pub mod runner;
 mod slam;
 
 pub use config::{ExtractorKind, ExtractorSettings, SlamConfig, SLAM_CONFIG_VERSION};

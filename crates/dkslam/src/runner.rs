@@ -1,0 +1,422 @@
+//! The engine of `dkslam run` (also used by `cargo xtask demo` and `cargo xtask eval kitti`):
+//! reads a dataset or renders a synthetic sequence, runs [`crate::Slam`] frame by frame, and
+//! writes the trajectories, the map, per-frame timings and a summary.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use dkslam_data::dataset::{Dataset, EurocMav, KittiOdometry, TumRgbd};
+use dkslam_data::metrics::{associate, ate, kitti_odometry, Association};
+use dkslam_data::synth::{Preset, Sequence, SequenceSpec, ROOM_ORBIT_FRAMES};
+use dkslam_data::trajectory::{write_trajectory, Trajectory, TrajectoryFormat};
+use dkslam_geom::{AlignmentKind, PinholeCamera, Se3};
+use image::GrayImage;
+
+use crate::{ExtractorKind, Slam, SlamConfig};
+
+/// What `dkslam run` was asked to do.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// `[kind, path]` (kind: kitti, euroc, tum); `None`: the synthetic sequence.
+    pub dataset: Option<Vec<String>>,
+    /// Synthetic preset name (when no dataset).
+    pub synthetic: String,
+    /// Synthetic speed factor.
+    pub speed: f64,
+    /// Configuration file.
+    pub config: Option<PathBuf>,
+    /// Output folder.
+    pub out: PathBuf,
+    /// At most this many frames.
+    pub frames: Option<usize>,
+    /// Use the learned extractor.
+    pub learned: bool,
+    /// Loop closing off.
+    pub no_loop: bool,
+    /// Coarse stage on.
+    pub coarse: bool,
+    /// Stop (cleanly) when this flag is set, e.g. by a Ctrl-C handler.
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            dataset: None,
+            synthetic: "room-orbit".into(),
+            speed: 1.0,
+            config: None,
+            out: PathBuf::from("out/run"),
+            frames: None,
+            learned: false,
+            no_loop: false,
+            coarse: false,
+            stop: None,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Clone, Debug)]
+pub struct RunSummary {
+    /// The printed summary.
+    pub text: String,
+    /// The same as JSON (`summary.json`).
+    pub json: serde_json::Value,
+    /// Whether the stop flag ended it early.
+    pub interrupted: bool,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Kind {
+    Kitti,
+    Euroc,
+    Tum,
+}
+
+/// Where the images come from: a dataset on disk, or the synthetic renderer of `dkslam-data`.
+enum Source<'a> {
+    Dataset(Box<dyn Dataset>),
+    Synthetic {
+        seq: &'a Sequence,
+        renderer: dkslam_data::synth::Renderer<'a>,
+        ground_truth: Trajectory,
+    },
+}
+
+impl Source<'_> {
+    fn name(&self) -> String {
+        match self {
+            Self::Dataset(d) => d.name().to_string(),
+            Self::Synthetic { seq, .. } => format!("synthetic/{}", seq.spec.preset.name()),
+        }
+    }
+    fn camera(&self) -> PinholeCamera {
+        match self {
+            Self::Dataset(d) => *d.camera(),
+            Self::Synthetic { seq, .. } => seq.camera,
+        }
+    }
+    fn len(&self) -> usize {
+        match self {
+            Self::Dataset(d) => d.len(),
+            Self::Synthetic { seq, .. } => seq.len(),
+        }
+    }
+    /// Frame `i`: its index in the sequence, timestamp and image.
+    fn frame(&mut self, i: usize) -> Result<(u64, i64, GrayImage)> {
+        match self {
+            Self::Dataset(d) => {
+                let f = d.frame(i).context("frame index past the end")?;
+                let image = f.load_gray().with_context(|| format!("frame {i}"))?;
+                Ok((f.index as u64, f.timestamp_ns, image))
+            }
+            Self::Synthetic { seq, renderer, .. } => Ok((
+                i as u64,
+                seq.timestamps_ns[i],
+                seq.render_frame(renderer, i),
+            )),
+        }
+    }
+    fn ground_truth(&self) -> Option<&Trajectory> {
+        match self {
+            Self::Dataset(d) => d.ground_truth(),
+            Self::Synthetic { ground_truth, .. } => Some(ground_truth),
+        }
+    }
+}
+
+fn open_dataset(v: &[String]) -> Result<Box<dyn Dataset>> {
+    let [kind, path] = v else {
+        bail!("--dataset needs KIND PATH");
+    };
+    let kind = match kind.to_ascii_lowercase().as_str() {
+        "kitti" => Kind::Kitti,
+        "euroc" => Kind::Euroc,
+        "tum" => Kind::Tum,
+        _ => bail!("--dataset: unknown kind `{kind}` (expected kitti, euroc or tum)"),
+    };
+    let path = PathBuf::from(path);
+    if !path.is_dir() {
+        bail!("--dataset: {} is not a folder", path.display());
+    }
+    Ok(match kind {
+        Kind::Kitti => Box::new(
+            KittiOdometry::open(&path).with_context(|| format!("opening {}", path.display()))?,
+        ),
+        Kind::Euroc => {
+            Box::new(EurocMav::open(&path).with_context(|| format!("opening {}", path.display()))?)
+        }
+        Kind::Tum => Box::new(
+            TumRgbd::open(&path, None).with_context(|| format!("opening {}", path.display()))?,
+        ),
+    })
+}
+
+/// A trajectory with the input frame indices as its frame numbers (written as the index column
+/// of the KITTI format, which kitti-odom-eval and evo accept).
+fn to_trajectory(poses: &[(u64, i64, Se3)]) -> Trajectory {
+    let mut t = Trajectory::from_se3(poses.iter().map(|&(i, t, p)| (i, Some(t), p)));
+    t.explicit_frames = true;
+    t
+}
+
+/// Runs a sequence end to end (see the module docs); progress goes to stderr.
+///
+/// # Errors
+/// Unreadable configuration, dataset or image (the message names it), a failed write, and
+/// internal SLAM errors.
+pub fn run(opts: &RunOptions) -> Result<RunSummary> {
+    let RunOptions {
+        dataset,
+        synthetic,
+        speed,
+        config,
+        out,
+        frames,
+        learned,
+        no_loop,
+        coarse,
+        stop,
+    } = opts;
+    let (speed, frames, learned, no_loop, coarse) = (*speed, *frames, *learned, *no_loop, *coarse);
+    let out = out.as_path();
+    let mut cfg = match config {
+        Some(p) => SlamConfig::from_file(p)?,
+        None => SlamConfig::default(),
+    };
+    if learned {
+        cfg.extractor.kind = ExtractorKind::Learned;
+    }
+    if no_loop {
+        cfg.loop_closing.enabled = false;
+    }
+    if coarse {
+        cfg.tracker.coarse_stage = true;
+    }
+    let seq;
+    let textures;
+    let mut data = match dataset {
+        Some(d) => Source::Dataset(open_dataset(d)?),
+        None => {
+            let preset: Preset = synthetic
+                .parse()
+                .map_err(|e| anyhow::anyhow!("--synthetic: {e}"))?;
+            let mut spec = SequenceSpec::new(preset);
+            spec.speed = speed;
+            if preset == Preset::RoomOrbit {
+                // Two orbits, so that the second one revisits the first.
+                spec.frames = Some((2.0 * ROOM_ORBIT_FRAMES as f64 / speed).round() as usize);
+            }
+            seq = Sequence::new(&spec).context("the synthetic sequence")?;
+            textures = seq.textures();
+            Source::Synthetic {
+                seq: &seq,
+                renderer: seq.renderer(&textures),
+                ground_truth: seq.ground_truth(),
+            }
+        }
+    };
+    let camera = data.camera();
+    let mut slam = Slam::new(cfg.clone(), camera)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let n = frames.unwrap_or(data.len()).min(data.len());
+    eprintln!(
+        "dkslam: {} ({n} frames, {}x{}), extractor {}, loop closing {}",
+        data.name(),
+        camera.width,
+        camera.height,
+        slam.extractor_name(),
+        if cfg.loop_closing.enabled {
+            "on"
+        } else {
+            "off"
+        }
+    );
+    let timings_path = out.join("timings.csv");
+    let mut timings = std::io::BufWriter::new(
+        std::fs::File::create(&timings_path)
+            .with_context(|| format!("creating {}", timings_path.display()))?,
+    );
+    writeln!(
+        timings,
+        "frame,timestamp_ns,state,keypoints,tracked,keyframe,extract_ms,init_ms,coarse_ms,fine_ms,local_map_ms,keyframe_ms,loop_ms"
+    )?;
+    let start = Instant::now();
+    let mut index_of: BTreeMap<i64, u64> = BTreeMap::new();
+    let mut tracked = 0usize;
+    let mut inputs: Vec<(u64, i64)> = Vec::with_capacity(n);
+    let mut interrupted = false;
+    for k in 0..n {
+        if stop
+            .as_ref()
+            .is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst))
+        {
+            eprintln!("dkslam: interrupted after {k} frames; writing what there is");
+            interrupted = true;
+            break;
+        }
+        let (frame_index, timestamp_ns, image) = data.frame(k)?;
+        let o = slam.process(&image, timestamp_ns)?;
+        index_of.insert(timestamp_ns, frame_index);
+        inputs.push((frame_index, timestamp_ns));
+        tracked += usize::from(o.state.is_tracked());
+        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+        let state = format!("{:?}", o.state);
+        let kind = state.split(['(', ' ']).next().unwrap_or("");
+        writeln!(
+            timings,
+            "{},{},{kind},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+            o.index,
+            o.timestamp_ns,
+            o.keypoints,
+            o.tracked,
+            o.keyframe.map(|k| k.0.to_string()).unwrap_or_default(),
+            ms(o.times.extract),
+            ms(o.times.init),
+            ms(o.times.coarse),
+            ms(o.times.fine),
+            ms(o.times.local_map),
+            ms(o.times.keyframe),
+            ms(o.loop_time)
+        )?;
+        if let Some(c) = &o.loop_closure {
+            eprintln!(
+                "  frame {k}: loop closed, {} -> {} ({} matches, scale {:.3})",
+                c.current, c.loop_keyframe, c.matches, c.correction.scale
+            );
+        }
+        if (k + 1) % 50 == 0 || k + 1 == n {
+            let fps = (k + 1) as f64 / start.elapsed().as_secs_f64();
+            eprintln!(
+                "  {}/{n} frames, {fps:.1} frames/s, {kind}, {} keyframes, {} loops",
+                k + 1,
+                slam.map().num_keyframes(),
+                slam.loops().len()
+            );
+        }
+    }
+    timings.flush()?;
+    let n = inputs.len();
+    let wall = start.elapsed().as_secs_f64();
+    // Trajectories: the final map's frames (earlier maps are in other coordinate frames).
+    let poses: Vec<(u64, i64, Se3)> = slam
+        .trajectory()
+        .into_iter()
+        .filter_map(|(t, p)| Some((*index_of.get(&t)?, t, p?)))
+        .collect();
+    let est = to_trajectory(&poses);
+    write_trajectory(&out.join("trajectory_tum.txt"), &est, TrajectoryFormat::Tum)?;
+    // KITTI: one line per input frame, as kitti-odom-eval and evo's `kitti` mode expect; a frame
+    // without a pose in the final map (untracked, or in an earlier map) repeats the previous
+    // pose (the first pose for frames before it). TUM: tracked frames only, with timestamps.
+    let by_index: BTreeMap<u64, Se3> = poses.iter().map(|&(i, _, p)| (i, p)).collect();
+    if let Some(&first) = by_index.values().next() {
+        let mut last = first;
+        let mut every = Vec::with_capacity(n);
+        for &(i, t) in &inputs {
+            if let Some(p) = by_index.get(&i) {
+                last = *p;
+            }
+            every.push((i, t, last));
+        }
+        let mut kitti = to_trajectory(&every);
+        kitti.explicit_frames = false;
+        write_trajectory(
+            &out.join("trajectory_kitti.txt"),
+            &kitti,
+            TrajectoryFormat::Kitti,
+        )?;
+    }
+    let kfs: Vec<(u64, i64, Se3)> = slam
+        .keyframe_trajectory()
+        .into_iter()
+        .filter_map(|(t, p)| Some((*index_of.get(&t)?, t, p)))
+        .collect();
+    write_trajectory(
+        &out.join("keyframes_tum.txt"),
+        &to_trajectory(&kfs),
+        TrajectoryFormat::Tum,
+    )?;
+    slam.save_map(&out.join("map.dkmap"))?;
+    let mut summary = format!(
+        "sequence {}\nframes {n}\ntracked {tracked} ({:.1} %)\nmaps {}\nframes in the final map {}\nkeyframes {}\nlandmarks {}\nloops {}\nwall {:.1} s ({:.2} frames/s)\n",
+        data.name(),
+        100.0 * tracked as f64 / n.max(1) as f64,
+        slam.archived_maps().len() + 1,
+        poses.len(),
+        slam.map().num_keyframes(),
+        slam.map().num_landmarks(),
+        slam.loops().len(),
+        wall,
+        n as f64 / wall.max(1e-9)
+    );
+    let mut json = serde_json::json!({
+        "sequence": data.name(),
+        "extractor": slam.extractor_name(),
+        "loop_closing": cfg.loop_closing.enabled,
+        "coarse_stage": cfg.tracker.coarse_stage,
+        "frames": n,
+        "tracked": tracked,
+        "maps": slam.archived_maps().len() + 1,
+        "final_map_frames": poses.len(),
+        "keyframes": slam.map().num_keyframes(),
+        "landmarks": slam.map().num_landmarks(),
+        "loops": slam.loops().len(),
+        "wall_s": wall,
+        "frames_per_s": n as f64 / wall.max(1e-9),
+    });
+    if let Some(gt) = data.ground_truth() {
+        let pairs = associate(gt, &est, Association::Frame);
+        let pairs = if gt.has_timestamps() {
+            associate(gt, &est, Association::default())
+        } else {
+            pairs
+        };
+        match pairs.and_then(|p| ate(&p, Some(AlignmentKind::Sim3))) {
+            Ok(a) => {
+                json["ate_sim3_m"] = a.stats.rmse.into();
+                json["ate_poses"] = a.errors.len().into();
+                summary.push_str(&format!(
+                    "ATE Sim(3) rmse {:.4} m over {} poses (scale {:.4})\n",
+                    a.stats.rmse,
+                    a.errors.len(),
+                    a.scale
+                ))
+            }
+            Err(e) => summary.push_str(&format!("ATE: {e}\n")),
+        }
+        if data.name().starts_with("kitti") {
+            match kitti_odometry(gt, &est, Some(AlignmentKind::Sim3)) {
+                Ok(k) if !k.segments.is_empty() => {
+                    json["t_rel_percent"] = k.t_rel_percent.into();
+                    json["r_rel_deg_per_100m"] = k.r_rel_deg_per_100m.into();
+                    summary.push_str(&format!(
+                        "KITTI t_rel {:.3} %, r_rel {:.3} deg/100 m ({} segments)\n",
+                        k.t_rel_percent,
+                        k.r_rel_deg_per_100m,
+                        k.segments.len()
+                    ))
+                }
+                Ok(_) => summary.push_str("KITTI t_rel/r_rel: the path is shorter than 100 m\n"),
+                Err(e) => summary.push_str(&format!("KITTI t_rel/r_rel: {e}\n")),
+            }
+        }
+    }
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&json).unwrap_or_default(),
+    )
+    .with_context(|| format!("writing {}", out.join("summary.json").display()))?;
+    std::fs::write(out.join("summary.txt"), &summary)
+        .with_context(|| format!("writing {}", out.join("summary.txt").display()))?;
+    eprintln!("wrote {}", out.display());
+    Ok(RunSummary {
+        text: summary,
+        json,
+        interrupted,
+    })
+}
