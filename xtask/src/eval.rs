@@ -106,6 +106,26 @@ pub struct PairOptions {
     pub title: Option<String>,
 }
 
+impl PairOptions {
+    /// A KITTI-format estimate against KITTI-format ground truth, Sim(3)-aligned, RPE over one
+    /// frame, timestamps matched within 10 ms (the demo's and `eval kitti`'s report).
+    pub fn kitti_sim3(gt: PathBuf, est: PathBuf, out: PathBuf, title: String) -> Self {
+        Self {
+            gt,
+            est,
+            format: Some(Format::Kitti),
+            align: Align::Sim3,
+            delta: 1.0,
+            delta_meters: false,
+            all_pairs: false,
+            max_diff_s: 0.01,
+            offset_s: 0.0,
+            out,
+            title: Some(title),
+        }
+    }
+}
+
 #[derive(Serialize)]
 struct AteSet {
     se3: ErrorStats,

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
-use crate::eval::{Align, Format, PairOptions};
+use crate::eval::PairOptions;
 
 /// One variant of the ablation.
 struct Variant {
@@ -165,19 +165,12 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
             if let Some(gt) = ground_truth(root, &dir, seq) {
                 let est = run_out.join("trajectory_kitti.txt");
                 if est.is_file() {
-                    let opts = PairOptions {
+                    let opts = PairOptions::kitti_sim3(
                         gt,
                         est,
-                        format: Some(Format::Kitti),
-                        align: Align::Sim3,
-                        delta: 1.0,
-                        delta_meters: false,
-                        all_pairs: false,
-                        max_diff_s: 0.01,
-                        offset_s: 0.0,
-                        out: run_out.join("eval"),
-                        title: Some(format!("KITTI {label}: {}", v.name)),
-                    };
+                        run_out.join("eval"),
+                        format!("KITTI {label}: {}", v.name),
+                    );
                     if let Err(e) = crate::eval::run_pair(&opts) {
                         eprintln!("plot for {label}: {e:#}");
                     }

@@ -215,19 +215,12 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Demo { out, slam_frames } => {
             let root = workspace_root();
             let dir = root.join("fixtures/demo");
-            let opts = eval::PairOptions {
-                gt: dir.join("gt_kitti.txt"),
-                est: dir.join("est_kitti.txt"),
-                format: Some(Format::Kitti),
-                align: Align::Sim3,
-                delta: 1.0,
-                delta_meters: false,
-                all_pairs: false,
-                max_diff_s: 0.01,
-                offset_s: 0.0,
-                out: out.clone(),
-                title: Some("dkslam demo: bundled drive, Sim(3) aligned".into()),
-            };
+            let opts = eval::PairOptions::kitti_sim3(
+                dir.join("gt_kitti.txt"),
+                dir.join("est_kitti.txt"),
+                out.clone(),
+                "dkslam demo: bundled drive, Sim(3) aligned".into(),
+            );
             // 1. The SLAM itself on the built-in sequence.
             println!(
                 "dkslam demo: the SLAM on the built-in synthetic sequence (two orbits of the rendered room, 640x480), as `dkslam run`\n"

@@ -142,10 +142,7 @@ impl LoopCloser {
                 .corrected_cam_from_world
                 .inverse()
                 .compose(&before.inverse());
-            let stats = correct(map, current, &v, &self.config, &mut timings)?;
-            self.closures.push((current, k));
-            tracing::info!(%current, loop_keyframe = %k, matches = v.matches.len(), scale = correction.scale, "loop closed");
-            return Ok(LoopOutcome::Closed(Box::new(LoopClosure {
+            let mut closure = LoopClosure {
                 current,
                 loop_keyframe: k,
                 score,
@@ -154,14 +151,18 @@ impl LoopCloser {
                 sim3_inliers: v.sim3_inliers,
                 matches: v.matches.len(),
                 correction,
-                corrected_keyframes: stats.corrected_keyframes,
-                fused: stats.fused,
-                loop_connections: stats.loop_connections,
-                essential_keyframes: stats.essential_keyframes,
-                essential_edges: stats.essential_edges,
-                global_ba: stats.global_ba,
+                corrected_keyframes: 0,
+                fused: 0,
+                loop_connections: 0,
+                essential_keyframes: 0,
+                essential_edges: 0,
+                global_ba: false,
                 timings,
-            })));
+            };
+            correct(map, &v, &self.config, &mut closure)?;
+            self.closures.push((current, k));
+            tracing::info!(%current, loop_keyframe = %k, matches = closure.matches, scale = correction.scale, "loop closed");
+            return Ok(LoopOutcome::Closed(Box::new(closure)));
         }
         Ok(LoopOutcome::Rejected {
             candidates: rejected,

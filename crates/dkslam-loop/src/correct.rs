@@ -7,28 +7,15 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
 
-use dkslam_ba::{
-    solve, BaOptions, Gauge, PoseGraphOptions, RobustKernel, Sim3PoseGraph, CHI2_2DOF_95,
-};
+use dkslam_ba::{PoseGraphOptions, Sim3PoseGraph};
 use dkslam_geom::{Se3, Sim3};
-use dkslam_map::{BaExportOptions, BaSelection, KeyframeId, LandmarkId, Map};
+use dkslam_map::{map_ba_options, BaSelection, KeyframeId, LandmarkId, Map};
 use nalgebra::SMatrix;
 
 use crate::config::LoopConfig;
 use crate::error::Result;
-use crate::outcome::LoopTimings;
+use crate::outcome::LoopClosure;
 use crate::verify::{grid_of, project, search_one, VerifiedLoop};
-
-/// Figures of one correction.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub(crate) struct CorrectionStats {
-    pub corrected_keyframes: usize,
-    pub fused: usize,
-    pub loop_connections: usize,
-    pub essential_keyframes: usize,
-    pub essential_edges: usize,
-    pub global_ba: bool,
-}
 
 /// Makes `l` the landmark of keypoint `kp` of `kf`: replaces the keypoint's own landmark by it,
 /// or adds the observation. Returns whether anything changed.
@@ -61,23 +48,23 @@ fn neighbours(map: &Map, k: KeyframeId) -> BTreeSet<KeyframeId> {
         .collect()
 }
 
-/// Applies the verified loop `v` closed by `current` (see the module docs).
+/// Applies the verified loop `v` closed by `closure.current` (see the module docs) and fills
+/// the correction's figures and times into `closure`.
 pub(crate) fn correct(
     map: &mut Map,
-    current: KeyframeId,
     v: &VerifiedLoop,
     config: &LoopConfig,
-    timings: &mut LoopTimings,
-) -> Result<CorrectionStats> {
+    closure: &mut LoopClosure,
+) -> Result<()> {
     let t0 = Instant::now();
-    let mut stats = CorrectionStats::default();
+    let current = closure.current;
     // Poses before any change.
     let uncorrected: BTreeMap<KeyframeId, Se3> = map
         .keyframes()
         .map(|k| (k.id(), *k.world_from_cam()))
         .collect();
     let Some(&world_from_cur) = uncorrected.get(&current) else {
-        return Ok(stats);
+        return Ok(());
     };
     // 1. The corrected poses of the current keyframe's neighbourhood.
     let mut connected: Vec<KeyframeId> = vec![current];
@@ -100,14 +87,14 @@ pub(crate) fn correct(
             ))
         })
         .collect();
-    stats.corrected_keyframes = corrected.len();
+    closure.corrected_keyframes = corrected.len();
     let connected_set: BTreeSet<KeyframeId> = connected.iter().copied().collect();
     let before: BTreeMap<KeyframeId, BTreeSet<KeyframeId>> =
         connected.iter().map(|&k| (k, neighbours(map, k))).collect();
     // 2. Fusion: the current keyframe's loop matches, then the loop landmarks projected into
     // every corrected keyframe.
     for (&kp, &l) in &v.matches {
-        stats.fused += usize::from(fuse_one(map, current, kp, l)?);
+        closure.fused += usize::from(fuse_one(map, current, kp, l)?);
     }
     for (&k, world_from_k) in &corrected {
         let cam_from_world = world_from_k.inverse();
@@ -146,7 +133,7 @@ pub(crate) fn correct(
             }
         }
         for (j, l) in actions {
-            stats.fused += usize::from(fuse_one(map, k, j, l)?);
+            closure.fused += usize::from(fuse_one(map, k, j, l)?);
         }
     }
     // 3. Loop connections: links that the fusion created from the neighbourhood to elsewhere.
@@ -160,8 +147,8 @@ pub(crate) fn correct(
     }
     let loop_pair = (current.min(v.loop_keyframe), current.max(v.loop_keyframe));
     connections.insert(loop_pair);
-    stats.loop_connections = connections.len();
-    timings.correct += t0.elapsed();
+    closure.loop_connections = connections.len();
+    closure.timings.correct += t0.elapsed();
     // 4. The essential graph in Sim(3).
     let t1 = Instant::now();
     let ids: Vec<KeyframeId> = uncorrected.keys().copied().collect();
@@ -196,8 +183,8 @@ pub(crate) fn correct(
         let z = graph.nodes[ia].inverse().compose(&graph.nodes[ib]);
         graph.add_edge(ia, ib, z, info);
     }
-    stats.essential_keyframes = graph.nodes.len();
-    stats.essential_edges = graph.edges.len();
+    closure.essential_keyframes = graph.nodes.len();
+    closure.essential_edges = graph.edges.len();
     let options = PoseGraphOptions {
         max_iterations: config.essential_iterations,
         ..Default::default()
@@ -214,32 +201,16 @@ pub(crate) fn correct(
         .collect();
     map.apply_sim3_correction(&all)?;
     map.add_loop_edge(current, v.loop_keyframe)?;
-    timings.essential_graph += t1.elapsed();
+    closure.timings.essential_graph += t1.elapsed();
     // 5. Global BA.
     if config.global_ba {
         let t2 = Instant::now();
-        let selection = BaSelection::global(map);
-        let export = map.export_ba(&selection, &BaExportOptions::default())?;
-        if !export.problem.points.is_empty() {
-            let mut problem = export.problem.clone();
-            let options = BaOptions {
-                max_iterations: config.global_ba_iterations,
-                gauge: Gauge::AsMarked,
-                kernel: RobustKernel::Huber {
-                    delta: CHI2_2DOF_95.sqrt(),
-                },
-                ..Default::default()
-            };
-            match solve(&mut problem, &options) {
-                Ok(report) if report.is_usable() => {
-                    map.import_ba(&export, &problem, &report.outliers)?;
-                    stats.global_ba = true;
-                }
-                Ok(report) => tracing::warn!(?report.termination, "global BA not usable"),
-                Err(e) => tracing::warn!(%e, "global BA refused its problem"),
-            }
-        }
-        timings.global_ba += t2.elapsed();
+        let outcome = map.bundle_adjust(
+            &BaSelection::global(map),
+            &map_ba_options(config.global_ba_iterations),
+        )?;
+        closure.global_ba = outcome.is_applied();
+        closure.timings.global_ba += t2.elapsed();
     }
-    Ok(stats)
+    Ok(())
 }

@@ -2,7 +2,10 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use dkslam_ba::{BaProblem, Camera, CameraIndex, Intrinsics, Observation, PointIndex};
+use dkslam_ba::{
+    solve, BaError, BaOptions, BaProblem, BaReport, Camera, CameraIndex, Gauge, Intrinsics,
+    Observation, PointIndex, RobustKernel, CHI2_2DOF_95,
+};
 use nalgebra::Vector2;
 
 use crate::error::{MapError, Result};
@@ -110,7 +113,78 @@ pub struct BaImportReport {
     pub skipped: usize,
 }
 
+/// The options the tracker's local BA and the loop closer's global BA use: poses fixed as the
+/// selection marks them ([`Gauge::AsMarked`]), Huber at the 95 % chi-square bound of a 2-D
+/// residual, `max_iterations` Levenberg-Marquardt iterations.
+pub fn map_ba_options(max_iterations: usize) -> BaOptions {
+    BaOptions {
+        max_iterations,
+        gauge: Gauge::AsMarked,
+        kernel: RobustKernel::Huber {
+            delta: CHI2_2DOF_95.sqrt(),
+        },
+        ..Default::default()
+    }
+}
+
+/// What [`Map::bundle_adjust`] did.
+#[derive(Debug)]
+pub enum BundleAdjustment {
+    /// The selection had no landmark with enough observations; nothing was solved.
+    Empty,
+    /// Solved and written back.
+    Applied {
+        /// The solver's report.
+        report: BaReport,
+        /// What the write-back changed.
+        import: BaImportReport,
+    },
+    /// Solved, but the result is not usable ([`BaReport::is_usable`]); the map is unchanged.
+    NotUsable(BaReport),
+    /// The solver refused the problem or the options; the map is unchanged.
+    Refused(BaError),
+}
+
+impl BundleAdjustment {
+    /// True when the solution was written back.
+    pub fn is_applied(&self) -> bool {
+        matches!(self, Self::Applied { .. })
+    }
+}
+
 impl Map {
+    /// Export, solve, import: one bundle adjustment of `selection` with `options`
+    /// ([`BaExportOptions::default`]). A solver that refuses the problem or returns an unusable
+    /// result leaves the map unchanged and says so in the outcome (logged as a warning).
+    ///
+    /// # Errors
+    /// [`MapError::UnknownKeyframe`] for a selected keyframe not in the map.
+    pub fn bundle_adjust(
+        &mut self,
+        selection: &BaSelection,
+        options: &BaOptions,
+    ) -> Result<BundleAdjustment> {
+        let export = self.export_ba(selection, &BaExportOptions::default())?;
+        if export.problem.points.is_empty() {
+            return Ok(BundleAdjustment::Empty);
+        }
+        let mut problem = export.problem.clone();
+        Ok(match solve(&mut problem, options) {
+            Ok(report) if report.is_usable() => {
+                let import = self.import_ba(&export, &problem, &report.outliers)?;
+                BundleAdjustment::Applied { report, import }
+            }
+            Ok(report) => {
+                tracing::warn!(?report.termination, "bundle adjustment not usable; map unchanged");
+                BundleAdjustment::NotUsable(report)
+            }
+            Err(e) => {
+                tracing::warn!(%e, "bundle adjustment refused its problem; map unchanged");
+                BundleAdjustment::Refused(e)
+            }
+        })
+    }
+
     /// Builds a BA problem for `selection`: cameras for the variable and fixed keyframes
     /// (pinhole, fixed intrinsics), points for the landmarks seen by the variable keyframes
     /// with at least [`BaExportOptions::min_observations`] observations from the chosen

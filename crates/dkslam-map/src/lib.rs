@@ -59,7 +59,9 @@ mod map;
 pub mod synthetic;
 mod trajectory;
 
-pub use ba::{BaExport, BaExportOptions, BaImportReport, BaSelection};
+pub use ba::{
+    map_ba_options, BaExport, BaExportOptions, BaImportReport, BaSelection, BundleAdjustment,
+};
 pub use check::InvariantViolation;
 pub use correction::CorrectionReport;
 pub use cull::{CullParams, LandmarkCull};

@@ -2,10 +2,10 @@
 //! mode): BoW vector, recent-landmark culling, triangulation of new landmarks with the best
 //! covisible keyframes, fusion of duplicates, local BA, keyframe culling.
 
-use dkslam_ba::{solve, BaOptions, Gauge, RobustKernel, CHI2_2DOF_95};
+use dkslam_ba::CHI2_2DOF_95;
 use dkslam_bow::LoopResult;
 use dkslam_geom::{PinholeCamera, Se3};
-use dkslam_map::{hamming, BaExportOptions, BaSelection, CullParams, KeyframeId, LandmarkId, Map};
+use dkslam_map::{hamming, map_ba_options, BaSelection, CullParams, KeyframeId, LandmarkId, Map};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::config::TrackerConfig;
@@ -337,25 +337,9 @@ fn fuse(map: &mut Map, kf: KeyframeId, config: &TrackerConfig) -> Result<()> {
 
 fn local_ba(map: &mut Map, kf: KeyframeId, config: &TrackerConfig) -> Result<()> {
     let selection = BaSelection::local(map, kf, config.mapping.local_ba_min_weight)?;
-    let export = map.export_ba(&selection, &BaExportOptions::default())?;
-    if export.problem.points.is_empty() {
-        return Ok(());
-    }
-    let mut problem = export.problem.clone();
-    let options = BaOptions {
-        max_iterations: config.mapping.local_ba_iterations,
-        gauge: Gauge::AsMarked,
-        kernel: RobustKernel::Huber {
-            delta: CHI2_2DOF_95.sqrt(),
-        },
-        ..Default::default()
-    };
-    match solve(&mut problem, &options) {
-        Ok(report) if report.is_usable() => {
-            map.import_ba(&export, &problem, &report.outliers)?;
-        }
-        Ok(report) => tracing::warn!(?report.termination, "local BA not usable; map unchanged"),
-        Err(e) => tracing::warn!(%e, "local BA refused its problem; map unchanged"),
-    }
+    map.bundle_adjust(
+        &selection,
+        &map_ba_options(config.mapping.local_ba_iterations),
+    )?;
     Ok(())
 }

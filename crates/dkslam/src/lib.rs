@@ -8,7 +8,8 @@
 //! let mut slam = Slam::new(SlamConfig::default(), camera)?;
 //! for (t_ns, image) in &images {
 //!     let out = slam.process(image, *t_ns)?;
-//!     println!("{} {:?} {:?}", out.index, out.state, out.world_from_cam.map(|p| p.translation));
+//!     let r = &out.report;
+//!     println!("{} {:?} {:?}", r.index, r.state, r.world_from_cam.map(|p| p.translation));
 //! }
 //! slam.save_map(std::path::Path::new("map.dkmap"))?;
 //! # Ok(()) }
@@ -23,6 +24,7 @@ pub mod runner;
 mod slam;
 
 pub use config::{ExtractorKind, ExtractorSettings, SlamConfig, SLAM_CONFIG_VERSION};
+pub use dkslam_track::{FrameReport, StageTimes, TrackingState};
 pub use observer::{LogObserver, Observer};
 pub use slam::{FrameOutcome, Slam, SlamError};
 

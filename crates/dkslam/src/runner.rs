@@ -263,24 +263,27 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         let o = slam.process(&image, timestamp_ns)?;
         index_of.insert(timestamp_ns, frame_index);
         inputs.push((frame_index, timestamp_ns));
-        tracked += usize::from(o.state.is_tracked());
+        tracked += usize::from(o.report.state.is_tracked());
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
-        let state = format!("{:?}", o.state);
+        let state = format!("{:?}", o.report.state);
         let kind = state.split(['(', ' ']).next().unwrap_or("");
         writeln!(
             timings,
             "{},{},{kind},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
-            o.index,
-            o.timestamp_ns,
-            o.keypoints,
-            o.tracked,
-            o.keyframe.map(|k| k.0.to_string()).unwrap_or_default(),
-            ms(o.times.extract),
-            ms(o.times.init),
-            ms(o.times.coarse),
-            ms(o.times.fine),
-            ms(o.times.local_map),
-            ms(o.times.keyframe),
+            o.report.index,
+            o.report.timestamp_ns,
+            o.report.keypoints,
+            o.report.tracked,
+            o.report
+                .keyframe
+                .map(|k| k.0.to_string())
+                .unwrap_or_default(),
+            ms(o.report.times.extract),
+            ms(o.report.times.init),
+            ms(o.report.times.coarse),
+            ms(o.report.times.fine),
+            ms(o.report.times.local_map),
+            ms(o.report.times.keyframe),
             ms(o.loop_time)
         )?;
         if let Some(c) = &o.loop_closure {

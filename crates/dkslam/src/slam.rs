@@ -7,7 +7,7 @@ use dkslam_features::{FeatureExtractor, ModelSource, NetworkExtractor, OrbExtrac
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome};
 use dkslam_map::{KeyframeId, Map, Pyramid};
-use dkslam_track::{pyramid_of, StageTimes, Tracker, TrackingState};
+use dkslam_track::{pyramid_of, FrameReport, Tracker, TrackingState};
 use image::GrayImage;
 
 use crate::config::{ExtractorKind, SlamConfig};
@@ -61,29 +61,16 @@ pub enum SlamError {
     Map(#[from] dkslam_map::MapError),
 }
 
-/// What happened to one frame.
+/// What happened to one frame: the tracker's report and the loop closer's result.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameOutcome {
-    /// Index of the frame (0-based, in the order given).
-    pub index: usize,
-    /// Its timestamp.
-    pub timestamp_ns: i64,
-    /// The tracking state, with the reason when not tracked.
-    pub state: TrackingState,
-    /// The pose when tracked (before any later correction; [`Slam::trajectory`] has the
-    /// corrected one).
-    pub world_from_cam: Option<Se3>,
-    /// Keypoints extracted.
-    pub keypoints: usize,
-    /// Landmarks tracked.
-    pub tracked: usize,
-    /// The keyframe made from this frame.
-    pub keyframe: Option<KeyframeId>,
-    /// The loop closed at that keyframe.
+    /// The tracker's report: index (0-based, in the order given), timestamp, state (with the
+    /// reason when not tracked), pose when tracked (before any later correction;
+    /// [`Slam::trajectory`] has the corrected one), keypoints, tracked landmarks, the keyframe
+    /// made from this frame, and the stage times.
+    pub report: FrameReport,
+    /// The loop closed at this frame's keyframe.
     pub loop_closure: Option<Box<LoopClosure>>,
-    /// Tracking stage times (extraction, initialisation, coarse, fine, local map, keyframe and
-    /// local mapping).
-    pub times: StageTimes,
     /// Loop closing time (detection, verification, correction).
     pub loop_time: Duration,
 }
@@ -205,22 +192,15 @@ impl Slam {
             self.tracker
                 .track_image(self.extractor.as_mut(), image, timestamp_ns, self.pyramid)?;
         let mut outcome = FrameOutcome {
-            index,
-            timestamp_ns,
-            state: report.state.clone(),
-            world_from_cam: report.world_from_cam,
-            keypoints: report.keypoints,
-            tracked: report.tracked,
-            keyframe: report.keyframe,
+            report,
             loop_closure: None,
-            times: report.times,
             loop_time: Duration::ZERO,
         };
-        if let Some(kf) = report.keyframe {
+        if let Some(kf) = outcome.report.keyframe {
             for o in &mut self.observers {
                 o.keyframe_inserted(kf, self.tracker.map());
             }
-            if let Some(q) = report.loop_query.as_ref() {
+            if let Some(q) = outcome.report.loop_query.as_ref() {
                 let t = Instant::now();
                 let result = self.closer.process(self.tracker.map_mut(), kf, q)?;
                 outcome.loop_time = t.elapsed();
@@ -237,7 +217,7 @@ impl Slam {
         if self
             .last_state
             .as_ref()
-            .is_none_or(|s| !same_kind(s, &outcome.state))
+            .is_none_or(|s| !same_kind(s, &outcome.report.state))
         {
             let from = self
                 .last_state
@@ -246,10 +226,10 @@ impl Slam {
                     dkslam_track::InitStatus::FirstFrame { keypoints: 0 },
                 ));
             for o in &mut self.observers {
-                o.state_changed(&from, &outcome.state);
+                o.state_changed(&from, &outcome.report.state);
             }
         }
-        self.last_state = Some(outcome.state.clone());
+        self.last_state = Some(outcome.report.state.clone());
         for o in &mut self.observers {
             o.frame(&outcome);
         }

@@ -61,7 +61,10 @@ fn tracks_a_short_sequence_deterministically_and_saves_the_map() {
         let image = seq.render_frame(&mut renderer, i);
         outcomes.push(slam.process(&image, seq.timestamps_ns[i]).unwrap());
     }
-    let tracked = outcomes.iter().filter(|o| o.state.is_tracked()).count();
+    let tracked = outcomes
+        .iter()
+        .filter(|o| o.report.state.is_tracked())
+        .count();
     assert!(tracked >= 20, "tracked {tracked} of 30");
     assert!(slam.map().num_keyframes() >= 2);
     let c = counter.lock().unwrap();
