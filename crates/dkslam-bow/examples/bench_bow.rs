@@ -22,6 +22,16 @@ fn main() {
             descriptor_file = args.next();
             continue;
         }
+        if a == "--rebuild-factor" {
+            match args.next().and_then(|v| v.parse().ok()) {
+                Some(f) => params.rebuild_factor = f,
+                None => {
+                    eprintln!("--rebuild-factor needs a number (e.g. 2.0; 1e9 never rebuilds)");
+                    std::process::exit(2);
+                }
+            }
+            continue;
+        }
         let v = args.next().and_then(|v| v.parse().ok());
         match (a.as_str(), v) {
             ("--images", Some(v)) => images = v,
@@ -31,7 +41,7 @@ fn main() {
             ("--branching", Some(v)) => params.branching = v,
             ("--max-checks", Some(v)) => params.max_checks = v,
             _ => {
-                eprintln!("usage: bench_bow [--images N] [--descriptors N] [--trees T] [--leaf-size S] [--branching K] [--max-checks C]");
+                eprintln!("usage: bench_bow [--images N] [--descriptors N] [--trees T] [--leaf-size S] [--branching K] [--max-checks C] [--rebuild-factor F] [--descriptor-file FILE]");
                 std::process::exit(2);
             }
         }

@@ -283,7 +283,34 @@ impl<const W: usize> BowDatabase<W> {
         }
         self.images.push(ImageEntry { bow: v });
         let purged = self.index.purge(image);
-        self.recent.set(descriptors, &words);
+        // The shortcut for the next image: this image's descriptors, plus the words of its
+        // loop candidate (a revisit's next image sees the same old place, whose descriptors
+        // would otherwise all need a tree search).
+        let candidate = match &result {
+            LoopResult::Loop(c)
+            | LoopResult::NoLoop(NoLoopReason::NotConsistentYet { candidate: c, .. }) => {
+                Some(c.image)
+            }
+            LoopResult::NoLoop(_) => None,
+        };
+        let mut shortcut_descs = descriptors.to_vec();
+        let mut shortcut_words = words.clone();
+        if let Some(c) = candidate {
+            // the candidate and its neighbours: the revisit goes on forwards or backwards
+            let mut prior: Vec<WordId> = (c.saturating_sub(1)..=c + 1)
+                .filter_map(|i| self.images.get(i as usize))
+                .flat_map(|e| e.bow.iter().map(|&(w, _)| w))
+                .collect();
+            prior.sort_unstable();
+            prior.dedup();
+            for w in prior {
+                if let Some(d) = self.index.word(w) {
+                    shortcut_descs.push(*d);
+                    shortcut_words.push(w);
+                }
+            }
+        }
+        self.recent.set(&shortcut_descs, &shortcut_words);
         AddOutcome {
             image,
             words,

@@ -5,11 +5,16 @@
 //! to its nearest leaf and then continues best-bin-first from a shared priority queue of the
 //! unexplored branches until `max_checks` words have been compared. New words go into the nearest
 //! leaf of every tree (splitting it when it overflows); after the vocabulary has grown by
-//! `rebuild_factor` the trees are rebuilt from scratch. Matched descriptors are merged into their
-//! word ([`crate::MergePolicy`]); words seen in too few images are purged once old.
+//! `rebuild_factor` the trees are rebuilt from scratch, one tree at a time, each on a worker
+//! thread from a snapshot of the live words (see [`BinaryIndex::rebuilds`]): the old tree keeps
+//! answering, and the new one is swapped in a fixed number of images later, with the words
+//! added, changed or purged in between brought up to date, so the result does not depend on
+//! the thread's timing. Matched descriptors are merged into their word
+//! ([`crate::MergePolicy`]); words seen in too few images are purged once old.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
+use std::sync::{Arc, Mutex, PoisonError};
 
 use crate::hamming::{hamming, Rng};
 use crate::params::{BowParams, MergePolicy};
@@ -51,6 +56,155 @@ pub(crate) struct Tree<const W: usize> {
     pub(crate) nodes: Vec<Node<W>>,
 }
 
+/// The swap of a background rebuild comes `1 + live words / WORDS_PER_IMAGE_OF_DELAY` images
+/// after its snapshot. A build takes about 0.7 us per word on a 2-core x86-64 (250 ms at 380k
+/// words), and an image about 5 ms at that size, so the worker is done long before the swap;
+/// when it is not, the swap waits for it (slower, never different).
+pub(crate) const WORDS_PER_IMAGE_OF_DELAY: usize = 4000;
+
+pub(crate) enum BuildState<const W: usize> {
+    Running(std::thread::JoinHandle<Tree<W>>),
+    Done(Tree<W>),
+    /// The worker panicked; the old tree stays.
+    Failed,
+}
+
+/// A tree being rebuilt on a worker thread.
+#[derive(Clone)]
+pub(crate) struct Background<const W: usize> {
+    /// The tree it replaces.
+    pub(crate) tree: u32,
+    /// Words with ids from here on were created after the snapshot.
+    pub(crate) snapshot_ids: u32,
+    /// Images (calls of `maybe_rebuild`) left before the swap.
+    pub(crate) due_in: u32,
+    pub(crate) state: Arc<Mutex<BuildState<W>>>,
+}
+
+impl<const W: usize> Background<W> {
+    /// Waits for the worker; its tree, or `None` when it failed.
+    pub(crate) fn result(&self) -> Option<Tree<W>> {
+        let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        if matches!(&*state, BuildState::Running(_)) {
+            if let BuildState::Running(handle) = std::mem::replace(&mut *state, BuildState::Failed)
+            {
+                if let Ok(tree) = handle.join() {
+                    *state = BuildState::Done(tree);
+                }
+            }
+        }
+        match &*state {
+            BuildState::Done(tree) => Some(tree.clone()),
+            _ => None,
+        }
+    }
+}
+
+impl<const W: usize> std::fmt::Debug for Background<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Background")
+            .field("tree", &self.tree)
+            .field("snapshot_ids", &self.snapshot_ids)
+            .field("due_in", &self.due_in)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<const W: usize> PartialEq for Background<W> {
+    /// Equal when they replace the same tree at the same time with the same result (the
+    /// worker's output depends only on its snapshot and seed).
+    fn eq(&self, other: &Self) -> bool {
+        self.tree == other.tree
+            && self.snapshot_ids == other.snapshot_ids
+            && self.due_in == other.due_in
+            && (Arc::ptr_eq(&self.state, &other.state) || self.result() == other.result())
+    }
+}
+
+/// Builds a tree over `ids` (with their descriptors) from scratch; its leaves hold the word ids
+/// only ([`BinaryIndex::install`] fills in the descriptors).
+pub(crate) fn build_tree<const W: usize>(
+    ids: &[WordId],
+    descs: &[[u64; W]],
+    params: &BowParams,
+    rng: &mut Rng,
+) -> Tree<W> {
+    let mut tree = Tree { nodes: Vec::new() };
+    let all: Vec<u32> = (0..ids.len() as u32).collect();
+    build_node(&mut tree, ids, descs, all, params, rng);
+    tree
+}
+
+fn build_node<const W: usize>(
+    tree: &mut Tree<W>,
+    ids: &[WordId],
+    descs: &[[u64; W]],
+    members: Vec<u32>,
+    params: &BowParams,
+    rng: &mut Rng,
+) -> u32 {
+    let me = tree.nodes.len() as u32;
+    tree.nodes.push(Node::Leaf {
+        words: Vec::new(),
+        descs: Vec::new(),
+    });
+    match partition(descs, &members, params, rng) {
+        Some((centers, groups)) => {
+            let children = groups
+                .into_iter()
+                .map(|g| build_node(tree, ids, descs, g, params, rng))
+                .collect();
+            tree.nodes[me as usize] = Node::Internal { centers, children };
+        }
+        None => {
+            // the descriptors are filled in by `install`, from the words as they are then
+            tree.nodes[me as usize] = Node::Leaf {
+                words: members.iter().map(|&m| ids[m as usize]).collect(),
+                descs: Vec::new(),
+            };
+        }
+    }
+    me
+}
+
+/// `k` random centres among `members` (positions into `descs`) and the members nearest to
+/// each, or `None` when they fit in a leaf or cannot be separated (all in one group).
+#[allow(clippy::type_complexity)]
+fn partition<const W: usize>(
+    descs: &[[u64; W]],
+    members: &[u32],
+    params: &BowParams,
+    rng: &mut Rng,
+) -> Option<(Vec<[u64; W]>, Vec<Vec<u32>>)> {
+    if members.len() <= params.leaf_size {
+        return None;
+    }
+    let k = params.branching.min(members.len());
+    // k distinct members by a partial Fisher-Yates shuffle of positions
+    let mut pos: Vec<usize> = (0..members.len()).collect();
+    for i in 0..k {
+        let j = i + rng.below(members.len() - i);
+        pos.swap(i, j);
+    }
+    let centers: Vec<[u64; W]> = pos[..k]
+        .iter()
+        .map(|&p| descs[members[p] as usize])
+        .collect();
+    let mut groups = vec![Vec::new(); k];
+    for &m in members {
+        groups[nearest(&centers, &descs[m as usize])].push(m);
+    }
+    let (centers, groups): (Vec<[u64; W]>, Vec<Vec<u32>>) = centers
+        .into_iter()
+        .zip(groups)
+        .filter(|(_, g)| !g.is_empty())
+        .unzip();
+    if groups.len() < 2 {
+        return None;
+    }
+    Some((centers, groups))
+}
+
 /// The result of a nearest-neighbour search.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Neighbours {
@@ -74,8 +228,10 @@ pub struct BinaryIndex<const W: usize> {
     pub(crate) rebuilds: u32,
     /// (image at which to check, word): words that may become purgeable, in creation order
     pub(crate) pending: std::collections::VecDeque<(u32, WordId)>,
-    /// trees still to rebuild in the current rebuild cycle (one per image)
+    /// trees still to rebuild in the current rebuild cycle (one after the other)
     pub(crate) rebuild_queue: Vec<u32>,
+    /// the tree being rebuilt in the background
+    pub(crate) background: Option<Background<W>>,
 }
 
 impl<const W: usize> BinaryIndex<W> {
@@ -100,6 +256,7 @@ impl<const W: usize> BinaryIndex<W> {
             rebuilds: 0,
             pending: std::collections::VecDeque::new(),
             rebuild_queue: Vec::new(),
+            background: None,
         }
     }
 
@@ -118,9 +275,15 @@ impl<const W: usize> BinaryIndex<W> {
         self.words.len()
     }
 
-    /// How many times the trees were rebuilt from scratch.
+    /// How many rebuild cycles started (each rebuilds every tree, one after the other, in the
+    /// background; [`BinaryIndex::rebuild`] counts one too).
     pub fn rebuilds(&self) -> u32 {
         self.rebuilds
+    }
+
+    /// True while a tree is being rebuilt in the background (its swap is still to come).
+    pub fn rebuild_in_progress(&self) -> bool {
+        self.background.is_some()
     }
 
     /// The current descriptor of a live word.
@@ -275,12 +438,23 @@ impl<const W: usize> BinaryIndex<W> {
         id
     }
 
-    /// Rebuilds when the vocabulary has outgrown the last build: one tree now and one more
-    /// per later call (per image), so that no image pays for all trees at once; words added in
-    /// between go into the old trees incrementally.
+    /// Called once per image: swaps in a background rebuild that is due, starts the next tree
+    /// of the cycle, or starts a cycle when the vocabulary has outgrown the last build by
+    /// `rebuild_factor`.
     pub(crate) fn maybe_rebuild(&mut self) {
-        if let Some(t) = self.rebuild_queue.pop() {
-            self.rebuild_tree(t as usize);
+        if let Some(b) = self.background.as_mut() {
+            if b.due_in > 0 {
+                b.due_in -= 1;
+                return;
+            }
+        }
+        if let Some(b) = self.background.take() {
+            if let Some(tree) = b.result() {
+                self.install(b.tree as usize, tree, b.snapshot_ids);
+            }
+            if let Some(t) = self.rebuild_queue.pop() {
+                self.start_build(t as usize);
+            }
             return;
         }
         let threshold =
@@ -289,85 +463,90 @@ impl<const W: usize> BinaryIndex<W> {
             self.built_at = self.live;
             self.rebuilds += 1;
             self.rebuild_queue = (1..self.trees.len() as u32).rev().collect();
-            self.rebuild_tree(0);
+            self.start_build(0);
+        }
+    }
+
+    /// The live words, as ids and descriptors.
+    fn snapshot(&self) -> (Vec<WordId>, Vec<[u64; W]>) {
+        self.words
+            .iter()
+            .enumerate()
+            .filter(|(_, w)| w.alive)
+            .map(|(i, w)| (i as WordId, w.desc))
+            .unzip()
+    }
+
+    /// The seed of a tree's rebuild: fixed by the cycle and the tree, not by the thread.
+    fn build_rng(&self, t: usize) -> Rng {
+        let mix = (u64::from(self.rebuilds) << 16 | t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        Rng(self.params.seed ^ mix)
+    }
+
+    /// Starts rebuilding tree `t` on a worker thread (or here, when no thread can be started).
+    fn start_build(&mut self, t: usize) {
+        let (ids, descs) = self.snapshot();
+        let params = self.params;
+        let mut rng = self.build_rng(t);
+        let snapshot_ids = self.words.len() as u32;
+        let due_in = 1 + (self.live / WORDS_PER_IMAGE_OF_DELAY) as u32;
+        let spawned = std::thread::Builder::new()
+            .name("dkslam-bow-rebuild".into())
+            .spawn(move || build_tree(&ids, &descs, &params, &mut rng));
+        match spawned {
+            Ok(handle) => {
+                self.background = Some(Background {
+                    tree: t as u32,
+                    snapshot_ids,
+                    due_in,
+                    state: Arc::new(Mutex::new(BuildState::Running(handle))),
+                });
+            }
+            Err(_) => self.rebuild_tree(t),
+        }
+    }
+
+    /// Makes `tree` (built from the words with ids below `snapshot_ids` that were live then)
+    /// tree `t`: drops the words purged since, refreshes the descriptors changed by merges,
+    /// and inserts the words created since.
+    pub(crate) fn install(&mut self, t: usize, mut tree: Tree<W>, snapshot_ids: u32) {
+        let n_trees = self.trees.len();
+        for (idx, node) in tree.nodes.iter_mut().enumerate() {
+            if let Node::Leaf { words, descs } = node {
+                words.retain(|&w| self.words.get(w as usize).is_some_and(|x| x.alive));
+                descs.clear();
+                for &w in words.iter() {
+                    descs.push(self.words[w as usize].desc);
+                    self.word_leaf[w as usize * n_trees + t] = idx as u32;
+                }
+            }
+        }
+        self.trees[t] = tree;
+        for w in snapshot_ids..self.words.len() as u32 {
+            if self.words[w as usize].alive {
+                self.insert_into_tree(t, w);
+            }
         }
     }
 
     fn rebuild_tree(&mut self, t: usize) {
-        let live: Vec<WordId> = (0..self.words.len() as WordId)
-            .filter(|&w| self.words[w as usize].alive)
-            .collect();
-        let mut tree = Tree { nodes: Vec::new() };
-        self.build_node(&mut tree, t, live);
-        self.trees[t] = tree;
+        let (ids, descs) = self.snapshot();
+        let mut rng = self.build_rng(t);
+        let tree = build_tree(&ids, &descs, &self.params, &mut rng);
+        let snapshot_ids = self.words.len() as u32;
+        self.install(t, tree, snapshot_ids);
     }
 
-    /// Rebuilds every tree from the live words now.
+    /// Rebuilds every tree from the live words now, on this thread (a background rebuild in
+    /// progress is dropped).
     pub fn rebuild(&mut self) {
+        self.background = None;
+        self.rebuilds += 1;
         for t in 0..self.trees.len() {
             self.rebuild_tree(t);
         }
         self.rebuild_queue.clear();
         self.built_at = self.live;
-        self.rebuilds += 1;
-    }
-
-    fn build_node(&mut self, tree: &mut Tree<W>, t: usize, words: Vec<WordId>) -> u32 {
-        let me = tree.nodes.len() as u32;
-        tree.nodes.push(Node::Leaf {
-            words: Vec::new(),
-            descs: Vec::new(),
-        });
-        match self.partition(&words) {
-            Some((centers, groups)) => {
-                let mut children = Vec::with_capacity(groups.len());
-                for g in groups {
-                    children.push(self.build_node(tree, t, g));
-                }
-                tree.nodes[me as usize] = Node::Internal { centers, children };
-            }
-            None => {
-                for &w in &words {
-                    self.word_leaf[w as usize * self.trees.len() + t] = me;
-                }
-                let descs = words.iter().map(|&w| self.words[w as usize].desc).collect();
-                tree.nodes[me as usize] = Node::Leaf { words, descs };
-            }
-        }
-        me
-    }
-
-    /// `k` random centres and the words nearest to each, or `None` when the words fit in a
-    /// leaf or cannot be separated (all in one group).
-    #[allow(clippy::type_complexity)]
-    fn partition(&mut self, words: &[WordId]) -> Option<(Vec<[u64; W]>, Vec<Vec<WordId>>)> {
-        if words.len() <= self.params.leaf_size {
-            return None;
-        }
-        let k = self.params.branching.min(words.len());
-        // k distinct members by a partial Fisher-Yates shuffle of positions
-        let mut pos: Vec<usize> = (0..words.len()).collect();
-        for i in 0..k {
-            let j = i + self.rng.below(words.len() - i);
-            pos.swap(i, j);
-        }
-        let centers: Vec<[u64; W]> = pos[..k]
-            .iter()
-            .map(|&p| self.words[words[p] as usize].desc)
-            .collect();
-        let mut groups = vec![Vec::new(); k];
-        for &w in words {
-            groups[nearest(&centers, &self.words[w as usize].desc)].push(w);
-        }
-        let (centers, groups): (Vec<[u64; W]>, Vec<Vec<WordId>>) = centers
-            .into_iter()
-            .zip(groups)
-            .filter(|(_, g)| !g.is_empty())
-            .unzip();
-        if groups.len() < 2 {
-            return None;
-        }
-        Some((centers, groups))
     }
 
     fn insert_into_tree(&mut self, t: usize, w: WordId) {
@@ -392,22 +571,25 @@ impl<const W: usize> BinaryIndex<W> {
     }
 
     fn split_leaf(&mut self, t: usize, node: u32) {
-        let words = match &self.trees[t].nodes[node as usize] {
-            Node::Leaf { words, .. } => words.clone(),
+        let (ids, descs) = match &self.trees[t].nodes[node as usize] {
+            Node::Leaf { words, descs } => (words.clone(), descs.clone()),
             Node::Internal { .. } => return,
         };
-        let Some((centers, groups)) = self.partition(&words) else {
+        let members: Vec<u32> = (0..ids.len() as u32).collect();
+        let Some((centers, groups)) = partition(&descs, &members, &self.params, &mut self.rng)
+        else {
             return;
         };
         let n_trees = self.trees.len();
         let mut children = Vec::with_capacity(groups.len());
         for g in groups {
             let id = self.trees[t].nodes.len() as u32;
-            for &w in &g {
+            let words: Vec<WordId> = g.iter().map(|&m| ids[m as usize]).collect();
+            for &w in &words {
                 self.word_leaf[w as usize * n_trees + t] = id;
             }
-            let descs = g.iter().map(|&w| self.words[w as usize].desc).collect();
-            self.trees[t].nodes.push(Node::Leaf { words: g, descs });
+            let descs = g.iter().map(|&m| descs[m as usize]).collect();
+            self.trees[t].nodes.push(Node::Leaf { words, descs });
             children.push(id);
         }
         self.trees[t].nodes[node as usize] = Node::Internal { centers, children };
@@ -562,4 +744,70 @@ fn nearest<const W: usize>(centers: &[[u64; W]], q: &[u64; W]) -> usize {
         }
     }
     best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{Stream, StreamSpec};
+
+    /// Every tree holds exactly the live words, with their current descriptors, where
+    /// `word_leaf` says.
+    fn assert_consistent(ix: &BinaryIndex<4>) {
+        let n_trees = ix.trees.len();
+        let live: Vec<WordId> = (0..ix.words.len() as WordId)
+            .filter(|&w| ix.words[w as usize].alive)
+            .collect();
+        for (t, tree) in ix.trees.iter().enumerate() {
+            let mut seen = Vec::new();
+            for (idx, node) in tree.nodes.iter().enumerate() {
+                if let Node::Leaf { words, descs } = node {
+                    assert_eq!(words.len(), descs.len());
+                    for (&w, d) in words.iter().zip(descs) {
+                        assert_eq!(*d, ix.words[w as usize].desc, "tree {t} word {w}");
+                        assert_eq!(ix.word_leaf[w as usize * n_trees + t], idx as u32);
+                        seen.push(w);
+                    }
+                }
+            }
+            seen.sort_unstable();
+            assert_eq!(seen, live, "tree {t}");
+        }
+    }
+
+    #[test]
+    fn background_rebuilds_swap_in_consistent_trees() {
+        let params = BowParams {
+            leaf_size: 8,
+            branching: 4,
+            rebuild_factor: 1.3,
+            ..Default::default()
+        };
+        let mut db = crate::BowDatabase::<4>::new(params).expect("valid");
+        let spec = StreamSpec {
+            descriptors: 150,
+            revisits: Some((60, 10)),
+            ..Default::default()
+        };
+        let mut swaps = 0;
+        for img in Stream::new(spec).take(160) {
+            let before = db.index.background.as_ref().map(|b| b.tree);
+            db.add_image(&img);
+            let after = db.index.background.as_ref().map(|b| b.tree);
+            if before.is_some() && before != after {
+                swaps += 1;
+                assert_consistent(&db.index);
+            }
+        }
+        assert!(
+            db.index.rebuilds() >= 2,
+            "rebuild cycles {}",
+            db.index.rebuilds()
+        );
+        assert!(swaps >= 2 * params.trees, "{swaps} swaps");
+        assert_consistent(&db.index);
+        db.index.rebuild();
+        assert!(!db.index.rebuild_in_progress());
+        assert_consistent(&db.index);
+    }
 }

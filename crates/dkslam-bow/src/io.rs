@@ -4,6 +4,8 @@
 //! width in 64-bit words (u32), the payload length (u64), the payload, and the FNV-1a 64-bit hash
 //! of the payload. A wrong magic, version or width, a short file or a hash mismatch is an error;
 //! nothing is half-loaded. Saving writes a temporary sibling and renames it over the target.
+//! A background rebuild in progress is waited for and saved with its swap time (version 2), so
+//! a loaded database goes on exactly as the saved one would have.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -11,12 +13,12 @@ use std::path::Path;
 use crate::database::{BowDatabase, ImageEntry};
 use crate::error::{BowError, Result};
 use crate::hamming::Rng;
-use crate::index::{BinaryIndex, Node, Tree, Word};
+use crate::index::{Background, BinaryIndex, BuildState, Node, Tree, Word};
 use crate::params::{BowParams, MergePolicy};
 
 const MAGIC: &[u8; 8] = b"DKBOWIDX";
-/// The format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The format version this build writes. Version 1 (before background rebuilds) is still read.
+pub const FORMAT_VERSION: u32 = 2;
 
 fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -163,6 +165,82 @@ fn read_params(r: &mut Reader<'_>) -> Result<BowParams> {
     Ok(p)
 }
 
+fn write_tree<const W: usize>(w: &mut Writer, t: &Tree<W>) {
+    w.len(t.nodes.len());
+    for n in &t.nodes {
+        match n {
+            Node::Internal { centers, children } => {
+                w.u8(0);
+                w.len(centers.len());
+                for (c, &ch) in centers.iter().zip(children) {
+                    for v in c {
+                        w.u64(*v);
+                    }
+                    w.u32(ch);
+                }
+            }
+            Node::Leaf { words, .. } => {
+                w.u8(1);
+                w.len(words.len());
+                for &x in words {
+                    w.u32(x);
+                }
+            }
+        }
+    }
+}
+
+/// A tree as [`write_tree`] wrote it; leaf descriptors are taken from `words`.
+fn read_tree<const W: usize>(r: &mut Reader<'_>, words: &[Word<W>]) -> Result<Tree<W>> {
+    let n_words = words.len();
+    let n_nodes = r.len(9)?;
+    let mut nodes = Vec::with_capacity(n_nodes);
+    for idx in 0..n_nodes {
+        match r.u8()? {
+            0 => {
+                let k = r.len(8 * W + 4)?;
+                if k == 0 {
+                    return Err(r.err(format!("node {idx}: an internal node without children")));
+                }
+                let mut centers = Vec::with_capacity(k);
+                let mut children = Vec::with_capacity(k);
+                for _ in 0..k {
+                    let mut c = [0u64; W];
+                    for v in c.iter_mut() {
+                        *v = r.u64()?;
+                    }
+                    centers.push(c);
+                    let ch = r.u32()?;
+                    // children are always stored after their parent: no cycles
+                    if ch as usize >= n_nodes || ch as usize <= idx {
+                        return Err(r.err(format!("node {idx}: child node {ch} out of range")));
+                    }
+                    children.push(ch);
+                }
+                nodes.push(Node::Internal { centers, children });
+            }
+            1 => {
+                let k = r.len(4)?;
+                let mut ws = Vec::with_capacity(k);
+                for _ in 0..k {
+                    let x = r.u32()?;
+                    if x as usize >= n_words {
+                        return Err(r.err(format!("word {x} out of range")));
+                    }
+                    ws.push(x);
+                }
+                let descs = ws.iter().map(|&x| words[x as usize].desc).collect();
+                nodes.push(Node::Leaf { words: ws, descs });
+            }
+            other => return Err(r.err(format!("bad node tag {other}"))),
+        }
+    }
+    if nodes.is_empty() {
+        return Err(r.err("a tree without nodes"));
+    }
+    Ok(Tree { nodes })
+}
+
 impl<const W: usize> BowDatabase<W> {
     /// The database as bytes (see the module docs).
     pub fn to_bytes(&self) -> Vec<u8> {
@@ -188,28 +266,7 @@ impl<const W: usize> BowDatabase<W> {
         }
         w.len(ix.trees.len());
         for t in &ix.trees {
-            w.len(t.nodes.len());
-            for n in &t.nodes {
-                match n {
-                    Node::Internal { centers, children } => {
-                        w.u8(0);
-                        w.len(centers.len());
-                        for (c, &ch) in centers.iter().zip(children) {
-                            for v in c {
-                                w.u64(*v);
-                            }
-                            w.u32(ch);
-                        }
-                    }
-                    Node::Leaf { words, .. } => {
-                        w.u8(1);
-                        w.len(words.len());
-                        for &x in words {
-                            w.u32(x);
-                        }
-                    }
-                }
-            }
+            write_tree(&mut w, t);
         }
         w.len(ix.word_leaf.len());
         for &l in &ix.word_leaf {
@@ -227,6 +284,20 @@ impl<const W: usize> BowDatabase<W> {
         w.len(ix.rebuild_queue.len());
         for &t in &ix.rebuild_queue {
             w.u32(t);
+        }
+        match ix
+            .background
+            .as_ref()
+            .and_then(|b| b.result().map(|tree| (b, tree)))
+        {
+            Some((b, tree)) => {
+                w.u8(1);
+                w.u32(b.tree);
+                w.u32(b.snapshot_ids);
+                w.u32(b.due_in);
+                write_tree(&mut w, &tree);
+            }
+            None => w.u8(0),
         }
         w.len(self.images.len());
         for img in &self.images {
@@ -275,9 +346,9 @@ impl<const W: usize> BowDatabase<W> {
             return Err(r.err("not a dkslam BoW file (wrong magic)"));
         }
         let version = r.u32()?;
-        if version != FORMAT_VERSION {
+        if !(1..=FORMAT_VERSION).contains(&version) {
             return Err(r.err(format!(
-                "format version {version}, this build reads version {FORMAT_VERSION}"
+                "format version {version}, this build reads versions 1 to {FORMAT_VERSION}"
             )));
         }
         let width = r.u32()?;
@@ -340,56 +411,7 @@ impl<const W: usize> BowDatabase<W> {
         }
         let mut trees = Vec::with_capacity(n_trees);
         for _ in 0..n_trees {
-            let n_nodes = r.len(9)?;
-            let mut nodes = Vec::with_capacity(n_nodes);
-            for idx in 0..n_nodes {
-                match r.u8()? {
-                    0 => {
-                        let k = r.len(8 * W + 4)?;
-                        if k == 0 {
-                            return Err(
-                                r.err(format!("node {idx}: an internal node without children"))
-                            );
-                        }
-                        let mut centers = Vec::with_capacity(k);
-                        let mut children = Vec::with_capacity(k);
-                        for _ in 0..k {
-                            let mut c = [0u64; W];
-                            for v in c.iter_mut() {
-                                *v = r.u64()?;
-                            }
-                            centers.push(c);
-                            let ch = r.u32()?;
-                            // children are always stored after their parent: no cycles
-                            if ch as usize >= n_nodes || ch as usize <= idx {
-                                return Err(
-                                    r.err(format!("node {idx}: child node {ch} out of range"))
-                                );
-                            }
-                            children.push(ch);
-                        }
-                        nodes.push(Node::Internal { centers, children });
-                    }
-                    1 => {
-                        let k = r.len(4)?;
-                        let mut ws = Vec::with_capacity(k);
-                        for _ in 0..k {
-                            let x = r.u32()?;
-                            if x as usize >= n_words {
-                                return Err(r.err(format!("word {x} out of range")));
-                            }
-                            ws.push(x);
-                        }
-                        let descs = ws.iter().map(|&x| words[x as usize].desc).collect();
-                        nodes.push(Node::Leaf { words: ws, descs });
-                    }
-                    other => return Err(r.err(format!("bad node tag {other}"))),
-                }
-            }
-            if nodes.is_empty() {
-                return Err(r.err("a tree without nodes"));
-            }
-            trees.push(Tree { nodes });
+            trees.push(read_tree(&mut r, &words)?);
         }
         let n_leaf = r.len(4)?;
         if n_leaf != n_words * n_trees {
@@ -422,6 +444,33 @@ impl<const W: usize> BowDatabase<W> {
             }
             rebuild_queue.push(t);
         }
+        let background = match if version >= 2 { r.u8()? } else { 0 } {
+            0 => None,
+            1 => {
+                let tree = r.u32()?;
+                let snapshot_ids = r.u32()?;
+                let due_in = r.u32()?;
+                if tree as usize >= n_trees || snapshot_ids as usize > n_words {
+                    return Err(r.err(format!(
+                        "background rebuild of tree {tree} from {snapshot_ids} words out of range"
+                    )));
+                }
+                let mut built = read_tree(&mut r, &words)?;
+                // as the worker leaves it: descriptors are filled in at the swap
+                for node in &mut built.nodes {
+                    if let Node::Leaf { descs, .. } = node {
+                        descs.clear();
+                    }
+                }
+                Some(Background {
+                    tree,
+                    snapshot_ids,
+                    due_in,
+                    state: std::sync::Arc::new(std::sync::Mutex::new(BuildState::Done(built))),
+                })
+            }
+            other => return Err(r.err(format!("bad background flag {other}"))),
+        };
         let n_images = r.len(8)?;
         let mut images = Vec::with_capacity(n_images);
         let mut inverted: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n_words];
@@ -481,6 +530,7 @@ impl<const W: usize> BowDatabase<W> {
                 rebuilds,
                 pending,
                 rebuild_queue,
+                background,
             },
             images,
             inverted,

@@ -3,6 +3,11 @@
 //! multi-index hash of its 16-bit chunks (two 256-bit descriptors less than 16 bits apart share
 //! at least one chunk, by the pigeonhole principle). An unambiguous hit within
 //! `temporal_max_distance` takes that descriptor's word without searching the trees.
+//!
+//! The set also holds the words of the previous image's loop candidate (the best island's top
+//! image, consistent or not yet) and of the candidate's two neighbours: during a revisit the
+//! next image sees the same old place, and its descriptors match that place's words rather
+//! than the previous image's.
 
 use crate::hamming::hamming;
 use crate::index::WordId;

@@ -270,6 +270,44 @@ fn a_saved_database_loads_and_answers_identically() {
 }
 
 #[test]
+fn a_database_saved_during_a_background_rebuild_goes_on_identically() {
+    let params = BowParams {
+        leaf_size: 8,
+        branching: 4,
+        rebuild_factor: 1.3,
+        recent_window: 20,
+        ..Default::default()
+    };
+    let spec = StreamSpec {
+        descriptors: 150,
+        revisits: Some((60, 10)),
+        ..Default::default()
+    };
+    let images: Vec<Vec<[u64; 4]>> = Stream::new(spec).take(200).collect();
+    let mut db = BowDatabase::<4>::new(params).expect("valid");
+    let mut split = None;
+    for (i, img) in images.iter().enumerate() {
+        db.add_image(img);
+        if i >= 40 && db.index().rebuild_in_progress() {
+            split = Some(i + 1);
+            break;
+        }
+    }
+    let split = split.expect("a rebuild in progress after 40 images");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("bow.bin");
+    db.save(&path).expect("save");
+    let mut loaded = BowDatabase::<4>::load(&path).expect("load");
+    assert!(loaded.index().rebuild_in_progress());
+    assert_eq!(loaded, db);
+    for img in &images[split..] {
+        assert_eq!(loaded.add_image(img), db.add_image(img));
+    }
+    assert!(db.index().rebuilds() >= 2);
+    assert_eq!(loaded.to_bytes(), db.to_bytes());
+}
+
+#[test]
 fn invalid_parameters_name_the_field() {
     let e = BowDatabase::<4>::new(BowParams {
         ratio: 1.5,
