@@ -62,34 +62,6 @@ impl From<Format> for TrajectoryFormat {
     }
 }
 
-/// Guesses the format from the extension and the first data line.
-pub fn detect_format(path: &Path) -> Result<TrajectoryFormat> {
-    if path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
-    {
-        return Ok(TrajectoryFormat::Euroc);
-    }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let line = text
-        .lines()
-        .map(str::trim)
-        .find(|l| !l.is_empty() && !l.starts_with('#'))
-        .with_context(|| format!("{}: no data lines", path.display()))?;
-    if line.contains(',') {
-        return Ok(TrajectoryFormat::Euroc);
-    }
-    match line.split_whitespace().count() {
-        8 => Ok(TrajectoryFormat::Tum),
-        12 | 13 => Ok(TrajectoryFormat::Kitti),
-        n => bail!(
-            "{}: cannot tell the format from a first line of {n} columns (TUM has 8, KITTI 12 or 13); pass --format",
-            path.display()
-        ),
-    }
-}
-
 /// Options of a pair evaluation.
 #[derive(Debug, Clone)]
 pub struct PairOptions {
@@ -206,7 +178,7 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
     }
     let format = match o.format {
         Some(f) => f.into(),
-        None => detect_format(&o.gt)?,
+        None => dkslam_data::detect_format(&o.gt)?,
     };
     let gt = read(&o.gt, format)?;
     let est = read(&o.est, format)?;

@@ -7,6 +7,7 @@
 //! - `cargo xtask eval kitti --root DIR --results DIR`: the KITTI table of the DK-SLAM paper.
 //! - `cargo xtask fixtures [--check]`: regenerate (or verify) the bundled fixtures.
 
+mod baselines;
 mod eval;
 mod features_eval;
 mod fixtures;
@@ -132,9 +133,20 @@ struct PairArgs {
     /// Plot title.
     #[arg(long)]
     title: Option<String>,
-    /// Output folder for report.json, report.md and trajectory.png.
+    /// Output folder for report.json, report.md and trajectory.png (with --check: the runs
+    /// and report.md under OUT/check).
     #[arg(long, default_value = "out/eval")]
     out: PathBuf,
+    /// Runs the cases of the baseline file and fails when one regresses beyond its tolerance
+    /// (ATE, tracked frames, loops; frames/s in release builds only).
+    #[arg(long, conflicts_with_all = ["gt", "est"])]
+    check: bool,
+    /// The baseline file of --check.
+    #[arg(long, default_value = "docs/baselines.toml")]
+    baselines: PathBuf,
+    /// With --check: only the cases whose name contains this.
+    #[arg(long, requires = "check")]
+    only: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -461,6 +473,15 @@ fn run_eval(cmd: EvalCmd) -> Result<()> {
                 kitti_eval::run(&root, &seq, ablation, &out)
             }
         },
+        EvalCmd { sub: None, pair } if pair.check => {
+            let root = workspace_root();
+            let file = if pair.baselines.is_absolute() {
+                pair.baselines.clone()
+            } else {
+                root.join(&pair.baselines)
+            };
+            baselines::check(&root, &file, pair.only.as_deref(), &pair.out.join("check"))
+        }
         EvalCmd { sub: None, pair } => {
             let (Some(gt), Some(est)) = (pair.gt, pair.est) else {
                 bail!(

@@ -57,9 +57,10 @@ pub(crate) struct Tree<const W: usize> {
 }
 
 /// The swap of a background rebuild comes `1 + live words / WORDS_PER_IMAGE_OF_DELAY` images
-/// after its snapshot. A build takes about 0.7 us per word on a 2-core x86-64 (250 ms at 380k
-/// words), and an image about 5 ms at that size, so the worker is done long before the swap;
-/// when it is not, the swap waits for it (slower, never different).
+/// after its snapshot. The worker takes about 1.1 us per word on the 2-core development machine
+/// (450-640 ms at 500k words) while an image takes about 9 ms at that size, so it is done
+/// before the swap (127 images later); when it is not, the swap waits for it (slower, never
+/// different).
 pub(crate) const WORDS_PER_IMAGE_OF_DELAY: usize = 4000;
 
 pub(crate) enum BuildState<const W: usize> {
@@ -82,8 +83,8 @@ pub(crate) struct Background<const W: usize> {
 }
 
 impl<const W: usize> Background<W> {
-    /// Waits for the worker; its tree, or `None` when it failed.
-    pub(crate) fn result(&self) -> Option<Tree<W>> {
+    /// Waits for the worker (the result stays for other clones and comparisons).
+    fn wait(&self) -> std::sync::MutexGuard<'_, BuildState<W>> {
         let mut state = self.state.lock().unwrap_or_else(PoisonError::into_inner);
         if matches!(&*state, BuildState::Running(_)) {
             if let BuildState::Running(handle) = std::mem::replace(&mut *state, BuildState::Failed)
@@ -93,9 +94,30 @@ impl<const W: usize> Background<W> {
                 }
             }
         }
-        match &*state {
+        state
+    }
+
+    /// Waits for the worker; a copy of its tree, or `None` when it failed.
+    pub(crate) fn result(&self) -> Option<Tree<W>> {
+        match &*self.wait() {
             BuildState::Done(tree) => Some(tree.clone()),
             _ => None,
+        }
+    }
+
+    /// Waits for the worker and takes its tree (without a copy unless a clone of this index
+    /// still shares it).
+    pub(crate) fn into_result(self) -> Option<Tree<W>> {
+        drop(self.wait());
+        match Arc::try_unwrap(self.state) {
+            Ok(state) => match state.into_inner().unwrap_or_else(PoisonError::into_inner) {
+                BuildState::Done(tree) => Some(tree),
+                _ => None,
+            },
+            Err(shared) => match &*shared.lock().unwrap_or_else(PoisonError::into_inner) {
+                BuildState::Done(tree) => Some(tree.clone()),
+                _ => None,
+            },
         }
     }
 }
@@ -117,12 +139,26 @@ impl<const W: usize> PartialEq for Background<W> {
         self.tree == other.tree
             && self.snapshot_ids == other.snapshot_ids
             && self.due_in == other.due_in
-            && (Arc::ptr_eq(&self.state, &other.state) || self.result() == other.result())
+            && (Arc::ptr_eq(&self.state, &other.state)
+                || match (self.result(), other.result()) {
+                    (Some(a), Some(b)) => same_shape(&a, &b),
+                    (None, None) => true,
+                    _ => false,
+                })
     }
 }
 
-/// Builds a tree over `ids` (with their descriptors) from scratch; its leaves hold the word ids
-/// only ([`BinaryIndex::install`] fills in the descriptors).
+/// Same nodes, centres and leaf members (leaf descriptors may differ where words changed
+/// after the snapshot: the swap refreshes them).
+fn same_shape<const W: usize>(a: &Tree<W>, b: &Tree<W>) -> bool {
+    a.nodes.len() == b.nodes.len()
+        && a.nodes.iter().zip(&b.nodes).all(|(x, y)| match (x, y) {
+            (Node::Leaf { words: p, .. }, Node::Leaf { words: q, .. }) => p == q,
+            (x, y) => x == y,
+        })
+}
+
+/// Builds a tree over `ids` (with their descriptors) from scratch.
 pub(crate) fn build_tree<const W: usize>(
     ids: &[WordId],
     descs: &[[u64; W]],
@@ -157,10 +193,9 @@ fn build_node<const W: usize>(
             tree.nodes[me as usize] = Node::Internal { centers, children };
         }
         None => {
-            // the descriptors are filled in by `install`, from the words as they are then
             tree.nodes[me as usize] = Node::Leaf {
                 words: members.iter().map(|&m| ids[m as usize]).collect(),
-                descs: Vec::new(),
+                descs: members.iter().map(|&m| descs[m as usize]).collect(),
             };
         }
     }
@@ -232,6 +267,8 @@ pub struct BinaryIndex<const W: usize> {
     pub(crate) rebuild_queue: Vec<u32>,
     /// the tree being rebuilt in the background
     pub(crate) background: Option<Background<W>>,
+    /// words merged (with a changed descriptor) or purged since the background snapshot
+    pub(crate) changed: Vec<WordId>,
 }
 
 impl<const W: usize> BinaryIndex<W> {
@@ -257,6 +294,7 @@ impl<const W: usize> BinaryIndex<W> {
             pending: std::collections::VecDeque::new(),
             rebuild_queue: Vec::new(),
             background: None,
+            changed: Vec::new(),
         }
     }
 
@@ -449,8 +487,9 @@ impl<const W: usize> BinaryIndex<W> {
             }
         }
         if let Some(b) = self.background.take() {
-            if let Some(tree) = b.result() {
-                self.install(b.tree as usize, tree, b.snapshot_ids);
+            let (t, snapshot_ids) = (b.tree as usize, b.snapshot_ids);
+            if let Some(tree) = b.into_result() {
+                self.install(t, tree, snapshot_ids);
             }
             if let Some(t) = self.rebuild_queue.pop() {
                 self.start_build(t as usize);
@@ -469,12 +508,15 @@ impl<const W: usize> BinaryIndex<W> {
 
     /// The live words, as ids and descriptors.
     fn snapshot(&self) -> (Vec<WordId>, Vec<[u64; W]>) {
-        self.words
-            .iter()
-            .enumerate()
-            .filter(|(_, w)| w.alive)
-            .map(|(i, w)| (i as WordId, w.desc))
-            .unzip()
+        let mut ids = Vec::with_capacity(self.live);
+        let mut descs = Vec::with_capacity(self.live);
+        for (i, w) in self.words.iter().enumerate() {
+            if w.alive {
+                ids.push(i as WordId);
+                descs.push(w.desc);
+            }
+        }
+        (ids, descs)
     }
 
     /// The seed of a tree's rebuild: fixed by the cycle and the tree, not by the thread.
@@ -486,6 +528,7 @@ impl<const W: usize> BinaryIndex<W> {
     /// Starts rebuilding tree `t` on a worker thread (or here, when no thread can be started).
     fn start_build(&mut self, t: usize) {
         let (ids, descs) = self.snapshot();
+        self.changed.clear();
         let params = self.params;
         let mut rng = self.build_rng(t);
         let snapshot_ids = self.words.len() as u32;
@@ -506,22 +549,48 @@ impl<const W: usize> BinaryIndex<W> {
         }
     }
 
-    /// Makes `tree` (built from the words with ids below `snapshot_ids` that were live then)
-    /// tree `t`: drops the words purged since, refreshes the descriptors changed by merges,
-    /// and inserts the words created since.
+    /// Makes `tree` (built from the words with ids below `snapshot_ids` that were live then,
+    /// with their descriptors then) tree `t`: the words changed since (`self.changed`) get
+    /// their current descriptor or, when purged, leave it, and the words created since are
+    /// inserted. The cost grows with the changes, not with the vocabulary.
     pub(crate) fn install(&mut self, t: usize, mut tree: Tree<W>, snapshot_ids: u32) {
         let n_trees = self.trees.len();
-        for (idx, node) in tree.nodes.iter_mut().enumerate() {
-            if let Node::Leaf { words, descs } = node {
-                words.retain(|&w| self.words.get(w as usize).is_some_and(|x| x.alive));
-                descs.clear();
-                for &w in words.iter() {
-                    descs.push(self.words[w as usize].desc);
+        for (idx, node) in tree.nodes.iter().enumerate() {
+            if let Node::Leaf { words, .. } = node {
+                for &w in words {
                     self.word_leaf[w as usize * n_trees + t] = idx as u32;
                 }
             }
         }
-        self.trees[t] = tree;
+        let mut changed = std::mem::take(&mut self.changed);
+        changed.sort_unstable();
+        changed.dedup();
+        for w in changed.into_iter().filter(|&w| w < snapshot_ids) {
+            let slot = w as usize * n_trees + t;
+            let Some(Node::Leaf { words, descs }) =
+                tree.nodes.get_mut(self.word_leaf[slot] as usize)
+            else {
+                continue;
+            };
+            let Some(p) = words.iter().position(|&x| x == w) else {
+                continue;
+            };
+            let word = &self.words[w as usize];
+            if word.alive {
+                descs[p] = word.desc;
+            } else {
+                // order-preserving, as the snapshot had it
+                words.remove(p);
+                descs.remove(p);
+                self.word_leaf[slot] = NO_LEAF;
+            }
+        }
+        let old = std::mem::replace(&mut self.trees[t], tree);
+        // Freeing the old tree's many small vectors takes tens of ms at 300k words: not here
+        // (when no thread can be started, the closure and the tree are dropped here).
+        let _ = std::thread::Builder::new()
+            .name("dkslam-bow-free".into())
+            .spawn(move || drop(old));
         for w in snapshot_ids..self.words.len() as u32 {
             if self.words[w as usize].alive {
                 self.insert_into_tree(t, w);
@@ -534,13 +603,17 @@ impl<const W: usize> BinaryIndex<W> {
         let mut rng = self.build_rng(t);
         let tree = build_tree(&ids, &descs, &self.params, &mut rng);
         let snapshot_ids = self.words.len() as u32;
+        // nothing changed since this snapshot; a background build's log stays for it
+        let pending = std::mem::take(&mut self.changed);
         self.install(t, tree, snapshot_ids);
+        self.changed = pending;
     }
 
     /// Rebuilds every tree from the live words now, on this thread (a background rebuild in
     /// progress is dropped).
     pub fn rebuild(&mut self) {
         self.background = None;
+        self.changed.clear();
         self.rebuilds += 1;
         for t in 0..self.trees.len() {
             self.rebuild_tree(t);
@@ -601,6 +674,9 @@ impl<const W: usize> BinaryIndex<W> {
         self.merge_word(w, desc);
         let after = self.words[w as usize].desc;
         if after != before {
+            if self.background.is_some() {
+                self.changed.push(w);
+            }
             let n_trees = self.trees.len();
             for t in 0..n_trees {
                 let leaf = self.word_leaf[w as usize * n_trees + t];
@@ -698,6 +774,9 @@ impl<const W: usize> BinaryIndex<W> {
                     }
                 }
                 self.word_leaf[w as usize * n_trees + t] = NO_LEAF;
+            }
+            if self.background.is_some() {
+                self.changed.push(w);
             }
             let word = &mut self.words[w as usize];
             word.alive = false;

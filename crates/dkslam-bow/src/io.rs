@@ -296,6 +296,10 @@ impl<const W: usize> BowDatabase<W> {
                 w.u32(b.snapshot_ids);
                 w.u32(b.due_in);
                 write_tree(&mut w, &tree);
+                w.len(ix.changed.len());
+                for &c in &ix.changed {
+                    w.u32(c);
+                }
             }
             None => w.u8(0),
         }
@@ -444,6 +448,7 @@ impl<const W: usize> BowDatabase<W> {
             }
             rebuild_queue.push(t);
         }
+        let mut changed = Vec::new();
         let background = match if version >= 2 { r.u8()? } else { 0 } {
             0 => None,
             1 => {
@@ -455,12 +460,14 @@ impl<const W: usize> BowDatabase<W> {
                         "background rebuild of tree {tree} from {snapshot_ids} words out of range"
                     )));
                 }
-                let mut built = read_tree(&mut r, &words)?;
-                // as the worker leaves it: descriptors are filled in at the swap
-                for node in &mut built.nodes {
-                    if let Node::Leaf { descs, .. } = node {
-                        descs.clear();
+                let built = read_tree(&mut r, &words)?;
+                let n_changed = r.len(4)?;
+                for _ in 0..n_changed {
+                    let w = r.u32()?;
+                    if w as usize >= n_words {
+                        return Err(r.err(format!("changed word {w} out of range")));
                     }
+                    changed.push(w);
                 }
                 Some(Background {
                     tree,
@@ -531,6 +538,7 @@ impl<const W: usize> BowDatabase<W> {
                 pending,
                 rebuild_queue,
                 background,
+                changed,
             },
             images,
             inverted,

@@ -35,8 +35,8 @@ pub mod trajectory;
 pub use dataset::{Dataset, EurocMav, Frame, KittiOdometry, TumRgbd};
 pub use error::{DataError, Result};
 pub use trajectory::{
-    format_trajectory, parse_trajectory, read_trajectory, write_trajectory, TrajPose, Trajectory,
-    TrajectoryFormat,
+    detect_format, format_trajectory, parse_trajectory, read_trajectory, write_trajectory,
+    TrajPose, Trajectory, TrajectoryFormat,
 };
 
 use std::path::Path;

@@ -155,6 +155,47 @@ impl std::fmt::Display for TrajectoryFormat {
     }
 }
 
+/// Tells a trajectory file's format: EuRoC for a `.csv` file or comma-separated values, else
+/// by the column count of the first data line (TUM 8, KITTI 12 or 13).
+///
+/// # Errors
+/// I/O errors; [`DataError::Parse`] for a file without data lines or with another column count.
+pub fn detect_format(path: &Path) -> Result<TrajectoryFormat> {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+    {
+        return Ok(TrajectoryFormat::Euroc);
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+    let Some((index, line)) = text
+        .lines()
+        .map(str::trim)
+        .enumerate()
+        .find(|(_, l)| !l.is_empty() && !l.starts_with('#'))
+    else {
+        return Err(DataError::Parse {
+            path: path.to_path_buf(),
+            line: 0,
+            message: "no data lines".into(),
+        });
+    };
+    if line.contains(',') {
+        return Ok(TrajectoryFormat::Euroc);
+    }
+    match line.split_whitespace().count() {
+        8 => Ok(TrajectoryFormat::Tum),
+        12 | 13 => Ok(TrajectoryFormat::Kitti),
+        n => Err(DataError::Parse {
+            path: path.to_path_buf(),
+            line: index + 1,
+            message: format!(
+                "cannot tell the format from {n} columns (TUM has 8, KITTI 12 or 13); pass --format"
+            ),
+        }),
+    }
+}
+
 /// Reads a trajectory file.
 ///
 /// # Errors

@@ -95,3 +95,87 @@ fn the_printed_defaults_are_a_valid_configuration() {
     let parsed = dkslam::SlamConfig::from_toml(&text, "defaults").unwrap();
     assert_eq!(parsed, dkslam::SlamConfig::default());
 }
+
+#[test]
+fn eval_reports_ate_rpe_and_kitti_errors_and_names_bad_files() {
+    let demo = root().join("fixtures/demo");
+    let run = |est: &str| {
+        let out = dkslam()
+            .args(["eval", "--json", "--gt"])
+            .arg(demo.join("gt_kitti.txt"))
+            .arg("--est")
+            .arg(demo.join(est))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let v = run("est_kitti.txt");
+    assert_eq!(v["pairs"], 600);
+    let ate = v["ate_m"]["rmse"].as_f64().unwrap();
+    assert!(ate > 0.1 && ate < 10.0, "ATE {ate}");
+    assert!(v["kitti_t_rel_percent"].as_f64().unwrap() > 0.1);
+    // The ground truth against itself: no error at all.
+    let v = run("gt_kitti.txt");
+    assert!(v["ate_m"]["rmse"].as_f64().unwrap() < 1e-9);
+    assert!(v["kitti_t_rel_percent"].as_f64().unwrap() < 1e-9);
+    // The text report names every metric.
+    let text = dkslam()
+        .args(["eval", "--gt"])
+        .arg(demo.join("gt_kitti.txt"))
+        .arg("--est")
+        .arg(demo.join("est_kitti.txt"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text.stdout);
+    for what in ["ATE m:", "RPE (1 frame)", "KITTI: t_rel"] {
+        assert!(text.contains(what), "{what} missing in\n{text}");
+    }
+    // Missing file, wrong format: status 1 and the file named once.
+    let out = dkslam()
+        .args(["eval", "--gt", "/nonexistent/gt.txt", "--est"])
+        .arg(demo.join("est_kitti.txt"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("No such file").count(), 1, "{err}");
+    assert!(err.contains("/nonexistent/gt.txt"), "{err}");
+    let out = dkslam()
+        .args(["eval", "--format", "tum", "--gt"])
+        .arg(demo.join("gt_kitti.txt"))
+        .arg("--est")
+        .arg(demo.join("est_kitti.txt"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("gt_kitti.txt:1"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn two_runs_write_byte_identical_trajectories() {
+    let run = || {
+        let out = tempfile::tempdir().unwrap();
+        let status = dkslam()
+            .args(["run", "--synthetic", "room-orbit", "--frames", "40", "--out"])
+            .arg(out.path())
+            .output()
+            .unwrap();
+        assert!(status.status.success());
+        let read = |f: &str| std::fs::read(out.path().join(f)).unwrap();
+        (read("trajectory_tum.txt"), read("keyframes_tum.txt"))
+    };
+    let (a, ak) = run();
+    let (b, bk) = run();
+    assert!(!a.is_empty() && !ak.is_empty());
+    assert!(a == b, "trajectories differ");
+    assert!(ak == bk, "keyframe trajectories differ");
+}

@@ -1,5 +1,5 @@
-//! The `dkslam` command line: run a dataset end to end, print the configuration defaults,
-//! describe a map file.
+//! The `dkslam` command line: run a dataset end to end, evaluate a trajectory, print the
+//! configuration defaults, describe a map file.
 
 use std::path::{Path, PathBuf};
 
@@ -8,6 +8,36 @@ use clap::{Parser, Subcommand};
 use dkslam::runner::{self, RunOptions};
 use dkslam::SlamConfig;
 use dkslam_map::Map;
+
+/// Writes a line to stdout; a closed pipe (`dkslam eval ... | head`) ends the program quietly
+/// instead of panicking.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let mut stdout = std::io::stdout().lock();
+        if let Err(e) = writeln!(stdout, $($arg)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            eprintln!("dkslam: error: writing to stdout: {e}");
+            std::process::exit(1);
+        }
+    }};
+}
+
+/// The error and its causes, each cause once (an I/O error's message often repeats its
+/// source's).
+fn describe(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            text.push_str(": ");
+            text.push_str(&c);
+        }
+    }
+    text
+}
 
 #[derive(Parser, Debug)]
 #[command(name = "dkslam", version, about = "DK-SLAM monocular visual SLAM")]
@@ -62,6 +92,32 @@ enum Command {
         #[command(subcommand)]
         command: MapCommand,
     },
+    /// Evaluates an estimated trajectory against ground truth (evo semantics): ATE, RPE and,
+    /// for KITTI files, t_rel / r_rel. `cargo xtask eval` adds plots and reports.
+    Eval {
+        /// Ground-truth trajectory file.
+        #[arg(long)]
+        gt: PathBuf,
+        /// Estimated trajectory file (e.g. `trajectory_tum.txt` or `trajectory_kitti.txt` of
+        /// `dkslam run`).
+        #[arg(long)]
+        est: PathBuf,
+        /// File format: tum, kitti or euroc (default: detected from the ground truth).
+        #[arg(long)]
+        format: Option<String>,
+        /// Alignment of the estimate: sim3 (monocular: scale is free), se3 or none.
+        #[arg(long, default_value = "sim3", value_parser = ["sim3", "se3", "none"])]
+        align: String,
+        /// RPE delta, frames.
+        #[arg(long, default_value_t = 1)]
+        delta: usize,
+        /// Maximum timestamp difference when associating by time (TUM, EuRoC), seconds.
+        #[arg(long, default_value_t = 0.01)]
+        max_diff: f64,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -88,7 +144,7 @@ fn map_info(path: &Path) -> Result<()> {
     let map = Map::load(path)?;
     let m = map.memory_usage();
     let traj = map.trajectory();
-    println!(
+    out!(
         "{}: {} keyframes, {} landmarks, {} observations, {} loop edges, {} frames ({} tracked), BoW {}, {:.1} MiB in memory",
         path.display(),
         map.num_keyframes(),
@@ -100,6 +156,106 @@ fn map_info(path: &Path) -> Result<()> {
         if map.bow().is_some() { "yes" } else { "no" },
         m.total() as f64 / (1024.0 * 1024.0)
     );
+    Ok(())
+}
+
+struct EvalArgs<'a> {
+    gt: &'a Path,
+    est: &'a Path,
+    format: Option<&'a str>,
+    align: &'a str,
+    delta: usize,
+    max_diff: f64,
+    json: bool,
+}
+
+fn eval(a: &EvalArgs<'_>) -> Result<()> {
+    use dkslam_data::metrics::{self, Association, Delta};
+    use dkslam_data::TrajectoryFormat;
+    use dkslam_geom::AlignmentKind;
+    let format: TrajectoryFormat = match a.format {
+        Some(f) => f
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--format {f}: {e}"))?,
+        None => dkslam_data::detect_format(a.gt)?,
+    };
+    let gt = dkslam_data::read_trajectory(a.gt, format)?;
+    let est = dkslam_data::read_trajectory(a.est, format)?;
+    let alignment = match a.align {
+        "sim3" => Some(AlignmentKind::Sim3),
+        "se3" => Some(AlignmentKind::Se3),
+        _ => None,
+    };
+    if !(a.max_diff.is_finite() && a.max_diff >= 0.0) {
+        anyhow::bail!(
+            "--max-diff must be a non-negative number of seconds, got {}",
+            a.max_diff
+        );
+    }
+    if a.delta == 0 {
+        anyhow::bail!("--delta must be at least 1 frame");
+    }
+    let how = if format == TrajectoryFormat::Kitti {
+        Association::Frame
+    } else {
+        Association::Timestamp {
+            max_diff_ns: (a.max_diff * 1e9).round() as i64,
+            offset_ns: 0,
+        }
+    };
+    let pairs = metrics::associate(&gt, &est, how)?;
+    let ate = metrics::ate(&pairs, alignment)?;
+    let rpe = metrics::rpe(&pairs, Delta::Frames(a.delta), alignment, false)?;
+    let kitti = if format == TrajectoryFormat::Kitti {
+        let k = metrics::kitti_odometry(&gt, &est, alignment)?;
+        (!k.segments.is_empty()).then_some((k.t_rel_percent, k.r_rel_deg_per_100m))
+    } else {
+        None
+    };
+    if a.json {
+        let v = serde_json::json!({
+            "ground_truth": a.gt.display().to_string(),
+            "estimate": a.est.display().to_string(),
+            "pairs": pairs.len(),
+            "alignment": a.align,
+            "scale": ate.scale,
+            "ate_m": ate.stats,
+            "rpe_delta_frames": a.delta,
+            "rpe_trans_m": rpe.trans,
+            "rpe_rot_deg": rpe.rot_deg,
+            "kitti_t_rel_percent": kitti.map(|k| k.0),
+            "kitti_r_rel_deg_per_100m": kitti.map(|k| k.1),
+        });
+        out!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    out!(
+        "{} poses of {} against {} of {} ({} pairs), {} alignment (scale {:.4})",
+        est.len(),
+        a.est.display(),
+        gt.len(),
+        a.gt.display(),
+        pairs.len(),
+        a.align,
+        ate.scale
+    );
+    let s = &ate.stats;
+    out!(
+        "ATE m:  rmse {:.4}  mean {:.4}  median {:.4}  max {:.4}",
+        s.rmse, s.mean, s.median, s.max
+    );
+    out!(
+        "RPE ({} frame{}): trans rmse {:.4} m, rot rmse {:.4} deg",
+        a.delta,
+        if a.delta == 1 { "" } else { "s" },
+        rpe.trans.rmse,
+        rpe.rot_deg.rmse
+    );
+    if let Some((t, r)) = kitti {
+        out!("KITTI: t_rel {t:.2} %, r_rel {r:.2} deg/100 m");
+    } else if format == TrajectoryFormat::Kitti {
+        out!("KITTI: t_rel / r_rel need a drive of at least 100 m");
+    }
     Ok(())
 }
 
@@ -138,7 +294,7 @@ fn main() {
                 stop: Some(stop),
             };
             runner::run(&opts).map(|s| {
-                print!("{}", s.text);
+                out!("{}", s.text.trim_end());
                 if s.interrupted {
                     // The conventional status of a process ended by SIGINT, after a clean
                     // shutdown.
@@ -149,20 +305,37 @@ fn main() {
         Command::Config {
             command: ConfigCommand::Defaults,
         } => {
-            print!("{}", SlamConfig::default().to_toml());
+            out!("{}", SlamConfig::default().to_toml().trim_end());
             Ok(())
         }
         Command::Config {
             command: ConfigCommand::Check { file },
         } => SlamConfig::from_file(file)
-            .map(|_| println!("{}: valid", file.display()))
+            .map(|_| out!("{}: valid", file.display()))
             .map_err(Into::into),
         Command::Map {
             command: MapCommand::Info { file },
         } => map_info(file),
+        Command::Eval {
+            gt,
+            est,
+            format,
+            align,
+            delta,
+            max_diff,
+            json,
+        } => eval(&EvalArgs {
+            gt,
+            est,
+            format: format.as_deref(),
+            align,
+            delta: *delta,
+            max_diff: *max_diff,
+            json: *json,
+        }),
     };
     if let Err(e) = result {
-        eprintln!("dkslam: error: {e:#}");
+        eprintln!("dkslam: error: {}", describe(&e));
         std::process::exit(1);
     }
 }
