@@ -165,7 +165,14 @@ fn two_runs_write_byte_identical_trajectories() {
     let run = || {
         let out = tempfile::tempdir().unwrap();
         let status = dkslam()
-            .args(["run", "--synthetic", "room-orbit", "--frames", "40", "--out"])
+            .args([
+                "run",
+                "--synthetic",
+                "room-orbit",
+                "--frames",
+                "40",
+                "--out",
+            ])
             .arg(out.path())
             .output()
             .unwrap();

@@ -242,7 +242,10 @@ fn eval(a: &EvalArgs<'_>) -> Result<()> {
     let s = &ate.stats;
     out!(
         "ATE m:  rmse {:.4}  mean {:.4}  median {:.4}  max {:.4}",
-        s.rmse, s.mean, s.median, s.max
+        s.rmse,
+        s.mean,
+        s.median,
+        s.max
     );
     out!(
         "RPE ({} frame{}): trans rmse {:.4} m, rot rmse {:.4} deg",
