@@ -99,7 +99,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let outcome = closer.process(tracker.map_mut(), kf, q)?;
             match &outcome {
                 dkslam_loop::LoopOutcome::Closed(c) => {
-                    tracker.map_corrected();
+                    tracker.map_corrected(c.correction.scale);
                     loops += 1;
                     println!(
                         "frame {i}: loop {} -> {} (matches {}, scale {:.3}, {:.0} ms)",

@@ -250,9 +250,17 @@ impl Tracker {
     }
 
     /// Re-reads the last frame's pose from the map's trajectory (frames are stored relative to
-    /// their reference keyframe, so a correction of the keyframes moves them) and forgets the
-    /// landmarks that the correction fused away.
-    pub fn map_corrected(&mut self) {
+    /// their reference keyframe, so a correction of the keyframes moves them), forgets the
+    /// landmarks that the correction fused away, and scales the constant-velocity model's
+    /// translation by `scale`, the scale of the correction at the current keyframe (a loop
+    /// closure's `correction.scale`; 1 for a rigid correction): the scene around the camera
+    /// grew or shrank by it, and so does the motion between frames.
+    pub fn map_corrected(&mut self, scale: f64) {
+        if let Some(v) = self.velocity.as_mut() {
+            if scale.is_finite() && scale > 0.0 {
+                v.translation *= scale;
+            }
+        }
         let Some(last) = self.last.as_mut() else {
             return;
         };
@@ -1109,5 +1117,30 @@ impl Tracker {
         self.recent_landmarks.clear();
         self.last = Some(frame);
         Ok(TrackingState::Initialised)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dkslam_geom::Distortion;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    #[test]
+    fn a_scaled_correction_scales_the_motion_model() {
+        let camera = PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480, Distortion::None)
+            .expect("camera");
+        let mut tracker = Tracker::new(TrackerConfig::default(), camera).expect("tracker");
+        let rotation = UnitQuaternion::from_euler_angles(0.01, 0.02, 0.0);
+        tracker.velocity = Some(Se3::new(rotation, Vector3::new(0.1, 0.0, 0.5)));
+        tracker.map_corrected(2.0);
+        let v = tracker.velocity.expect("velocity kept");
+        assert!((v.translation - Vector3::new(0.2, 0.0, 1.0)).norm() < 1e-12);
+        assert!(v.rotation.angle_to(&rotation) < 1e-12);
+        // A scale that is not a positive number leaves it alone.
+        tracker.map_corrected(f64::NAN);
+        tracker.map_corrected(0.0);
+        let w = tracker.velocity.expect("velocity kept");
+        assert!((w.translation - v.translation).norm() < 1e-12);
     }
 }

@@ -205,7 +205,7 @@ impl Slam {
                 let result = self.closer.process(self.tracker.map_mut(), kf, q)?;
                 outcome.loop_time = t.elapsed();
                 if let LoopOutcome::Closed(c) = result {
-                    self.tracker.map_corrected();
+                    self.tracker.map_corrected(c.correction.scale);
                     self.loops.push((c.current, c.loop_keyframe));
                     for o in &mut self.observers {
                         o.loop_closed(&c, self.tracker.map());
