@@ -28,6 +28,8 @@ pub struct RunOptions {
     pub speed: f64,
     /// Configuration file.
     pub config: Option<PathBuf>,
+    /// Camera from an ORB-SLAM3 settings file instead of the dataset's calibration.
+    pub camera: Option<PathBuf>,
     /// Output folder.
     pub out: PathBuf,
     /// At most this many frames.
@@ -49,6 +51,7 @@ impl Default for RunOptions {
             synthetic: "room-orbit".into(),
             speed: 1.0,
             config: None,
+            camera: None,
             out: PathBuf::from("out/run"),
             frames: None,
             learned: false,
@@ -175,6 +178,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         synthetic,
         speed,
         config,
+        camera: camera_file,
         out,
         frames,
         learned,
@@ -220,7 +224,22 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             }
         }
     };
-    let camera = data.camera();
+    let mut camera = data.camera();
+    if let Some(p) = camera_file {
+        let c = PinholeCamera::from_orbslam3_yaml(p)?;
+        if (c.width, c.height) != (camera.width, camera.height) {
+            bail!(
+                "{}: the camera is {}x{}, the images of {} are {}x{}",
+                p.display(),
+                c.width,
+                c.height,
+                data.name(),
+                camera.width,
+                camera.height
+            );
+        }
+        camera = c;
+    }
     let mut slam = Slam::new(cfg.clone(), camera)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let n = frames.unwrap_or(data.len()).min(data.len());

@@ -186,3 +186,49 @@ fn two_runs_write_byte_identical_trajectories() {
     assert!(a == b, "trajectories differ");
     assert!(ak == bk, "keyframe trajectories differ");
 }
+
+#[test]
+fn an_orbslam3_settings_file_gives_the_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    // The bundled city loop's camera (320x240, f = 249.6), as ORB-SLAM3 settings 1.0.
+    let settings = dir.path().join("city.yaml");
+    let text = "%YAML:1.0\nFile.version: \"1.0\"\nCamera.type: \"PinHole\"\nCamera1.fx: 249.6\nCamera1.fy: 249.6\nCamera1.cx: 159.5\nCamera1.cy: 119.5\nCamera.width: 320\nCamera.height: 240\nCamera.fps: 10\nORBextractor.nFeatures: 1000\n";
+    std::fs::write(&settings, text).unwrap();
+    let run = |settings: &std::path::Path| {
+        dkslam()
+            .args(["run", "--dataset", "kitti"])
+            .arg(root().join("fixtures/synth/city-loop"))
+            .args(["--frames", "3", "--camera"])
+            .arg(settings)
+            .arg("--out")
+            .arg(dir.path().join("out"))
+            .output()
+            .unwrap()
+    };
+    let ok = run(&settings);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    // A camera for other images is refused, naming the file and both sizes.
+    let wrong = dir.path().join("wrong.yaml");
+    std::fs::write(&wrong, text.replace("320", "640")).unwrap();
+    let out = run(&wrong);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("wrong.yaml") && err.contains("640x240") && err.contains("320x240"),
+        "{err}"
+    );
+    // A fisheye camera is refused with the line.
+    let fisheye = dir.path().join("fisheye.yaml");
+    std::fs::write(&fisheye, text.replace("PinHole", "KannalaBrandt8")).unwrap();
+    let out = run(&fisheye);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("fisheye.yaml:3") && err.contains("KannalaBrandt8"),
+        "{err}"
+    );
+}

@@ -65,6 +65,10 @@ enum Command {
         /// Configuration file (`dkslam config defaults` prints every field).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Camera from an ORB-SLAM3 settings file (`Camera1.fx`, ... or `Camera.fx`, ...;
+        /// PinHole only) instead of the dataset's calibration.
+        #[arg(long)]
+        camera: Option<PathBuf>,
         /// Output folder.
         #[arg(long, default_value = "out/run")]
         out: PathBuf,
@@ -270,6 +274,7 @@ fn main() {
             synthetic,
             speed,
             config,
+            camera,
             out,
             frames,
             learned,
@@ -289,6 +294,7 @@ fn main() {
                 synthetic: synthetic.clone(),
                 speed: *speed,
                 config: config.clone(),
+                camera: camera.clone(),
                 out: out.clone(),
                 frames: *frames,
                 learned: *learned,
