@@ -11,16 +11,16 @@ use anyhow::{bail, Context, Result};
 use crate::eval::PairOptions;
 
 /// One variant of the ablation.
-struct Variant {
-    name: &'static str,
-    flags: &'static [&'static str],
+pub(crate) struct Variant {
+    pub(crate) name: &'static str,
+    pub(crate) flags: &'static [&'static str],
 }
 
-const DEFAULT: Variant = Variant {
+pub(crate) const DEFAULT: Variant = Variant {
     name: "dkslam (ORB, coarse off, loops on)",
     flags: &[],
 };
-const ABLATION: [Variant; 3] = [
+pub(crate) const ABLATION: [Variant; 3] = [
     Variant {
         name: "coarse stage on",
         flags: &["--coarse"],
@@ -62,12 +62,50 @@ fn ground_truth(root: &Path, dir: &Path, seq: &str) -> Option<PathBuf> {
     .find(|p| p.is_file())
 }
 
-fn number(v: &serde_json::Value, key: &str) -> Option<f64> {
+pub(crate) fn number(v: &serde_json::Value, key: &str) -> Option<f64> {
     v.get(key).and_then(serde_json::Value::as_f64)
 }
 
-fn fmt(v: Option<f64>, digits: usize) -> String {
+pub(crate) fn fmt(v: Option<f64>, digits: usize) -> String {
     v.map_or("-".into(), |x| format!("{x:.digits$}"))
+}
+
+/// Runs `cargo run --release -p dkslam -- run --dataset KIND DIR --out OUT FLAGS` and returns
+/// its `summary.json`.
+pub(crate) fn run_dkslam(
+    workspace: &Path,
+    kind: &str,
+    dir: &Path,
+    out: &Path,
+    flags: &[&str],
+) -> Result<serde_json::Value> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = std::process::Command::new(&cargo)
+        .current_dir(workspace)
+        .args([
+            "run",
+            "--quiet",
+            "--release",
+            "-p",
+            "dkslam",
+            "--bin",
+            "dkslam",
+            "--",
+        ])
+        .args(["run", "--dataset", kind])
+        .arg(dir)
+        .arg("--out")
+        .arg(out)
+        .args(flags)
+        .status()
+        .context("running `cargo run --release -p dkslam -- run`")?;
+    if !status.success() {
+        bail!("`dkslam run` failed on {} ({status})", dir.display());
+    }
+    let summary_path = out.join("summary.json");
+    let text = std::fs::read_to_string(&summary_path)
+        .with_context(|| format!("reading {}", summary_path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", summary_path.display()))
 }
 
 /// Runs the experiment; `seqs` empty means every sequence folder found (or `root` itself).
@@ -95,7 +133,6 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
     if ablation {
         variants.extend(ABLATION.iter());
     }
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let mut table = String::from(
         "| sequence | variant | frames | tracked | maps | loops | t_rel (%) | r_rel (deg/100 m) | ATE Sim(3) (m) | frames/s |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
@@ -116,33 +153,7 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
                 .join(&label)
                 .join(v.name.replace([' ', '(', ')', ','], "_"));
             eprintln!("== {label}: {}", v.name);
-            let status = std::process::Command::new(&cargo)
-                .current_dir(&workspace)
-                .args([
-                    "run",
-                    "--quiet",
-                    "--release",
-                    "-p",
-                    "dkslam",
-                    "--bin",
-                    "dkslam",
-                    "--",
-                ])
-                .args(["run", "--dataset", "kitti"])
-                .arg(&dir)
-                .arg("--out")
-                .arg(&run_out)
-                .args(v.flags)
-                .status()
-                .context("running `cargo run --release -p dkslam -- run`")?;
-            if !status.success() {
-                bail!("`dkslam run` failed on {} ({status})", dir.display());
-            }
-            let summary_path = run_out.join("summary.json");
-            let text = std::fs::read_to_string(&summary_path)
-                .with_context(|| format!("reading {}", summary_path.display()))?;
-            let s: serde_json::Value = serde_json::from_str(&text)
-                .with_context(|| format!("parsing {}", summary_path.display()))?;
+            let s = run_dkslam(&workspace, "kitti", &dir, &run_out, v.flags)?;
             let t_rel = number(&s, "t_rel_percent");
             let r_rel = number(&s, "r_rel_deg_per_100m");
             if let (Some(t), Some(r)) = (t_rel, r_rel) {

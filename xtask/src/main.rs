@@ -8,6 +8,7 @@
 //! - `cargo xtask fixtures [--check]`: regenerate (or verify) the bundled fixtures.
 
 mod baselines;
+mod euroc_eval;
 mod eval;
 mod features_eval;
 mod fixtures;
@@ -209,6 +210,24 @@ enum EvalSub {
         align: Align,
         /// Output folder.
         #[arg(long, default_value = "out/eval-kitti")]
+        out: PathBuf,
+    },
+    /// Runs `dkslam run` (release) on each sequence of a EuRoC MAV root (NAME/mav0/, or one
+    /// sequence folder holding mav0/) and prints ATE (Sim(3)) per sequence and on average,
+    /// tracked frames, loops and frames/s; `--ablation` adds the coarse stage on, loop closing
+    /// off and the learned extractor.
+    Euroc {
+        /// EuRoC root (holding MH_01_easy/mav0, ...) or one sequence folder.
+        #[arg(long)]
+        root: PathBuf,
+        /// Sequences (default: every one found).
+        #[arg(long, num_args = 1..)]
+        seq: Vec<String>,
+        /// Also run the ablation variants.
+        #[arg(long)]
+        ablation: bool,
+        /// Output folder.
+        #[arg(long, default_value = "out/eval-euroc")]
         out: PathBuf,
     },
 }
@@ -473,6 +492,16 @@ fn run_eval(cmd: EvalCmd) -> Result<()> {
                 kitti_eval::run(&root, &seq, ablation, &out)
             }
         },
+        EvalCmd {
+            sub:
+                Some(EvalSub::Euroc {
+                    root,
+                    seq,
+                    ablation,
+                    out,
+                }),
+            ..
+        } => euroc_eval::run(&root, &seq, ablation, &out),
         EvalCmd { sub: None, pair } if pair.check => {
             let root = workspace_root();
             let file = if pair.baselines.is_absolute() {
