@@ -63,6 +63,11 @@ pub(crate) struct Tree<const W: usize> {
 /// different).
 pub(crate) const WORDS_PER_IMAGE_OF_DELAY: usize = 4000;
 
+/// Words created during a background build are inserted into the new tree this many per image
+/// after the swap (a few us each: all 40-50k at once cost 40-175 ms at 500k words); until then
+/// the other trees find them.
+pub(crate) const LATE_INSERTS_PER_IMAGE: usize = 500;
+
 pub(crate) enum BuildState<const W: usize> {
     Running(std::thread::JoinHandle<Tree<W>>),
     Done(Tree<W>),
@@ -269,6 +274,9 @@ pub struct BinaryIndex<const W: usize> {
     pub(crate) background: Option<Background<W>>,
     /// words merged (with a changed descriptor) or purged since the background snapshot
     pub(crate) changed: Vec<WordId>,
+    /// (tree, word): words created during a background build, still to insert into the
+    /// swapped-in tree, `LATE_INSERTS_PER_IMAGE` per image (the other trees hold them)
+    pub(crate) late: std::collections::VecDeque<(u32, WordId)>,
 }
 
 impl<const W: usize> BinaryIndex<W> {
@@ -295,6 +303,7 @@ impl<const W: usize> BinaryIndex<W> {
             rebuild_queue: Vec::new(),
             background: None,
             changed: Vec::new(),
+            late: std::collections::VecDeque::new(),
         }
     }
 
@@ -480,6 +489,7 @@ impl<const W: usize> BinaryIndex<W> {
     /// of the cycle, or starts a cycle when the vocabulary has outgrown the last build by
     /// `rebuild_factor`.
     pub(crate) fn maybe_rebuild(&mut self) {
+        self.insert_late(LATE_INSERTS_PER_IMAGE);
         if let Some(b) = self.background.as_mut() {
             if b.due_in > 0 {
                 b.due_in -= 1;
@@ -591,9 +601,25 @@ impl<const W: usize> BinaryIndex<W> {
         let _ = std::thread::Builder::new()
             .name("dkslam-bow-free".into())
             .spawn(move || drop(old));
+        // The words created since the snapshot are not in the new tree yet.
         for w in snapshot_ids..self.words.len() as u32 {
+            self.word_leaf[w as usize * n_trees + t] = NO_LEAF;
             if self.words[w as usize].alive {
-                self.insert_into_tree(t, w);
+                self.late.push_back((t as u32, w));
+            }
+        }
+    }
+
+    /// Inserts up to `budget` of the words still missing from a swapped-in tree.
+    pub(crate) fn insert_late(&mut self, budget: usize) {
+        let n_trees = self.trees.len();
+        for _ in 0..budget {
+            let Some((t, w)) = self.late.pop_front() else {
+                return;
+            };
+            let missing = self.word_leaf[w as usize * n_trees + t as usize] == NO_LEAF;
+            if self.words[w as usize].alive && missing {
+                self.insert_into_tree(t as usize, w);
             }
         }
     }
@@ -607,6 +633,7 @@ impl<const W: usize> BinaryIndex<W> {
         let pending = std::mem::take(&mut self.changed);
         self.install(t, tree, snapshot_ids);
         self.changed = pending;
+        // (nothing was created since this snapshot: `install` queued no late word)
     }
 
     /// Rebuilds every tree from the live words now, on this thread (a background rebuild in
@@ -614,6 +641,7 @@ impl<const W: usize> BinaryIndex<W> {
     pub fn rebuild(&mut self) {
         self.background = None;
         self.changed.clear();
+        self.late.clear();
         self.rebuilds += 1;
         for t in 0..self.trees.len() {
             self.rebuild_tree(t);
@@ -875,7 +903,18 @@ mod tests {
             let after = db.index.background.as_ref().map(|b| b.tree);
             if before.is_some() && before != after {
                 swaps += 1;
-                assert_consistent(&db.index);
+                // words created during the build come in later; the other trees have them
+                let late: Vec<WordId> = db.index.late.iter().map(|x| x.1).collect();
+                for &w in &late {
+                    assert!(
+                        (0..params.trees).any(|t| {
+                            db.index.word_leaf[w as usize * params.trees + t] != NO_LEAF
+                        }) || !db.index.words[w as usize].alive
+                    );
+                }
+                let mut flushed = db.index.clone();
+                flushed.insert_late(usize::MAX);
+                assert_consistent(&flushed);
             }
         }
         assert!(
@@ -884,6 +923,7 @@ mod tests {
             db.index.rebuilds()
         );
         assert!(swaps >= 2 * params.trees, "{swaps} swaps");
+        db.index.insert_late(usize::MAX);
         assert_consistent(&db.index);
         db.index.rebuild();
         assert!(!db.index.rebuild_in_progress());

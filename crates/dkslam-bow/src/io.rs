@@ -303,6 +303,11 @@ impl<const W: usize> BowDatabase<W> {
             }
             None => w.u8(0),
         }
+        w.len(ix.late.len());
+        for &(t, word) in &ix.late {
+            w.u32(t);
+            w.u32(word);
+        }
         w.len(self.images.len());
         for img in &self.images {
             w.len(img.bow.len());
@@ -478,6 +483,18 @@ impl<const W: usize> BowDatabase<W> {
             }
             other => return Err(r.err(format!("bad background flag {other}"))),
         };
+        let n_late = if version >= 2 { r.len(8)? } else { 0 };
+        let mut late = VecDeque::with_capacity(n_late);
+        for _ in 0..n_late {
+            let t = r.u32()?;
+            let w = r.u32()?;
+            if t as usize >= n_trees || w as usize >= n_words {
+                return Err(r.err(format!(
+                    "late insertion of word {w} into tree {t} out of range"
+                )));
+            }
+            late.push_back((t, w));
+        }
         let n_images = r.len(8)?;
         let mut images = Vec::with_capacity(n_images);
         let mut inverted: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n_words];
@@ -539,6 +556,7 @@ impl<const W: usize> BowDatabase<W> {
                 rebuild_queue,
                 background,
                 changed,
+                late,
             },
             images,
             inverted,
