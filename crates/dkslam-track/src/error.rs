@@ -12,6 +12,9 @@ pub enum TrackError {
         /// What was wrong.
         reason: String,
     },
+    /// A map given for localisation cannot be used (no keyframes, no BoW database).
+    #[error("map for localisation: {0}")]
+    UnusableMap(String),
     /// Feature extraction failed.
     #[error("feature extraction: {0}")]
     Features(#[from] dkslam_features::FeatureError),

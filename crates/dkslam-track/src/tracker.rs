@@ -93,6 +93,8 @@ pub enum LostReason {
     },
     /// An earlier frame was lost and tracking has not recovered.
     StillLost,
+    /// Localisation mode: no keyframe of the map matched the frame well enough.
+    NotRelocalised,
 }
 
 /// The tracking state after a frame.
@@ -175,6 +177,8 @@ pub struct Tracker {
     pending_untracked: Vec<i64>,
     archived_maps: Vec<Map>,
     last_loop_result: Option<dkslam_bow::LoopResult>,
+    /// Localisation mode: the map is fixed, and the poses go here instead of into it.
+    localization: Option<Vec<(i64, Option<Se3>)>>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -219,7 +223,46 @@ impl Tracker {
             pending_untracked: Vec::new(),
             archived_maps: Vec::new(),
             last_loop_result: None,
+            localization: None,
         })
+    }
+
+    /// A tracker in localisation mode: it tracks against `map` (a map saved by an earlier run,
+    /// in the same camera's units) without changing it: no initialisation (the first frame and
+    /// every frame after a loss is relocalised against the map's keyframes through its BoW
+    /// database), no new keyframes or landmarks, no new map when lost. Poses are in the map's
+    /// world frame; [`Tracker::trajectory`] gives them.
+    ///
+    /// # Errors
+    /// [`TrackError::Config`] for an invalid configuration; [`TrackError::UnusableMap`] for a
+    /// map without keyframes or without a BoW database.
+    pub fn localize_in(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
+        if map.num_keyframes() == 0 {
+            return Err(crate::TrackError::UnusableMap("it has no keyframes".into()));
+        }
+        if map.bow().is_none() {
+            return Err(crate::TrackError::UnusableMap(
+                "it has no BoW database (relocalisation needs one)".into(),
+            ));
+        }
+        let mut t = Self::new(config, camera)?;
+        t.map = map;
+        t.localization = Some(Vec::new());
+        Ok(t)
+    }
+
+    /// Whether the tracker is in localisation mode ([`Tracker::localize_in`]).
+    pub fn is_localization(&self) -> bool {
+        self.localization.is_some()
+    }
+
+    /// Every frame, `(timestamp, world_from_cam)` (`None` when not tracked): the map's
+    /// trajectory, or in localisation mode the frames localised in it.
+    pub fn trajectory(&self) -> Vec<(i64, Option<Se3>)> {
+        match &self.localization {
+            Some(l) => l.clone(),
+            None => self.map.trajectory(),
+        }
     }
 
     fn fresh_map() -> Result<Map> {
@@ -347,6 +390,36 @@ impl Tracker {
             loop_query: None,
             times,
         };
+        if self.last.is_none() && self.localization.is_some() {
+            let t = Instant::now();
+            let tracked = self
+                .track_by_keyframes(&mut frame, None)
+                .and_then(|pose| self.track_local_map(&mut frame, &pose).ok());
+            times.fine = t.elapsed();
+            let log = self.localization.get_or_insert_with(Vec::new);
+            return Ok(match tracked {
+                Some(cam_from_world) => {
+                    frame.world_from_cam = cam_from_world.inverse();
+                    let pose = frame.world_from_cam;
+                    log.push((timestamp_ns, Some(pose)));
+                    let n = frame.tracked();
+                    self.lost_frames = 0;
+                    self.velocity = None;
+                    self.last = Some(frame);
+                    report(TrackingState::Ok, Some(pose), n, None, times)
+                }
+                None => {
+                    log.push((timestamp_ns, None));
+                    report(
+                        TrackingState::Lost(LostReason::NotRelocalised),
+                        None,
+                        0,
+                        None,
+                        times,
+                    )
+                }
+            });
+        }
         if self.last.is_none() {
             let t = Instant::now();
             let state = self.initialise(frame)?;
@@ -404,7 +477,7 @@ impl Tracker {
             // descriptor alone, the reference keyframe first, then BoW candidates.
             frame.landmarks.iter_mut().for_each(|l| *l = None);
             frame.outliers.iter_mut().for_each(|o| *o = false);
-            if let Some(pose) = self.track_by_keyframes(&mut frame, &last) {
+            if let Some(pose) = self.track_by_keyframes(&mut frame, Some(&last)) {
                 fine = Ok(pose);
             }
         }
@@ -421,6 +494,16 @@ impl Tracker {
         match state {
             Err(reason) => {
                 self.lost_frames += 1;
+                if let Some(log) = self.localization.as_mut() {
+                    // the map stays; relocalise against it from the next frame on
+                    log.push((timestamp_ns, None));
+                    if self.lost_frames < self.config.reset_after_lost_frames {
+                        self.last = Some(last);
+                    } else {
+                        self.velocity = None;
+                    }
+                    return Ok(report(TrackingState::Lost(reason), None, 0, None, times));
+                }
                 self.map.record_lost_frame(timestamp_ns);
                 if self.lost_frames >= self.config.reset_after_lost_frames {
                     self.reset()?;
@@ -434,12 +517,14 @@ impl Tracker {
                 frame.world_from_cam = cam_from_world.inverse();
                 let motion = cam_from_world.compose(&last.world_from_cam);
                 self.velocity = Some(Se3::exp(&(motion.log() / gap)));
-                if let Some(r) = self.live_reference() {
+                if let Some(log) = self.localization.as_mut() {
+                    log.push((timestamp_ns, Some(frame.world_from_cam)));
+                } else if let Some(r) = self.live_reference() {
                     self.map
                         .record_frame(timestamp_ns, &frame.world_from_cam, r)?;
                 }
                 let t = Instant::now();
-                let keyframe = if self.need_keyframe(&frame) {
+                let keyframe = if self.localization.is_none() && self.need_keyframe(&frame) {
                     Some(self.insert_keyframe(&mut frame)?)
                 } else {
                     None
@@ -598,10 +683,10 @@ impl Tracker {
     /// frame's keypoints are matched by descriptor (strict threshold, ratio test, rotation
     /// check) to the landmarks of the reference keyframe, then to those of the best BoW
     /// candidates, and the pose is refined from the last pose or the candidate's.
-    fn track_by_keyframes(&self, frame: &mut Frame, last: &Frame) -> Option<Se3> {
+    fn track_by_keyframes(&self, frame: &mut Frame, last: Option<&Frame>) -> Option<Se3> {
         // (keyframe, start pose; None: estimate it by PnP RANSAC)
         let mut candidates: Vec<(KeyframeId, Option<Se3>)> = Vec::new();
-        if let Some(r) = self.live_reference() {
+        if let (Some(r), Some(last)) = (self.live_reference(), last) {
             candidates.push((r, Some(last.world_from_cam.inverse())));
         }
         // While tracking (the last frame was tracked) only keyframes near the reference may
@@ -609,7 +694,7 @@ impl Tracker {
         // old map without a loop correction, and hide the loop from loop closing (it would be
         // covisible). Once lost, every BoW candidate may relocalise.
         let local: Option<std::collections::BTreeSet<KeyframeId>> =
-            (self.lost_frames == 0).then(|| {
+            (self.lost_frames == 0 && last.is_some()).then(|| {
                 self.live_reference()
                     .map(|r| {
                         let mut s: std::collections::BTreeSet<KeyframeId> = self
@@ -1142,5 +1227,19 @@ mod tests {
         tracker.map_corrected(0.0);
         let w = tracker.velocity.expect("velocity kept");
         assert!((w.translation - v.translation).norm() < 1e-12);
+    }
+
+    #[test]
+    fn localisation_needs_a_map_with_keyframes() {
+        let camera = PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480, Distortion::None)
+            .expect("camera");
+        let e = match Tracker::localize_in(TrackerConfig::default(), camera, Map::new()) {
+            Ok(_) => panic!("an empty map is refused"),
+            Err(e) => e.to_string(),
+        };
+        assert!(e.contains("no keyframes"), "{e}");
+        let t = Tracker::new(TrackerConfig::default(), camera).expect("tracker");
+        assert!(!t.is_localization());
+        assert!(t.trajectory().is_empty());
     }
 }

@@ -30,6 +30,8 @@ pub struct RunOptions {
     pub config: Option<PathBuf>,
     /// Camera from an ORB-SLAM3 settings file instead of the dataset's calibration.
     pub camera: Option<PathBuf>,
+    /// Localisation only, in the map saved at this path ([`crate::Slam::localize_in`]).
+    pub localize_in: Option<PathBuf>,
     /// Output folder.
     pub out: PathBuf,
     /// At most this many frames.
@@ -52,6 +54,7 @@ impl Default for RunOptions {
             speed: 1.0,
             config: None,
             camera: None,
+            localize_in: None,
             out: PathBuf::from("out/run"),
             frames: None,
             learned: false,
@@ -179,6 +182,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         speed,
         config,
         camera: camera_file,
+        localize_in,
         out,
         frames,
         learned,
@@ -240,7 +244,11 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         }
         camera = c;
     }
-    let mut slam = Slam::new(cfg.clone(), camera)?;
+    let mut slam = match localize_in {
+        Some(map) => Slam::localize_in(cfg.clone(), camera, map)
+            .with_context(|| format!("localisation in {}", map.display()))?,
+        None => Slam::new(cfg.clone(), camera)?,
+    };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let n = frames.unwrap_or(data.len()).min(data.len());
     eprintln!(

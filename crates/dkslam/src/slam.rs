@@ -127,6 +127,38 @@ impl Slam {
             }
         };
         let tracker = Tracker::new(config.tracker, camera)?;
+        Self::with_tracker(config, camera, extractor, ex_config, tracker)
+    }
+
+    /// Localisation only: loads the map saved at `map_path` (by [`Slam::save_map`] or `dkslam
+    /// run`) and tracks against it without changing it (no initialisation, no new keyframes,
+    /// no loop closing; frames that cannot be placed are relocalised through the map's BoW
+    /// database). Poses are in the map's world frame. The camera and the extractor must be the
+    /// ones the map was built with.
+    ///
+    /// # Errors
+    /// As [`Slam::new`]; [`SlamError::Map`] for a map file that cannot be read;
+    /// [`SlamError::Track`] for a map without keyframes or BoW database.
+    pub fn localize_in(
+        config: SlamConfig,
+        camera: PinholeCamera,
+        map_path: &Path,
+    ) -> crate::Result<Self> {
+        let map = dkslam_map::Map::load(map_path)?;
+        let mut config = config;
+        config.loop_closing.enabled = false;
+        let slam = Self::new(config, camera)?;
+        let tracker = Tracker::localize_in(slam.config.tracker, camera, map)?;
+        Ok(Self { tracker, ..slam })
+    }
+
+    fn with_tracker(
+        config: SlamConfig,
+        camera: PinholeCamera,
+        extractor: Box<dyn FeatureExtractor>,
+        ex_config: dkslam_features::ExtractorConfig,
+        tracker: Tracker,
+    ) -> crate::Result<Self> {
         let closer = LoopCloser::new(config.loop_closing)?;
         Ok(Self {
             pyramid: pyramid_of(&ex_config),
@@ -237,9 +269,10 @@ impl Slam {
     }
 
     /// Every frame of the current map, `(timestamp, world_from_cam)` (`None` when not tracked),
-    /// with loop corrections applied.
+    /// with loop corrections applied; in localisation mode every frame processed, in the
+    /// loaded map's world frame.
     pub fn trajectory(&self) -> Vec<(i64, Option<Se3>)> {
-        self.tracker.map().trajectory()
+        self.tracker.trajectory()
     }
 
     /// The keyframes of the current map, `(timestamp, world_from_cam)`.

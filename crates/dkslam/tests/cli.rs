@@ -232,3 +232,60 @@ fn an_orbslam3_settings_file_gives_the_camera() {
         "{err}"
     );
 }
+
+#[test]
+fn localisation_tracks_in_a_saved_map_without_changing_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&std::ffi::OsStr], out: &str| {
+        let o = dkslam()
+            .args(["run", "--frames", "60", "--out"])
+            .arg(dir.path().join(out))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(out).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        s
+    };
+    let mapping = run(&[], "mapping");
+    let map = dir.path().join("mapping/map.dkmap");
+    let loc = run(&["--localize-in".as_ref(), map.as_os_str()], "localisation");
+    // Every frame is placed (the mapping run needs a few frames to initialise), and the map
+    // gains no keyframe.
+    assert!(loc["tracked"].as_u64().unwrap() >= 57, "{loc}");
+    assert_eq!(loc["keyframes"], mapping["keyframes"]);
+    assert_eq!(loc["loops"], 0);
+    // The poses are in the saved map's frame: no alignment needed.
+    let e = dkslam()
+        .args(["eval", "--json", "--align", "none", "--gt"])
+        .arg(dir.path().join("mapping/trajectory_tum.txt"))
+        .arg("--est")
+        .arg(dir.path().join("localisation/trajectory_tum.txt"))
+        .output()
+        .unwrap();
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    let rmse = v["ate_m"]["rmse"].as_f64().unwrap();
+    assert!(
+        rmse < 0.05,
+        "localised poses {rmse} map units from the mapping run's"
+    );
+    // A missing map is an error naming it.
+    let o = dkslam()
+        .args([
+            "run",
+            "--frames",
+            "2",
+            "--localize-in",
+            "/nonexistent/map.dkmap",
+            "--out",
+        ])
+        .arg(dir.path().join("x"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/map.dkmap"));
+}

@@ -69,6 +69,10 @@ enum Command {
         /// PinHole only) instead of the dataset's calibration.
         #[arg(long)]
         camera: Option<PathBuf>,
+        /// Localisation only, in a map saved by an earlier run (its map.dkmap): no new
+        /// keyframes, no loop closing, poses in that map's frame.
+        #[arg(long, value_name = "MAP")]
+        localize_in: Option<PathBuf>,
         /// Output folder.
         #[arg(long, default_value = "out/run")]
         out: PathBuf,
@@ -275,6 +279,7 @@ fn main() {
             speed,
             config,
             camera,
+            localize_in,
             out,
             frames,
             learned,
@@ -295,6 +300,7 @@ fn main() {
                 speed: *speed,
                 config: config.clone(),
                 camera: camera.clone(),
+                localize_in: localize_in.clone(),
                 out: out.clone(),
                 frames: *frames,
                 learned: *learned,
