@@ -5,8 +5,8 @@
 //!
 //! - [`BinaryIndex`]: the vocabulary, `t` randomised `k`-ary trees with leaves of at most `s`
 //!   words, best-bin-first search with a ratio test, merging of matched descriptors into their
-//!   word ([`MergePolicy`]), new words for unmatched ones, rebuilds as it grows, purging of
-//!   words seen in too few images.
+//!   word ([`MergePolicy`]), new words for unmatched ones, rebuilds as it grows (on a worker
+//!   thread, swapped in deterministically), purging of words seen in too few images.
 //! - [`BowDatabase`]: per-image tf-idf vectors, an inverted index, L1 scoring, a recent-image
 //!   window, temporal islands and temporal consistency, with a typed [`LoopResult`].
 //! - Save/load of the whole database ([`BowDatabase::save`], versioned and checksummed).
