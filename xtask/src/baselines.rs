@@ -45,8 +45,7 @@ struct Case {
 }
 
 fn number(json: &serde_json::Value, key: &str) -> Result<f64> {
-    json.get(key)
-        .and_then(serde_json::Value::as_f64)
+    crate::kitti_eval::number(json, key)
         .with_context(|| format!("the run's summary has no number `{key}`"))
 }
 
@@ -172,9 +171,7 @@ pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result
         if release { "release" } else { "debug" },
         rows.join("\n")
     );
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    std::fs::write(out.join("report.md"), &table)
-        .with_context(|| format!("writing {}", out.join("report.md").display()))?;
+    crate::eval::write_report(out, &table)?;
     println!("\n{table}");
     if !failures.is_empty() {
         bail!(

@@ -62,6 +62,14 @@ impl From<Format> for TrajectoryFormat {
     }
 }
 
+/// Writes `table` to `OUT/report.md` (creating the folder; atomic) and returns the path.
+pub fn write_report(out: &Path, table: &str) -> Result<PathBuf> {
+    let path = out.join("report.md");
+    dkslam_data::write_atomic(&path, table.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
 /// Options of a pair evaluation.
 #[derive(Debug, Clone)]
 pub struct PairOptions {

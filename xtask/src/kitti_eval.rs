@@ -200,9 +200,7 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
         }
     }
     println!("{table}");
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    std::fs::write(out.join("report.md"), &table)
-        .with_context(|| format!("writing {}", out.join("report.md").display()))?;
-    eprintln!("wrote {}", out.join("report.md").display());
+    let report = crate::eval::write_report(out, &table)?;
+    eprintln!("wrote {}", report.display());
     Ok(())
 }
