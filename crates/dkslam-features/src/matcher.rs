@@ -112,8 +112,13 @@ pub struct GridIndex {
     cell: f32,
     cols: usize,
     rows: usize,
-    cells: Vec<Vec<u32>>,
-    points: Vec<(f32, f32)>,
+    /// Cell `k` holds `members[start[k]..start[k + 1]]` (flat, so a query reads contiguous
+    /// memory), each `(x, y, index)`, indices increasing within a cell.
+    start: Vec<u32>,
+    members: Vec<(f32, f32, u32)>,
+    /// Bounding box of the finite points, `(min x, min y, max x, max y)` (points outside the
+    /// image, as undistorted keypoints can be, sit in the border cells).
+    bounds: (f32, f32, f32, f32),
 }
 
 impl GridIndex {
@@ -122,22 +127,49 @@ impl GridIndex {
         let cell = cell_px.max(1.0);
         let cols = ((width as f32 / cell).ceil() as usize).max(1);
         let rows = ((height as f32 / cell).ceil() as usize).max(1);
-        let mut cells = vec![Vec::new(); cols * rows];
+        let mut bounds = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        let mut cell_of: Vec<(usize, u32)> = Vec::with_capacity(points.len());
         for (i, &(x, y)) in points.iter().enumerate() {
             if !(x.is_finite() && y.is_finite()) {
                 continue;
             }
+            bounds = (
+                bounds.0.min(x),
+                bounds.1.min(y),
+                bounds.2.max(x),
+                bounds.3.max(y),
+            );
             let cx = ((x / cell).floor().max(0.0) as usize).min(cols - 1);
             let cy = ((y / cell).floor().max(0.0) as usize).min(rows - 1);
-            cells[cy * cols + cx].push(i as u32);
+            cell_of.push((cy * cols + cx, i as u32));
+        }
+        // counting sort by cell, stable: indices stay increasing within a cell
+        let mut start = vec![0u32; cols * rows + 1];
+        for &(c, _) in &cell_of {
+            start[c + 1] += 1;
+        }
+        for k in 0..cols * rows {
+            start[k + 1] += start[k];
+        }
+        let mut fill: Vec<u32> = start[..cols * rows].to_vec();
+        let mut members = vec![(0.0f32, 0.0f32, 0u32); cell_of.len()];
+        for &(c, i) in &cell_of {
+            let (x, y) = points[i as usize];
+            members[fill[c] as usize] = (x, y, i);
+            fill[c] += 1;
         }
         Self {
             cell,
             cols,
             rows,
-            cells,
-            points: points.to_vec(),
+            start,
+            members,
+            bounds,
         }
+    }
+
+    fn cell_members(&self, k: usize) -> &[(f32, f32, u32)] {
+        &self.members[self.start[k] as usize..self.start[k + 1] as usize]
     }
 
     /// Indices of the points within `radius` (Euclidean) of `(x, y)`, in increasing order.
@@ -153,9 +185,86 @@ impl GridIndex {
         let r2 = radius * radius;
         for r in r0..=r1 {
             for c in c0..=c1 {
-                for &i in &self.cells[r * self.cols + c] {
-                    let (px, py) = self.points[i as usize];
+                for &(px, py, i) in self.cell_members(r * self.cols + c) {
                     if (px - x).powi(2) + (py - y).powi(2) <= r2 {
+                        out.push(i as usize);
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+        out
+    }
+
+    /// Indices of the points within `half_width` pixels (perpendicular distance) of the line
+    /// `a x + b y + c = 0`, in increasing order: the candidates on an epipolar line. Only the
+    /// cells the band crosses are visited.
+    pub fn near_line(&self, a: f64, b: f64, c: f64, half_width: f64) -> Vec<usize> {
+        let mut out = Vec::new();
+        let norm = a.hypot(b);
+        if !(norm > 0.0 && norm.is_finite() && c.is_finite() && half_width >= 0.0) {
+            return out;
+        }
+        let (a, b, c) = (a / norm, b / norm, c / norm);
+        let cell = f64::from(self.cell);
+        // Walk the cells along the axis the line is closer to; on each strip the band covers
+        // the range between the line's ends, widened by the band's extent along the other axis.
+        let along_x = b.abs() >= a.abs();
+        let (strips, others, u, v) = if along_x {
+            (self.cols, self.rows, a, b)
+        } else {
+            (self.rows, self.cols, b, a)
+        };
+        let pad = half_width / v.abs();
+        let (t_min, t_max) = if along_x {
+            (self.bounds.0, self.bounds.2)
+        } else {
+            (self.bounds.1, self.bounds.3)
+        };
+        // Only the strips where the band is within the points' range across: the line
+        // `w(t) = -(u t + c) / v` leaves it where `w` passes the bounds (plus the band).
+        let (w_min, w_max) = if along_x {
+            (self.bounds.1, self.bounds.3)
+        } else {
+            (self.bounds.0, self.bounds.2)
+        };
+        let (mut s_first, mut s_last) = (0, strips - 1);
+        if u != 0.0 {
+            let ta = -(v * (f64::from(w_min) - pad) + c) / u;
+            let tb = -(v * (f64::from(w_max) + pad) + c) / u;
+            let (t_lo, t_hi) = (ta.min(tb), ta.max(tb));
+            if t_hi < f64::from(t_min).min(0.0) || t_lo > f64::from(t_max).max(strips as f64 * cell)
+            {
+                return out;
+            }
+            s_first = ((t_lo / cell).floor().max(0.0) as usize).min(strips - 1);
+            s_last = ((t_hi / cell).floor().max(0.0) as usize).min(strips - 1);
+        }
+        for s in s_first..=s_last {
+            // The border strips reach out to the points beyond the image.
+            let mut t0 = s as f64 * cell;
+            let mut t1 = t0 + cell;
+            if s == 0 {
+                t0 = t0.min(f64::from(t_min));
+            }
+            if s + 1 == strips {
+                t1 = t1.max(f64::from(t_max));
+            }
+            // The coordinate across the strip where the line is, at both edges of the strip.
+            let w0 = -(u * t0 + c) / v;
+            let w1 = -(u * t1 + c) / v;
+            let lo = w0.min(w1) - pad;
+            let hi = w0.max(w1) + pad;
+            let o0 = ((lo / cell).floor().max(0.0) as usize).min(others - 1);
+            let o1 = ((hi / cell).floor().max(0.0) as usize).min(others - 1);
+            for o in o0..=o1 {
+                let idx = if along_x {
+                    o * self.cols + s
+                } else {
+                    s * self.cols + o
+                };
+                for &(px, py, i) in self.cell_members(idx) {
+                    if (a * f64::from(px) + b * f64::from(py) + c).abs() <= half_width {
                         out.push(i as usize);
                     }
                 }
@@ -409,6 +518,41 @@ mod tests {
         );
         assert_eq!(m.len(), 100);
         assert!(m.iter().all(|m| m.query == m.train));
+    }
+
+    #[test]
+    fn line_search_agrees_with_brute_force() {
+        let mut rng = Lcg(11);
+        // Some points beyond the image, as undistorted keypoints can be.
+        let points: Vec<(f32, f32)> = (0..3000)
+            .map(|_| (rng.unit() * 700.0 - 30.0, rng.unit() * 520.0 - 20.0))
+            .collect();
+        let grid = GridIndex::new(&points, 640, 480, 16.0);
+        let mut found = 0;
+        for k in 0..300 {
+            let angle = f64::from(rng.unit()) * std::f64::consts::PI;
+            let (a, b) = (angle.cos() * 3.0, angle.sin() * 3.0);
+            // axis-parallel lines too
+            let (a, b) = match k % 10 {
+                0 => (0.0, 2.0),
+                1 => (2.0, 0.0),
+                _ => (a, b),
+            };
+            let (px, py) = (f64::from(rng.unit()) * 640.0, f64::from(rng.unit()) * 480.0);
+            let c = -(a * px + b * py);
+            let hw = 0.5 + f64::from(rng.unit()) * 8.0;
+            let norm = a.hypot(b);
+            let expected: Vec<usize> = points
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| ((a * f64::from(p.0) + b * f64::from(p.1) + c) / norm).abs() <= hw)
+                .map(|(i, _)| i)
+                .collect();
+            found += expected.len();
+            assert_eq!(grid.near_line(a, b, c, hw), expected, "line {k}");
+        }
+        assert!(found > 1000, "the lines cross points: {found}");
+        assert!(grid.near_line(0.0, 0.0, 1.0, 3.0).is_empty());
     }
 
     #[test]

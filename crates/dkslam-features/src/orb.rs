@@ -93,38 +93,47 @@ fn brief_pattern(seed: u64) -> Vec<[(f32, f32); 2]> {
         .collect()
 }
 
-/// Separable Gaussian blur (kernel radius 3 sigma).
+/// Separable Gaussian blur (kernel radius 3 sigma, borders clamped). Each pass adds the taps
+/// in kernel order over a whole row at once (vectorisable; the sums are the same as tap by tap
+/// per pixel).
 fn blur(img: &ImageF32, sigma: f32) -> ImageF32 {
-    let r = (3.0 * sigma).ceil() as i32;
-    let k: Vec<f32> = (-r..=r)
+    let r = (3.0 * sigma).ceil() as usize;
+    let k: Vec<f32> = (-(r as i32)..=r as i32)
         .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
         .collect();
     let norm: f32 = k.iter().sum();
     let (w, h) = (img.width, img.height);
     let mut tmp = vec![0.0f32; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let mut acc = 0.0;
-            for (j, kv) in k.iter().enumerate() {
-                acc += kv * img.at_clamped(x as isize + j as isize - r as isize, y as isize);
-            }
-            tmp[y * w + x] = acc / norm;
-        }
+    if w == 0 || h == 0 {
+        return ImageF32 {
+            width: w,
+            height: h,
+            data: tmp,
+        };
     }
-    let t = ImageF32 {
-        width: w,
-        height: h,
-        data: tmp,
-    };
-    let mut out = vec![0.0f32; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let mut acc = 0.0;
-            for (j, kv) in k.iter().enumerate() {
-                acc += kv * t.at_clamped(x as isize, y as isize + j as isize - r as isize);
+    // Horizontal: a row padded with copies of its end pixels.
+    let mut padded = vec![0.0f32; w + 2 * r];
+    for (row, out) in img.data.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+        padded[..r].fill(row[0]);
+        padded[r..r + w].copy_from_slice(row);
+        padded[r + w..].fill(row[w - 1]);
+        for (j, &kv) in k.iter().enumerate() {
+            for (o, &v) in out.iter_mut().zip(&padded[j..j + w]) {
+                *o += kv * v;
             }
-            out[y * w + x] = acc / norm;
         }
+        out.iter_mut().for_each(|o| *o /= norm);
+    }
+    // Vertical: the rows above and below, clamped at the borders.
+    let mut out = vec![0.0f32; w * h];
+    for (y, acc) in out.chunks_exact_mut(w).enumerate() {
+        for (j, &kv) in k.iter().enumerate() {
+            let src = (y + j).saturating_sub(r).min(h - 1);
+            for (o, &v) in acc.iter_mut().zip(&tmp[src * w..(src + 1) * w]) {
+                *o += kv * v;
+            }
+        }
+        acc.iter_mut().for_each(|o| *o /= norm);
     }
     ImageF32 {
         width: w,
@@ -143,8 +152,13 @@ fn fast9(img: &ImageF32, x: usize, y: usize, t: f32) -> Option<f32> {
         let (dx, dy) = CIRCLE[i];
         img.data[(y as i32 + dy) as usize * w + (x as i32 + dx) as usize]
     };
-    // Quick test: an arc of 9 covers at least two of the four compass points.
-    let compass = [at(0), at(4), at(8), at(12)];
+    // Quick tests: an arc of 9 holds pixel 0 or pixel 8, and at least two of the four
+    // compass points.
+    let (top, bottom) = (at(0), at(8));
+    if (top - p).abs() <= t && (bottom - p).abs() <= t {
+        return None;
+    }
+    let compass = [top, at(4), bottom, at(12)];
     let bright = compass.iter().filter(|&&v| v > p + t).count();
     let dark = compass.iter().filter(|&&v| v < p - t).count();
     if bright < 2 && dark < 2 {

@@ -36,6 +36,13 @@ impl ImageF32 {
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = (x - x0, y - y0);
         let (xi, yi) = (x0 as isize, y0 as isize);
+        if xi >= 0 && yi >= 0 && (xi as usize) + 1 < self.width && (yi as usize) + 1 < self.height {
+            // inside: the four pixels without clamping (the same arithmetic)
+            let i = yi as usize * self.width + xi as usize;
+            let (a, b) = (self.data[i], self.data[i + 1]);
+            let (c, d) = (self.data[i + self.width], self.data[i + self.width + 1]);
+            return (a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy;
+        }
         let a = self.at_clamped(xi, yi);
         let b = self.at_clamped(xi + 1, yi);
         let c = self.at_clamped(xi, yi + 1);

@@ -4,6 +4,7 @@
 
 use dkslam_ba::CHI2_2DOF_95;
 use dkslam_bow::LoopResult;
+use dkslam_features::matcher::GridIndex;
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_map::{hamming, map_ba_options, BaSelection, CullParams, KeyframeId, LandmarkId, Map};
 use nalgebra::{Matrix3, Vector2, Vector3};
@@ -20,6 +21,8 @@ const COS_MAX_PARALLAX: f64 = 0.9998;
 const TRIANGULATION_RATIO: f32 = 0.9;
 /// Search radius of the fusion, pixels at level 0 (ORB-SLAM: 3).
 const FUSE_RADIUS_PX: f32 = 3.0;
+/// Cell of the grid that finds the keypoints near an epipolar line, pixels.
+const LINE_GRID_CELL_PX: f32 = 24.0;
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
@@ -119,6 +122,13 @@ fn triangulate_new(
         let free_b: Vec<usize> = (0..b.len())
             .filter(|&j| b.landmarks()[j].is_none())
             .collect();
+        // Only the keypoints near the epipolar line can pass its test: a grid over them finds
+        // those (the same candidates, in the same order, as a scan over all of them).
+        let free_points: Vec<(f32, f32)> = free_b
+            .iter()
+            .map(|&j| (b.keypoints()[j].x, b.keypoints()[j].y))
+            .collect();
+        let grid = GridIndex::new(&free_points, camera.width, camera.height, LINE_GRID_CELL_PX);
         let mut taken = vec![false; b.len()];
         let mut new_points: Vec<(Vector3<f64>, u32, u32)> = Vec::new();
         for i in 0..a.len() {
@@ -133,10 +143,15 @@ fn triangulate_new(
                 continue;
             }
             let da = &a.binary_descriptors()[i];
+            // The widest band the test below allows (the coarsest level it accepts), a little
+            // wider so rounding cannot drop a candidate.
+            let widest = scale.powi(2 * (i32::from(kpa.level) + 1));
+            let half_width = (CHI2_1DOF_95 * widest).sqrt() * 1.001 + 1e-6;
+            let near = grid.near_line(line.x, line.y, line.z, half_width);
             // Best and second best among the candidates on the epipolar line.
             let mut best = (usize::MAX, u32::MAX);
             let mut second = u32::MAX;
-            for &j in &free_b {
+            for j in near.into_iter().map(|c| free_b[c]) {
                 if taken[j] {
                     continue;
                 }
