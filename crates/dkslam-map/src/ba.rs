@@ -6,6 +6,7 @@ use dkslam_ba::{
     solve, BaError, BaOptions, BaProblem, BaReport, Camera, CameraIndex, Gauge, Intrinsics,
     Observation, PointIndex, RobustKernel, CHI2_2DOF_95,
 };
+use dkslam_geom::Se3;
 use nalgebra::Vector2;
 
 use crate::error::{MapError, Result};
@@ -354,6 +355,100 @@ impl Map {
         }
         for l in touched {
             self.refresh_geometry(l);
+        }
+        Ok(report)
+    }
+
+    /// [`Map::import_ba`] for a BA that was solved while the map went on changing (the async
+    /// global BA): the exported keyframes and landmarks take the BA's values, and what was not
+    /// in the problem (keyframes and landmarks created since the export) moves with it as ORB-
+    /// SLAM merges its global BA. A keyframe not in the problem follows the correction of its
+    /// nearest ancestor in the spanning tree that is (`world_from_cam` left-multiplied by that
+    /// ancestor's `new * current^-1`); a landmark not in the problem follows its reference
+    /// keyframe's correction. On a map that did not change since the export this is exactly
+    /// [`Map::import_ba`] plus the landmarks the export left out.
+    ///
+    /// # Errors
+    /// As [`Map::import_ba`].
+    pub fn import_ba_merged(
+        &mut self,
+        export: &BaExport,
+        problem: &BaProblem,
+        outliers: &[usize],
+    ) -> Result<BaImportReport> {
+        // Each solved keyframe's correction, from its pose now (local BA may have moved it).
+        let mut delta: BTreeMap<KeyframeId, Se3> = BTreeMap::new();
+        for (camera, &k) in problem.cameras.iter().zip(&export.cameras) {
+            if let Some(kf) = self.keyframes.get(&k) {
+                let d = if camera.pose_fixed {
+                    Se3::identity()
+                } else {
+                    camera
+                        .cam_from_world
+                        .inverse()
+                        .compose(&kf.data.world_from_cam.inverse())
+                };
+                delta.insert(k, d);
+            }
+        }
+        let solved: BTreeSet<KeyframeId> = delta.keys().copied().collect();
+        let solved_points: BTreeSet<LandmarkId> = problem
+            .points
+            .iter()
+            .zip(&export.points)
+            .filter(|(p, _)| !p.fixed)
+            .map(|(_, l)| *l)
+            .collect();
+        // The others take their nearest solved ancestor's (identity when there is none).
+        let others: Vec<KeyframeId> = self
+            .keyframes
+            .keys()
+            .copied()
+            .filter(|k| !solved.contains(k))
+            .collect();
+        for &k in &others {
+            let mut chain = vec![k];
+            let mut d = Se3::identity();
+            let mut at = k;
+            while let Ok(Some(p)) = self.parent(at) {
+                if let Some(pd) = delta.get(&p) {
+                    d = *pd;
+                    break;
+                }
+                if chain.contains(&p) {
+                    break;
+                }
+                chain.push(p);
+                at = p;
+            }
+            for c in chain {
+                delta.entry(c).or_insert(d);
+            }
+        }
+        let moved_points: Vec<(LandmarkId, Se3)> = self
+            .landmarks
+            .iter()
+            .filter(|(l, _)| !solved_points.contains(l))
+            .filter_map(|(l, lm)| {
+                let d = delta
+                    .get(&lm.reference())
+                    .or_else(|| lm.observations().first().and_then(|o| delta.get(&o.0)))?;
+                Some((*l, *d))
+            })
+            .collect();
+        let mut report = self.import_ba(export, problem, outliers)?;
+        for k in others {
+            if let (Some(d), Some(kf)) = (delta.get(&k), self.keyframes.get_mut(&k)) {
+                kf.data.world_from_cam = d.compose(&kf.data.world_from_cam);
+                report.keyframes += 1;
+            }
+        }
+        for (l, d) in moved_points {
+            if let Some(lm) = self.landmarks.get_mut(&l) {
+                lm.point_in_world = d.transform_point(&lm.point_in_world);
+                report.landmarks += 1;
+                self.refresh_geometry(l);
+            }
         }
         Ok(report)
     }

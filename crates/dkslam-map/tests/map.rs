@@ -567,6 +567,69 @@ fn global_ba_round_trip_recovers_a_perturbed_map() {
 }
 
 #[test]
+fn a_merged_import_moves_what_came_after_the_export_with_it() {
+    // A BA over keyframes 0..=8 that comes back with all of them moved by one rigid
+    // correction, while keyframes 9..=11 (and the landmarks only they see) were not in it, as
+    // if inserted during an async global BA.
+    let mut map = small();
+    let solved: std::collections::BTreeSet<KeyframeId> = (1..=8).map(KeyframeId).collect();
+    let selection = BaSelection {
+        variable: solved.clone(),
+        fixed: [KeyframeId(0)].into(),
+        fix_other_observers: false,
+    };
+    let export = map
+        .export_ba(&selection, &BaExportOptions::default())
+        .expect("export");
+    assert!(!export.cameras.contains(&KeyframeId(9)));
+    let correction = Se3::exp(&nalgebra::Vector6::new(0.3, -0.1, 0.2, 0.01, -0.02, 0.015));
+    let mut problem = export.problem.clone();
+    for c in problem.cameras.iter_mut().filter(|c| !c.pose_fixed) {
+        c.cam_from_world = correction.compose(&c.cam_from_world.inverse()).inverse();
+    }
+    for p in problem.points.iter_mut().filter(|p| !p.fixed) {
+        p.point_in_world = correction.transform_point(&p.point_in_world);
+    }
+    let before = small();
+    let mut plain = small();
+    plain.import_ba(&export, &problem, &[]).expect("import");
+    map.import_ba_merged(&export, &problem, &[])
+        .expect("merged import");
+    map.check().expect("invariants");
+    let close = |a: &Se3, b: &Se3| (a.inverse().compose(b)).log().norm() < 1e-9;
+    for k in 0..12 {
+        let id = KeyframeId(k);
+        let old = *before.keyframe(id).expect("kf").world_from_cam();
+        let new = *map.keyframe(id).expect("kf").world_from_cam();
+        let expected = if k == 0 {
+            old
+        } else {
+            correction.compose(&old)
+        };
+        assert!(close(&new, &expected), "keyframe {k}");
+        // the plain import leaves the later keyframes where they were
+        let plain_pose = *plain.keyframe(id).expect("kf").world_from_cam();
+        if k >= 9 {
+            assert!(close(&plain_pose, &old), "plain import moved keyframe {k}");
+        }
+    }
+    let exported: std::collections::BTreeSet<LandmarkId> = export.points.iter().copied().collect();
+    let mut later = 0;
+    for lm in before.landmarks() {
+        let now = *map.landmark(lm.id()).expect("landmark").point_in_world();
+        let reference_moved = lm.reference() != KeyframeId(0);
+        let expected = if exported.contains(&lm.id()) || reference_moved {
+            correction.transform_point(lm.point_in_world())
+        } else {
+            *lm.point_in_world()
+        };
+        later += usize::from(!exported.contains(&lm.id()));
+        assert!((now - expected).norm() < 1e-9, "landmark {}", lm.id());
+    }
+    assert!(later > 0, "some landmarks were not in the problem");
+}
+
+#[test]
 fn local_ba_selection_fixes_the_ring() {
     let map = small();
     let sel = BaSelection::local(&map, KeyframeId(6), 1).expect("local");

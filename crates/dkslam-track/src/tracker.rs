@@ -356,17 +356,45 @@ impl Tracker {
         let t = Instant::now();
         let features = extractor.extract(image)?;
         let extract = t.elapsed();
+        let mut report =
+            self.track_features(features, ImageF32::from_gray(image), timestamp_ns, pyramid)?;
+        report.times.extract = extract;
+        Ok(report)
+    }
+
+    /// Tracks an image whose features were extracted elsewhere (the extraction thread of the
+    /// async mode): `image` is the same image as `ImageF32::from_gray` gives, for the coarse
+    /// stage. The frame gets the next index, as in [`Tracker::track_image`]; the report's
+    /// extraction time is zero.
+    ///
+    /// # Errors
+    /// [`TrackError::ImageSize`] for an image that does not match the camera; as
+    /// [`Tracker::track`].
+    pub fn track_features(
+        &mut self,
+        features: dkslam_features::Features,
+        image: ImageF32,
+        timestamp_ns: i64,
+        pyramid: Pyramid,
+    ) -> Result<FrameReport> {
+        if image.width != self.camera.width as usize || image.height != self.camera.height as usize
+        {
+            return Err(TrackError::ImageSize {
+                width: image.width as u32,
+                height: image.height as u32,
+                camera_width: self.camera.width,
+                camera_height: self.camera.height,
+            });
+        }
         let frame = Frame::new(
             self.frames_seen,
             timestamp_ns,
             features,
             pyramid,
             &self.camera,
-            ImageF32::from_gray(image),
+            image,
         );
-        let mut report = self.track(frame)?;
-        report.times.extract = extract;
-        Ok(report)
+        self.track(frame)
     }
 
     /// Tracks a frame whose features were extracted by the caller.
