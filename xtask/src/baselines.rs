@@ -27,6 +27,9 @@ struct Case {
     frames: Option<usize>,
     #[serde(default)]
     no_loop: bool,
+    /// Async mode (`dkslam run --async`).
+    #[serde(default, rename = "async")]
+    async_mode: bool,
     /// Measured: ATE after Sim(3) alignment, metres.
     ate_sim3_m: f64,
     /// Measured: fraction of frames tracked.
@@ -122,6 +125,7 @@ pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result
             out: out.join(&c.name),
             frames: c.frames,
             no_loop: c.no_loop,
+            async_mode: c.async_mode,
             ..Default::default()
         })
         .with_context(|| format!("running case `{}`", c.name))?;

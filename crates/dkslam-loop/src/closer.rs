@@ -26,6 +26,7 @@ enum Candidates {
 pub struct LoopCloser {
     config: LoopConfig,
     closures: Vec<(KeyframeId, KeyframeId)>,
+    defer_global_ba: bool,
 }
 
 impl LoopCloser {
@@ -38,6 +39,7 @@ impl LoopCloser {
         Ok(Self {
             config,
             closures: Vec::new(),
+            defer_global_ba: false,
         })
     }
 
@@ -88,6 +90,13 @@ impl LoopCloser {
             return Candidates::AllCovisible(rejected);
         }
         Candidates::Some(out, c.score)
+    }
+
+    /// Leaves the global BA that follows a correction to the caller (the async mode solves
+    /// it on its own thread and merges it with [`dkslam_map::Map::import_ba_merged`]); the
+    /// closure then says [`LoopClosure::global_ba_deferred`]. Off by default.
+    pub fn set_defer_global_ba(&mut self, defer: bool) {
+        self.defer_global_ba = defer;
     }
 
     /// Runs loop closing for the keyframe `current` just added to `map`, given the loop result
@@ -157,9 +166,19 @@ impl LoopCloser {
                 essential_keyframes: 0,
                 essential_edges: 0,
                 global_ba: false,
+                global_ba_deferred: false,
                 timings,
             };
-            correct(map, &v, &self.config, &mut closure)?;
+            if self.defer_global_ba && self.config.global_ba {
+                let config = LoopConfig {
+                    global_ba: false,
+                    ..self.config
+                };
+                correct(map, &v, &config, &mut closure)?;
+                closure.global_ba_deferred = true;
+            } else {
+                correct(map, &v, &self.config, &mut closure)?;
+            }
             self.closures.push((current, k));
             tracing::info!(%current, loop_keyframe = %k, matches = closure.matches, scale = correction.scale, "loop closed");
             return Ok(LoopOutcome::Closed(Box::new(closure)));

@@ -133,6 +133,8 @@ pub struct LoopClosure {
     pub essential_edges: usize,
     /// Whether the global BA ran and was used.
     pub global_ba: bool,
+    /// Whether the global BA was left to the caller ([`crate::LoopCloser::set_defer_global_ba`]).
+    pub global_ba_deferred: bool,
     /// Times.
     pub timings: LoopTimings,
 }

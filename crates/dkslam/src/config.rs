@@ -25,6 +25,28 @@ pub enum ExtractorKind {
     Learned,
 }
 
+/// How the work of a frame is scheduled.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// [`crate::Slam`]: everything finishes before the next frame (bit-reproducible). The
+    /// default.
+    #[default]
+    Sync,
+    /// [`crate::AsyncSlam`]: extraction, tracking and the global BA on their own threads.
+    Async,
+}
+
+impl Mode {
+    /// `sync` or `async`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Sync => "sync",
+            Self::Async => "async",
+        }
+    }
+}
+
 /// Keypoint extraction.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -86,6 +108,8 @@ impl ExtractorSettings {
 pub struct SlamConfig {
     /// Format version; must be [`SLAM_CONFIG_VERSION`].
     pub version: u32,
+    /// `sync` (default) or `async`; what `dkslam run` uses ([`Mode`]).
+    pub mode: Mode,
     /// Keypoint extraction.
     pub extractor: ExtractorSettings,
     /// Tracking and local mapping (see [`TrackerConfig`]).
@@ -98,6 +122,7 @@ impl Default for SlamConfig {
     fn default() -> Self {
         Self {
             version: SLAM_CONFIG_VERSION,
+            mode: Mode::Sync,
             extractor: ExtractorSettings::default(),
             tracker: TrackerConfig::default(),
             loop_closing: LoopConfig::default(),

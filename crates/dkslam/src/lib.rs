@@ -15,17 +15,22 @@
 //! # Ok(()) }
 //! ```
 //!
-//! The mode is synchronous: local mapping and loop closing finish before
+//! [`Slam`] is the synchronous mode: local mapping and loop closing finish before
 //! [`Slam::process`] returns, so two runs on the same input give byte-identical results.
+//! [`AsyncSlam`] is the async mode: extraction, tracking and the global BA after a loop
+//! closure on their own threads over bounded channels (see its documentation for what runs
+//! where).
 
 mod config;
 mod observer;
+mod pipeline;
 pub mod runner;
 mod slam;
 
-pub use config::{ExtractorKind, ExtractorSettings, SlamConfig, SLAM_CONFIG_VERSION};
+pub use config::{ExtractorKind, ExtractorSettings, Mode, SlamConfig, SLAM_CONFIG_VERSION};
 pub use dkslam_track::{FrameReport, StageTimes, TrackingState};
 pub use observer::{LogObserver, Observer};
+pub use pipeline::{AsyncSlam, QUEUE_FRAMES};
 pub use slam::{FrameOutcome, Slam, SlamError};
 
 /// Result alias of the facade.

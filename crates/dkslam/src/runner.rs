@@ -42,6 +42,8 @@ pub struct RunOptions {
     pub no_loop: bool,
     /// Coarse stage on.
     pub coarse: bool,
+    /// Async mode ([`crate::AsyncSlam`]) whatever the configuration says.
+    pub async_mode: bool,
     /// Stop (cleanly) when this flag is set, e.g. by a Ctrl-C handler.
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
@@ -60,6 +62,7 @@ impl Default for RunOptions {
             learned: false,
             no_loop: false,
             coarse: false,
+            async_mode: false,
             stop: None,
         }
     }
@@ -188,9 +191,11 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         learned,
         no_loop,
         coarse,
+        async_mode,
         stop,
     } = opts;
     let (speed, frames, learned, no_loop, coarse) = (*speed, *frames, *learned, *no_loop, *coarse);
+    let async_mode = *async_mode;
     let out = out.as_path();
     let mut cfg = match config {
         Some(p) => SlamConfig::from_file(p)?,
@@ -204,6 +209,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     }
     if coarse {
         cfg.tracker.coarse_stage = true;
+    }
+    if async_mode {
+        cfg.mode = crate::Mode::Async;
     }
     let seq;
     let textures;
@@ -252,7 +260,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let n = frames.unwrap_or(data.len()).min(data.len());
     eprintln!(
-        "dkslam: {} ({n} frames, {}x{}), extractor {}, loop closing {}",
+        "dkslam: {} ({n} frames, {}x{}), extractor {}, loop closing {}, {} mode",
         data.name(),
         camera.width,
         camera.height,
@@ -261,7 +269,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             "on"
         } else {
             "off"
-        }
+        },
+        cfg.mode.name()
     );
     let timings_path = out.join("timings.csv");
     let mut timings = std::io::BufWriter::new(
@@ -277,19 +286,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     let mut tracked = 0usize;
     let mut inputs: Vec<(u64, i64)> = Vec::with_capacity(n);
     let mut interrupted = false;
-    for k in 0..n {
-        if stop
-            .as_ref()
-            .is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst))
-        {
-            eprintln!("dkslam: interrupted after {k} frames; writing what there is");
-            interrupted = true;
-            break;
-        }
-        let (frame_index, timestamp_ns, image) = data.frame(k)?;
-        let o = slam.process(&image, timestamp_ns)?;
-        index_of.insert(timestamp_ns, frame_index);
-        inputs.push((frame_index, timestamp_ns));
+    let mut done = 0usize;
+    let mut record = |o: &crate::FrameOutcome| -> Result<()> {
         tracked += usize::from(o.report.state.is_tracked());
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         let state = format!("{:?}", o.report.state);
@@ -315,20 +313,66 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         )?;
         if let Some(c) = &o.loop_closure {
             eprintln!(
-                "  frame {k}: loop closed, {} -> {} ({} matches, scale {:.3})",
-                c.current, c.loop_keyframe, c.matches, c.correction.scale
+                "  frame {}: loop closed, {} -> {} ({} matches, scale {:.3})",
+                o.report.index, c.current, c.loop_keyframe, c.matches, c.correction.scale
             );
         }
-        if (k + 1) % 50 == 0 || k + 1 == n {
-            let fps = (k + 1) as f64 / start.elapsed().as_secs_f64();
+        if let Some(g) = &o.global_ba_merged {
             eprintln!(
-                "  {}/{n} frames, {fps:.1} frames/s, {kind}, {} keyframes, {} loops",
-                k + 1,
-                slam.map().num_keyframes(),
-                slam.loops().len()
+                "  frame {}: global BA merged ({} keyframes, {} landmarks)",
+                o.report.index, g.keyframes, g.landmarks
             );
         }
-    }
+        done += 1;
+        if done.is_multiple_of(50) || done == n {
+            let fps = done as f64 / start.elapsed().as_secs_f64();
+            eprintln!(
+                "  {done}/{n} frames, {fps:.1} frames/s, {kind}, {} keyframes, {} loops",
+                o.map_keyframes, o.loops_closed
+            );
+        }
+        Ok(())
+    };
+    let stopped = || {
+        stop.as_ref()
+            .is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst))
+    };
+    let slam = if cfg.mode == crate::Mode::Async {
+        let mut run = crate::AsyncSlam::from_slam(slam)?;
+        for k in 0..n {
+            if stopped() {
+                eprintln!("dkslam: interrupted after {k} frames; writing what there is");
+                interrupted = true;
+                break;
+            }
+            let (frame_index, timestamp_ns, image) = data.frame(k)?;
+            index_of.insert(timestamp_ns, frame_index);
+            inputs.push((frame_index, timestamp_ns));
+            run.submit(image, timestamp_ns)?;
+            while let Some(o) = run.try_recv() {
+                record(&o?)?;
+            }
+        }
+        let (slam, rest) = run.finish()?;
+        for o in &rest {
+            record(o)?;
+        }
+        slam
+    } else {
+        for k in 0..n {
+            if stopped() {
+                eprintln!("dkslam: interrupted after {k} frames; writing what there is");
+                interrupted = true;
+                break;
+            }
+            let (frame_index, timestamp_ns, image) = data.frame(k)?;
+            let o = slam.process(&image, timestamp_ns)?;
+            index_of.insert(timestamp_ns, frame_index);
+            inputs.push((frame_index, timestamp_ns));
+            record(&o)?;
+        }
+        slam
+    };
     timings.flush()?;
     let n = inputs.len();
     let wall = start.elapsed().as_secs_f64();
@@ -389,6 +433,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "extractor": slam.extractor_name(),
         "loop_closing": cfg.loop_closing.enabled,
         "coarse_stage": cfg.tracker.coarse_stage,
+        "mode": cfg.mode.name(),
         "frames": n,
         "tracked": tracked,
         "maps": slam.archived_maps().len() + 1,

@@ -3,12 +3,16 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use dkslam_features::{FeatureExtractor, ModelSource, NetworkExtractor, OrbExtractor};
+use dkslam_features::{
+    FeatureExtractor, Features, ImageF32, ModelSource, NetworkExtractor, OrbExtractor,
+};
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome};
-use dkslam_map::{KeyframeId, Map, Pyramid};
+use dkslam_map::{BaImportReport, KeyframeId, Map, Pyramid};
 use dkslam_track::{pyramid_of, FrameReport, Tracker, TrackingState};
 use image::GrayImage;
+
+use crate::pipeline::GlobalBaWorker;
 
 use crate::config::{ExtractorKind, SlamConfig};
 use crate::observer::Observer;
@@ -59,6 +63,10 @@ pub enum SlamError {
     /// The map refused an operation, or a map file could not be saved or loaded.
     #[error(transparent)]
     Map(#[from] dkslam_map::MapError),
+    /// A thread of the async mode stopped (it panicked, or an earlier frame's error ended
+    /// the pipeline).
+    #[error("async mode: {0}")]
+    Pipeline(String),
 }
 
 /// What happened to one frame: the tracker's report and the loop closer's result.
@@ -73,36 +81,238 @@ pub struct FrameOutcome {
     pub loop_closure: Option<Box<LoopClosure>>,
     /// Loop closing time (detection, verification, correction).
     pub loop_time: Duration,
+    /// Async mode: a global BA (solved on its own thread after an earlier loop closure) was
+    /// merged into the map before this frame was tracked.
+    pub global_ba_merged: Option<BaImportReport>,
+    /// Keyframes in the current map after this frame.
+    pub map_keyframes: usize,
+    /// Loops closed so far.
+    pub loops_closed: usize,
 }
 
-/// The SLAM system (synchronous mode).
-pub struct Slam {
-    config: SlamConfig,
-    camera: PinholeCamera,
-    extractor: Box<dyn FeatureExtractor>,
+/// Checks the frames given: the camera's size, increasing timestamps; counts them.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct InputCheck {
+    width: u32,
+    height: u32,
+    frames: usize,
+    last_timestamp: Option<i64>,
+}
+
+impl InputCheck {
+    pub(crate) fn new(camera: &PinholeCamera) -> Self {
+        Self {
+            width: camera.width,
+            height: camera.height,
+            frames: 0,
+            last_timestamp: None,
+        }
+    }
+
+    /// The index of the next frame, if it can be taken.
+    pub(crate) fn admit(
+        &mut self,
+        width: u32,
+        height: u32,
+        timestamp_ns: i64,
+    ) -> crate::Result<usize> {
+        let index = self.frames;
+        if width != self.width || height != self.height {
+            return Err(SlamError::ImageSize {
+                index,
+                width,
+                height,
+                camera_width: self.width,
+                camera_height: self.height,
+            });
+        }
+        if let Some(previous_ns) = self.last_timestamp.filter(|&p| timestamp_ns <= p) {
+            return Err(SlamError::Timestamp {
+                index,
+                timestamp_ns,
+                previous_ns,
+            });
+        }
+        self.frames += 1;
+        self.last_timestamp = Some(timestamp_ns);
+        Ok(index)
+    }
+
+    pub(crate) fn frames(&self) -> usize {
+        self.frames
+    }
+}
+
+/// One image's features, extracted (on the caller's thread in sync mode, on the extraction
+/// thread in async mode).
+pub(crate) struct Extracted {
+    pub(crate) features: Features,
+    pub(crate) image: ImageF32,
+    pub(crate) timestamp_ns: i64,
+    pub(crate) extract_time: Duration,
+}
+
+/// Extracts one image's features.
+pub(crate) fn extract(
+    extractor: &mut dyn FeatureExtractor,
+    image: &GrayImage,
+    timestamp_ns: i64,
+) -> crate::Result<Extracted> {
+    let t = Instant::now();
+    let features = extractor.extract(image)?;
+    Ok(Extracted {
+        features,
+        image: ImageF32::from_gray(image),
+        timestamp_ns,
+        extract_time: t.elapsed(),
+    })
+}
+
+/// Everything after extraction: tracking with local mapping, loop closing, observers (the
+/// tracking thread of the async mode).
+pub(crate) struct Core {
+    pub(crate) config: SlamConfig,
+    pub(crate) camera: PinholeCamera,
     pyramid: Pyramid,
     tracker: Tracker,
     closer: LoopCloser,
     observers: Vec<Box<dyn Observer>>,
-    frames: usize,
-    last_timestamp: Option<i64>,
     last_state: Option<TrackingState>,
     loops: Vec<(KeyframeId, KeyframeId)>,
+    /// Async mode: the global BA's thread.
+    global_ba: Option<GlobalBaWorker>,
+}
+
+impl Core {
+    /// Tracks one frame and runs loop closing on its keyframe.
+    pub(crate) fn process(&mut self, e: Extracted) -> crate::Result<FrameOutcome> {
+        let epoch = self.tracker.archived_maps().len();
+        let global_ba_merged = match self.global_ba.as_mut() {
+            Some(w) => w.merge_finished(self.tracker.map_mut(), epoch, false)?,
+            None => None,
+        };
+        let mut report =
+            self.tracker
+                .track_features(e.features, e.image, e.timestamp_ns, self.pyramid)?;
+        report.times.extract = e.extract_time;
+        let mut outcome = FrameOutcome {
+            report,
+            loop_closure: None,
+            loop_time: Duration::ZERO,
+            global_ba_merged,
+            map_keyframes: 0,
+            loops_closed: 0,
+        };
+        if let Some(kf) = outcome.report.keyframe {
+            for o in &mut self.observers {
+                o.keyframe_inserted(kf, self.tracker.map());
+            }
+            if let Some(q) = outcome.report.loop_query.as_ref() {
+                let t = Instant::now();
+                let result = self.closer.process(self.tracker.map_mut(), kf, q)?;
+                if let LoopOutcome::Closed(c) = result {
+                    if c.global_ba_deferred {
+                        let iterations = self.config.loop_closing.global_ba_iterations;
+                        let epoch = self.tracker.archived_maps().len();
+                        if let Some(w) = self.global_ba.as_mut() {
+                            w.start(self.tracker.map(), epoch, iterations)?;
+                        }
+                    }
+                    self.tracker.map_corrected(c.correction.scale);
+                    self.loops.push((c.current, c.loop_keyframe));
+                    for o in &mut self.observers {
+                        o.loop_closed(&c, self.tracker.map());
+                    }
+                    outcome.loop_closure = Some(c);
+                }
+                outcome.loop_time = t.elapsed();
+            }
+        }
+        if self
+            .last_state
+            .as_ref()
+            .is_none_or(|s| !same_kind(s, &outcome.report.state))
+        {
+            let from = self
+                .last_state
+                .clone()
+                .unwrap_or(TrackingState::NotInitialised(
+                    dkslam_track::InitStatus::FirstFrame { keypoints: 0 },
+                ));
+            for o in &mut self.observers {
+                o.state_changed(&from, &outcome.report.state);
+            }
+        }
+        self.last_state = Some(outcome.report.state.clone());
+        outcome.map_keyframes = self.tracker.map().num_keyframes();
+        outcome.loops_closed = self.loops.len();
+        for o in &mut self.observers {
+            o.frame(&outcome);
+        }
+        Ok(outcome)
+    }
+
+    /// Async mode: solves the global BA on its own thread from now on.
+    pub(crate) fn run_global_ba_on_a_thread(&mut self) -> crate::Result<()> {
+        if self.global_ba.is_none() {
+            self.global_ba = Some(GlobalBaWorker::spawn()?);
+            self.closer.set_defer_global_ba(true);
+        }
+        Ok(())
+    }
+
+    /// Waits for a global BA in flight, merges it, and stops its thread (the end of an async
+    /// run). Returns what the merge changed.
+    pub(crate) fn finish_global_ba(&mut self) -> crate::Result<Option<BaImportReport>> {
+        let epoch = self.tracker.archived_maps().len();
+        let merged = match self.global_ba.as_mut() {
+            Some(w) => w.merge_finished(self.tracker.map_mut(), epoch, true)?,
+            None => None,
+        };
+        self.global_ba = None;
+        self.closer.set_defer_global_ba(false);
+        Ok(merged)
+    }
+}
+
+/// The SLAM system, synchronous mode: [`Slam::process`] extracts, tracks, maps and closes
+/// loops before it returns. [`crate::AsyncSlam`] runs the same on threads.
+pub struct Slam {
+    input: InputCheck,
+    extractor: Box<dyn FeatureExtractor>,
+    core: Core,
 }
 
 impl std::fmt::Debug for Slam {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Slam")
-            .field("frames", &self.frames)
-            .field("keyframes", &self.tracker.map().num_keyframes())
-            .field("landmarks", &self.tracker.map().num_landmarks())
-            .field("loops", &self.loops.len())
+            .field("frames", &self.input.frames)
+            .field("keyframes", &self.core.tracker.map().num_keyframes())
+            .field("landmarks", &self.core.tracker.map().num_landmarks())
+            .field("loops", &self.core.loops.len())
             .finish()
     }
 }
 
 fn same_kind(a: &TrackingState, b: &TrackingState) -> bool {
     std::mem::discriminant(a) == std::mem::discriminant(b)
+}
+
+/// The extractor a configuration names.
+fn build_extractor(
+    config: &SlamConfig,
+    ex_config: dkslam_features::ExtractorConfig,
+) -> crate::Result<Box<dyn FeatureExtractor>> {
+    Ok(match config.extractor.kind {
+        ExtractorKind::Orb => Box::new(OrbExtractor::new(ex_config)?),
+        ExtractorKind::Learned => {
+            let source = match &config.extractor.model {
+                Some(p) => ModelSource::File(p.clone()),
+                None => ModelSource::embedded_default(),
+            };
+            Box::new(NetworkExtractor::new(&source, ex_config)?)
+        }
+    })
 }
 
 impl Slam {
@@ -113,21 +323,8 @@ impl Slam {
     /// missing or corrupt model, no ONNX Runtime for the learned extractor).
     pub fn new(config: SlamConfig, camera: PinholeCamera) -> crate::Result<Self> {
         config.validate()?;
-        let ex_config = config
-            .extractor
-            .extractor_config(camera.width, camera.height);
-        let extractor: Box<dyn FeatureExtractor> = match config.extractor.kind {
-            ExtractorKind::Orb => Box::new(OrbExtractor::new(ex_config)?),
-            ExtractorKind::Learned => {
-                let source = match &config.extractor.model {
-                    Some(p) => ModelSource::File(p.clone()),
-                    None => ModelSource::embedded_default(),
-                };
-                Box::new(NetworkExtractor::new(&source, ex_config)?)
-            }
-        };
         let tracker = Tracker::new(config.tracker, camera)?;
-        Self::with_tracker(config, camera, extractor, ex_config, tracker)
+        Self::with_tracker(config, camera, tracker)
     }
 
     /// Localisation only: loads the map saved at `map_path` (by [`Slam::save_map`] or `dkslam
@@ -147,42 +344,64 @@ impl Slam {
         let map = dkslam_map::Map::load(map_path)?;
         let mut config = config;
         config.loop_closing.enabled = false;
-        let slam = Self::new(config, camera)?;
-        let tracker = Tracker::localize_in(slam.config.tracker, camera, map)?;
-        Ok(Self { tracker, ..slam })
+        config.validate()?;
+        let tracker = Tracker::localize_in(config.tracker, camera, map)?;
+        Self::with_tracker(config, camera, tracker)
     }
 
     fn with_tracker(
         config: SlamConfig,
         camera: PinholeCamera,
-        extractor: Box<dyn FeatureExtractor>,
-        ex_config: dkslam_features::ExtractorConfig,
         tracker: Tracker,
     ) -> crate::Result<Self> {
+        let ex_config = config
+            .extractor
+            .extractor_config(camera.width, camera.height);
+        let extractor = build_extractor(&config, ex_config)?;
         let closer = LoopCloser::new(config.loop_closing)?;
         Ok(Self {
-            pyramid: pyramid_of(&ex_config),
-            config,
-            camera,
+            input: InputCheck::new(&camera),
             extractor,
-            tracker,
-            closer,
-            observers: Vec::new(),
-            frames: 0,
-            last_timestamp: None,
-            last_state: None,
-            loops: Vec::new(),
+            core: Core {
+                pyramid: pyramid_of(&ex_config),
+                config,
+                camera,
+                tracker,
+                closer,
+                observers: Vec::new(),
+                last_state: None,
+                loops: Vec::new(),
+                global_ba: None,
+            },
         })
+    }
+
+    /// Takes the system apart for the async mode.
+    pub(crate) fn into_parts(self) -> (InputCheck, Box<dyn FeatureExtractor>, Core) {
+        (self.input, self.extractor, self.core)
+    }
+
+    /// Puts it back together.
+    pub(crate) fn from_parts(
+        input: InputCheck,
+        extractor: Box<dyn FeatureExtractor>,
+        core: Core,
+    ) -> Self {
+        Self {
+            input,
+            extractor,
+            core,
+        }
     }
 
     /// The configuration.
     pub fn config(&self) -> &SlamConfig {
-        &self.config
+        &self.core.config
     }
 
     /// The camera.
     pub fn camera(&self) -> &PinholeCamera {
-        &self.camera
+        &self.core.camera
     }
 
     /// The extractor's name (for reports).
@@ -190,9 +409,10 @@ impl Slam {
         self.extractor.name()
     }
 
-    /// Adds an observer.
+    /// Adds an observer (called on the thread that tracks: the caller's in sync mode, the
+    /// tracking thread in async mode).
     pub fn add_observer(&mut self, observer: Box<dyn Observer>) {
-        self.observers.push(observer);
+        self.core.observers.push(observer);
     }
 
     /// Processes one image (8-bit grayscale, the camera's size, timestamps increasing).
@@ -201,103 +421,42 @@ impl Slam {
     /// [`SlamError::ImageSize`], [`SlamError::Timestamp`]; errors of extraction, tracking or
     /// loop closing (internal failures, not "lost": that is a [`TrackingState`]).
     pub fn process(&mut self, image: &GrayImage, timestamp_ns: i64) -> crate::Result<FrameOutcome> {
-        let index = self.frames;
-        if image.width() != self.camera.width || image.height() != self.camera.height {
-            return Err(SlamError::ImageSize {
-                index,
-                width: image.width(),
-                height: image.height(),
-                camera_width: self.camera.width,
-                camera_height: self.camera.height,
-            });
-        }
-        if let Some(previous_ns) = self.last_timestamp.filter(|&p| timestamp_ns <= p) {
-            return Err(SlamError::Timestamp {
-                index,
-                timestamp_ns,
-                previous_ns,
-            });
-        }
-        self.frames += 1;
-        self.last_timestamp = Some(timestamp_ns);
-        let report =
-            self.tracker
-                .track_image(self.extractor.as_mut(), image, timestamp_ns, self.pyramid)?;
-        let mut outcome = FrameOutcome {
-            report,
-            loop_closure: None,
-            loop_time: Duration::ZERO,
-        };
-        if let Some(kf) = outcome.report.keyframe {
-            for o in &mut self.observers {
-                o.keyframe_inserted(kf, self.tracker.map());
-            }
-            if let Some(q) = outcome.report.loop_query.as_ref() {
-                let t = Instant::now();
-                let result = self.closer.process(self.tracker.map_mut(), kf, q)?;
-                outcome.loop_time = t.elapsed();
-                if let LoopOutcome::Closed(c) = result {
-                    self.tracker.map_corrected(c.correction.scale);
-                    self.loops.push((c.current, c.loop_keyframe));
-                    for o in &mut self.observers {
-                        o.loop_closed(&c, self.tracker.map());
-                    }
-                    outcome.loop_closure = Some(c);
-                }
-            }
-        }
-        if self
-            .last_state
-            .as_ref()
-            .is_none_or(|s| !same_kind(s, &outcome.report.state))
-        {
-            let from = self
-                .last_state
-                .clone()
-                .unwrap_or(TrackingState::NotInitialised(
-                    dkslam_track::InitStatus::FirstFrame { keypoints: 0 },
-                ));
-            for o in &mut self.observers {
-                o.state_changed(&from, &outcome.report.state);
-            }
-        }
-        self.last_state = Some(outcome.report.state.clone());
-        for o in &mut self.observers {
-            o.frame(&outcome);
-        }
-        Ok(outcome)
+        self.input
+            .admit(image.width(), image.height(), timestamp_ns)?;
+        let e = extract(self.extractor.as_mut(), image, timestamp_ns)?;
+        self.core.process(e)
     }
 
     /// Every frame of the current map, `(timestamp, world_from_cam)` (`None` when not tracked),
     /// with loop corrections applied; in localisation mode every frame processed, in the
     /// loaded map's world frame.
     pub fn trajectory(&self) -> Vec<(i64, Option<Se3>)> {
-        self.tracker.trajectory()
+        self.core.tracker.trajectory()
     }
 
     /// The keyframes of the current map, `(timestamp, world_from_cam)`.
     pub fn keyframe_trajectory(&self) -> Vec<(i64, Se3)> {
-        self.tracker.map().keyframe_trajectory()
+        self.core.tracker.map().keyframe_trajectory()
     }
 
     /// The current map.
     pub fn map(&self) -> &Map {
-        self.tracker.map()
+        self.core.tracker.map()
     }
 
     /// Maps given up after tracking was lost for too long (oldest first).
     pub fn archived_maps(&self) -> &[Map] {
-        self.tracker.archived_maps()
+        self.core.tracker.archived_maps()
     }
 
     /// Loops closed, `(current, loop keyframe)`.
     pub fn loops(&self) -> &[(KeyframeId, KeyframeId)] {
-        &self.loops
+        &self.core.loops
     }
 
     /// Frames processed.
     pub fn frames(&self) -> usize {
-        self.frames
+        self.input.frames()
     }
 
     /// Saves the current map (atomic: a complete file or none).
@@ -305,11 +464,11 @@ impl Slam {
     /// # Errors
     /// [`SlamError::Map`] naming the file.
     pub fn save_map(&self, path: &Path) -> crate::Result<()> {
-        Ok(self.tracker.map().save(path)?)
+        Ok(self.core.tracker.map().save(path)?)
     }
 
     /// Ends the run and returns the map.
     pub fn shutdown(self) -> Map {
-        self.tracker.into_map()
+        self.core.tracker.into_map()
     }
 }

@@ -119,3 +119,67 @@ fn bad_input_is_refused_with_a_reason() {
     let e = Slam::new(config, seq.camera).unwrap_err();
     assert!(e.to_string().contains("extractor.levels"), "{e}");
 }
+
+#[test]
+fn async_mode_gives_the_sync_results_and_refuses_bad_input_at_once() {
+    let seq = sequence(40);
+    let (sync, sync_out) = run(&seq);
+    let counter = std::sync::Arc::new(std::sync::Mutex::new(Counter::default()));
+    let mut slam = Slam::new(SlamConfig::default(), seq.camera).expect("slam");
+    slam.add_observer(Box::new(Shared(counter.clone())));
+    let mut slam = dkslam::AsyncSlam::from_slam(slam).expect("async");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let mut outcomes = Vec::new();
+    for i in 0..seq.len() {
+        let image = seq.render_frame(&mut renderer, i);
+        slam.submit(image, seq.timestamps_ns[i]).expect("submit");
+        while let Some(o) = slam.try_recv() {
+            outcomes.push(o.expect("frame"));
+        }
+    }
+    // Bad input is refused at once, and the pipeline goes on.
+    let last = seq.timestamps_ns[seq.len() - 1];
+    assert!(matches!(
+        slam.submit(image::GrayImage::new(10, 10), last + 1),
+        Err(SlamError::ImageSize { index: 40, .. })
+    ));
+    let again = seq.render_frame(&mut renderer, 0);
+    assert!(matches!(
+        slam.submit(again, last),
+        Err(SlamError::Timestamp { index: 40, .. })
+    ));
+    assert_eq!(slam.frames(), seq.len());
+    let (slam, rest) = slam.finish().expect("finish");
+    outcomes.extend(rest);
+    assert_eq!(outcomes.len(), seq.len());
+    for (a, s) in outcomes.iter().zip(&sync_out) {
+        assert_eq!(a.report.index, s.report.index);
+        assert_eq!(a.report.state, s.report.state, "frame {}", s.report.index);
+        assert_eq!(a.report.world_from_cam, s.report.world_from_cam);
+        assert_eq!(a.report.keyframe, s.report.keyframe);
+        assert_eq!(a.report.tracked, s.report.tracked);
+        assert_eq!(a.map_keyframes, s.map_keyframes);
+        assert!(a.report.times.extract > std::time::Duration::ZERO);
+    }
+    assert!(
+        outcomes
+            .iter()
+            .filter(|o| o.report.state.is_tracked())
+            .count()
+            > 30
+    );
+    // Without loops an async run is the sync run.
+    assert_eq!(slam.trajectory(), sync.trajectory());
+    assert_eq!(slam.map().num_landmarks(), sync.map().num_landmarks());
+    assert_eq!(slam.frames(), seq.len());
+    let c = counter.lock().expect("lock");
+    assert_eq!(c.frames, seq.len());
+    assert_eq!(
+        c.keyframes,
+        sync_out
+            .iter()
+            .filter(|o| o.report.keyframe.is_some())
+            .count()
+    );
+}

@@ -89,6 +89,10 @@ enum Command {
         /// default, see docs/benchmarks.md "Tracking").
         #[arg(long)]
         coarse: bool,
+        /// Async mode: extraction, tracking and the global BA after a loop on their own threads
+        /// (the configuration's `mode = "async"` does the same).
+        #[arg(long = "async")]
+        async_mode: bool,
     },
     /// Configuration files.
     Config {
@@ -285,6 +289,7 @@ fn main() {
             learned,
             no_loop,
             coarse,
+            async_mode,
         } => {
             // Ctrl-C stops after the current frame; everything up to it is still written.
             let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -306,6 +311,7 @@ fn main() {
                 learned: *learned,
                 no_loop: *no_loop,
                 coarse: *coarse,
+                async_mode: *async_mode,
                 stop: Some(stop),
             };
             runner::run(&opts).map(|s| {

@@ -1,0 +1,377 @@
+//! The async mode: extraction, tracking (with local mapping and loop detection, verification
+//! and correction) and the global BA on their own threads, over bounded channels.
+//!
+//! ```text
+//! caller --images (2)--> extraction --features (2)--> tracking --outcomes--> caller
+//!                                                        |  ^
+//!                                       export after a loop  |  solved problem, merged
+//!                                                        v  |  before a later frame
+//!                                                      global BA
+//! ```
+//!
+//! Extraction and tracking of consecutive frames overlap, so the rate is set by the slower of
+//! the two instead of their sum. Local mapping stays on the tracking thread, between frames, as
+//! in sync mode: with the two cores of the reference machine the extraction thread keeps one
+//! busy and tracking with local mapping the other. The global BA after a loop closure is
+//! exported on the tracking thread, solved on its own thread while tracking goes on, and
+//! merged with what was added meanwhile ([`dkslam_map::Map::import_ba_merged`]); a later loop
+//! closure supersedes a BA still running. Without loop closures an async run gives exactly the
+//! sync run's results; with them, when the global BA lands depends on timing.
+
+use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
+use std::thread::JoinHandle;
+
+use dkslam_ba::{solve, BaError, BaOptions, BaProblem, BaReport};
+use dkslam_features::FeatureExtractor;
+use dkslam_map::{map_ba_options, BaExport, BaExportOptions, BaImportReport, BaSelection, Map};
+use image::GrayImage;
+
+use crate::slam::{extract, Core, Extracted, FrameOutcome, InputCheck, Slam, SlamError};
+use crate::SlamConfig;
+
+/// Frames waiting for extraction, and extracted frames waiting for tracking.
+pub const QUEUE_FRAMES: usize = 2;
+
+struct Job {
+    generation: u64,
+    epoch: usize,
+    export: BaExport,
+    options: BaOptions,
+}
+
+struct Solved {
+    generation: u64,
+    epoch: usize,
+    export: BaExport,
+    problem: BaProblem,
+    report: Result<BaReport, BaError>,
+}
+
+/// The global BA's thread.
+pub(crate) struct GlobalBaWorker {
+    jobs: Option<SyncSender<Job>>,
+    results: Receiver<Solved>,
+    thread: Option<JoinHandle<()>>,
+    /// Of the latest BA started; older results are dropped.
+    generation: u64,
+    in_flight: usize,
+}
+
+impl GlobalBaWorker {
+    pub(crate) fn spawn() -> crate::Result<Self> {
+        let (jobs, job_rx) = mpsc::sync_channel::<Job>(QUEUE_FRAMES);
+        let (done, results) = mpsc::channel::<Solved>();
+        let thread = std::thread::Builder::new()
+            .name("dkslam-global-ba".into())
+            .spawn(move || {
+                for job in job_rx {
+                    let mut problem = job.export.problem.clone();
+                    let report = solve(&mut problem, &job.options);
+                    let solved = Solved {
+                        generation: job.generation,
+                        epoch: job.epoch,
+                        export: job.export,
+                        problem,
+                        report,
+                    };
+                    if done.send(solved).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| SlamError::Pipeline(format!("cannot start the global BA thread: {e}")))?;
+        Ok(Self {
+            jobs: Some(jobs),
+            results,
+            thread: Some(thread),
+            generation: 0,
+            in_flight: 0,
+        })
+    }
+
+    /// Exports a global BA of `map` (the `epoch`-th map of the run) and hands it to the thread.
+    pub(crate) fn start(
+        &mut self,
+        map: &Map,
+        epoch: usize,
+        iterations: usize,
+    ) -> crate::Result<()> {
+        let export = map.export_ba(&BaSelection::global(map), &BaExportOptions::default())?;
+        if export.problem.points.is_empty() {
+            return Ok(());
+        }
+        self.generation += 1;
+        let job = Job {
+            generation: self.generation,
+            epoch,
+            export,
+            options: map_ba_options(iterations),
+        };
+        self.jobs
+            .as_ref()
+            .ok_or_else(|| SlamError::Pipeline("the global BA thread was stopped".into()))?
+            .send(job)
+            .map_err(|_| SlamError::Pipeline("the global BA thread stopped".into()))?;
+        self.in_flight += 1;
+        Ok(())
+    }
+
+    /// Merges the latest finished global BA into `map` (the `epoch`-th map), dropping older
+    /// ones and any solved for a map given up since; `wait` blocks until none is in flight.
+    pub(crate) fn merge_finished(
+        &mut self,
+        map: &mut Map,
+        epoch: usize,
+        wait: bool,
+    ) -> crate::Result<Option<BaImportReport>> {
+        let mut merged = None;
+        while self.in_flight > 0 {
+            let solved = if wait {
+                self.results
+                    .recv()
+                    .map_err(|_| SlamError::Pipeline("the global BA thread stopped".into()))?
+            } else {
+                match self.results.try_recv() {
+                    Ok(s) => s,
+                    Err(TryRecvError::Empty) => break,
+                    Err(TryRecvError::Disconnected) => {
+                        return Err(SlamError::Pipeline("the global BA thread stopped".into()))
+                    }
+                }
+            };
+            self.in_flight -= 1;
+            if solved.generation != self.generation || solved.epoch != epoch {
+                tracing::debug!(
+                    generation = solved.generation,
+                    "global BA superseded by a later loop or map; dropped"
+                );
+                continue;
+            }
+            match solved.report {
+                Ok(report) if report.is_usable() => {
+                    let r =
+                        map.import_ba_merged(&solved.export, &solved.problem, &report.outliers)?;
+                    tracing::info!(
+                        keyframes = r.keyframes,
+                        landmarks = r.landmarks,
+                        "global BA merged"
+                    );
+                    merged = Some(r);
+                }
+                Ok(report) => {
+                    tracing::warn!(?report.termination, "global BA not usable; map unchanged");
+                }
+                Err(e) => tracing::warn!(%e, "global BA refused its problem; map unchanged"),
+            }
+        }
+        Ok(merged)
+    }
+}
+
+impl Drop for GlobalBaWorker {
+    fn drop(&mut self) {
+        self.jobs = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The SLAM system in async mode: [`AsyncSlam::submit`] hands an image over and returns at
+/// once (it blocks only while [`QUEUE_FRAMES`] images wait for extraction); the outcomes come
+/// back in frame order through [`AsyncSlam::try_recv`] / [`AsyncSlam::recv`];
+/// [`AsyncSlam::finish`] waits for the rest and gives back the [`Slam`] (trajectory, map,
+/// save). Observers added to the [`Slam`] before [`AsyncSlam::from_slam`] run on the tracking
+/// thread.
+///
+/// ```no_run
+/// use dkslam::{AsyncSlam, SlamConfig};
+/// # fn run(camera: dkslam_geom::PinholeCamera, images: Vec<(i64, image::GrayImage)>) -> dkslam::Result<()> {
+/// let mut slam = AsyncSlam::new(SlamConfig::default(), camera)?;
+/// for (t_ns, image) in images {
+///     slam.submit(image, t_ns)?;
+///     while let Some(out) = slam.try_recv() {
+///         println!("{} {:?}", out?.report.index, t_ns);
+///     }
+/// }
+/// let (slam, rest) = slam.finish()?;
+/// println!("{} more, {} frames in all", rest.len(), slam.trajectory().len());
+/// # Ok(()) }
+/// ```
+pub struct AsyncSlam {
+    input: InputCheck,
+    extractor_name: String,
+    images: Option<SyncSender<(GrayImage, i64)>>,
+    outcomes: Receiver<crate::Result<FrameOutcome>>,
+    extraction: Option<JoinHandle<Box<dyn FeatureExtractor>>>,
+    tracking: Option<JoinHandle<Core>>,
+    pending: usize,
+}
+
+impl std::fmt::Debug for AsyncSlam {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AsyncSlam")
+            .field("frames", &self.input.frames())
+            .field("pending", &self.pending)
+            .finish()
+    }
+}
+
+impl AsyncSlam {
+    /// [`Slam::new`], then [`AsyncSlam::from_slam`].
+    ///
+    /// # Errors
+    /// As [`Slam::new`]; [`SlamError::Pipeline`] when a thread cannot be started.
+    pub fn new(config: SlamConfig, camera: dkslam_geom::PinholeCamera) -> crate::Result<Self> {
+        Self::from_slam(Slam::new(config, camera)?)
+    }
+
+    /// Runs `slam` (new, localising, or part-way through a sequence) on threads.
+    ///
+    /// # Errors
+    /// [`SlamError::Pipeline`] when a thread cannot be started.
+    pub fn from_slam(slam: Slam) -> crate::Result<Self> {
+        let extractor_name = slam.extractor_name();
+        let (input, mut extractor, mut core) = slam.into_parts();
+        if core.config.loop_closing.enabled && core.config.loop_closing.global_ba {
+            core.run_global_ba_on_a_thread()?;
+        }
+        let (images, image_rx) = mpsc::sync_channel::<(GrayImage, i64)>(QUEUE_FRAMES);
+        let (features, feature_rx) = mpsc::sync_channel::<crate::Result<Extracted>>(QUEUE_FRAMES);
+        let (outcome_tx, outcomes) = mpsc::channel();
+        let spawn_error = |what: &str, e: std::io::Error| {
+            SlamError::Pipeline(format!("cannot start the {what} thread: {e}"))
+        };
+        let extraction = std::thread::Builder::new()
+            .name("dkslam-extract".into())
+            .spawn(move || {
+                for (image, timestamp_ns) in image_rx {
+                    let e = extract(extractor.as_mut(), &image, timestamp_ns);
+                    let failed = e.is_err();
+                    if features.send(e).is_err() || failed {
+                        break;
+                    }
+                }
+                extractor
+            })
+            .map_err(|e| spawn_error("extraction", e))?;
+        let tracking = std::thread::Builder::new()
+            .name("dkslam-track".into())
+            .spawn(move || {
+                for e in feature_rx {
+                    let out = e.and_then(|e| core.process(e));
+                    let failed = out.is_err();
+                    if outcome_tx.send(out).is_err() || failed {
+                        break;
+                    }
+                }
+                core
+            })
+            .map_err(|e| spawn_error("tracking", e))?;
+        Ok(Self {
+            input,
+            extractor_name,
+            images: Some(images),
+            outcomes,
+            extraction: Some(extraction),
+            tracking: Some(tracking),
+            pending: 0,
+        })
+    }
+
+    /// The extractor's name (for reports).
+    pub fn extractor_name(&self) -> &str {
+        &self.extractor_name
+    }
+
+    /// Frames submitted.
+    pub fn frames(&self) -> usize {
+        self.input.frames()
+    }
+
+    /// Frames submitted whose outcome has not been received yet.
+    pub fn pending(&self) -> usize {
+        self.pending
+    }
+
+    /// Hands one image over (8-bit grayscale, the camera's size, timestamps increasing).
+    ///
+    /// # Errors
+    /// [`SlamError::ImageSize`], [`SlamError::Timestamp`] at once; [`SlamError::Pipeline`]
+    /// when the pipeline has stopped (the error that stopped it comes out of
+    /// [`AsyncSlam::recv`] or [`AsyncSlam::finish`]).
+    pub fn submit(&mut self, image: GrayImage, timestamp_ns: i64) -> crate::Result<()> {
+        let sender = self
+            .images
+            .as_ref()
+            .ok_or_else(|| SlamError::Pipeline("finished".into()))?;
+        let (w, h) = (image.width(), image.height());
+        let mut check = self.input;
+        check.admit(w, h, timestamp_ns)?;
+        sender.send((image, timestamp_ns)).map_err(|_| {
+            SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
+        })?;
+        self.input = check;
+        self.pending += 1;
+        Ok(())
+    }
+
+    /// The next outcome if one is ready.
+    pub fn try_recv(&mut self) -> Option<crate::Result<FrameOutcome>> {
+        let r = self.outcomes.try_recv().ok()?;
+        self.pending = self.pending.saturating_sub(1);
+        Some(r)
+    }
+
+    /// The next outcome, waiting for it; `None` when every frame submitted has come out (or
+    /// the pipeline stopped).
+    pub fn recv(&mut self) -> Option<crate::Result<FrameOutcome>> {
+        if self.pending == 0 {
+            return None;
+        }
+        let r = self.outcomes.recv().ok()?;
+        self.pending -= 1;
+        Some(r)
+    }
+
+    /// Waits for every frame submitted and for a global BA in flight (merged into the map),
+    /// stops the threads, and returns the [`Slam`] with the outcomes not received yet.
+    ///
+    /// # Errors
+    /// The first error among those outcomes; [`SlamError::Pipeline`] when a thread panicked.
+    pub fn finish(mut self) -> crate::Result<(Slam, Vec<FrameOutcome>)> {
+        self.images = None;
+        let mut rest = Vec::new();
+        let mut first_error = None;
+        for r in self.outcomes.iter() {
+            match r {
+                Ok(o) => rest.push(o),
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
+        }
+        let extractor = self
+            .extraction
+            .take()
+            .map(JoinHandle::join)
+            .transpose()
+            .map_err(|_| SlamError::Pipeline("the extraction thread panicked".into()))?;
+        let core = self
+            .tracking
+            .take()
+            .map(JoinHandle::join)
+            .transpose()
+            .map_err(|_| SlamError::Pipeline("the tracking thread panicked".into()))?;
+        if let Some(e) = first_error {
+            return Err(e);
+        }
+        let (Some(extractor), Some(mut core)) = (extractor, core) else {
+            return Err(SlamError::Pipeline("finished twice".into()));
+        };
+        if let Some(r) = core.finish_global_ba()? {
+            tracing::info!(keyframes = r.keyframes, "last global BA merged at the end");
+        }
+        Ok((Slam::from_parts(self.input, extractor, core), rest))
+    }
+}
