@@ -179,6 +179,8 @@ pub struct Tracker {
     last_loop_result: Option<dkslam_bow::LoopResult>,
     /// Localisation mode: the map is fixed, and the poses go here instead of into it.
     localization: Option<Vec<(i64, Option<Se3>)>>,
+    /// Mapping in a loaded map ([`Tracker::continue_in`]) until the first frame is placed in it.
+    relocalise_in_map: bool,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -224,6 +226,7 @@ impl Tracker {
             archived_maps: Vec::new(),
             last_loop_result: None,
             localization: None,
+            relocalise_in_map: false,
         })
     }
 
@@ -248,6 +251,23 @@ impl Tracker {
         let mut t = Self::new(config, camera)?;
         t.map = map;
         t.localization = Some(Vec::new());
+        Ok(t)
+    }
+
+    /// A tracker that goes on mapping in `map` (saved by an earlier run, same camera): the
+    /// first frame is relocalised against the map's keyframes through its BoW database instead
+    /// of initialising, and from then on tracking, new keyframes, local mapping (and loop
+    /// closing, for the caller) work as in a new run, in the map's world frame. Should
+    /// relocalisation fail for [`TrackerConfig::reset_after_lost_frames`] frames, the loaded
+    /// map is archived ([`Tracker::archived_maps`]) and a new one initialised, as after a loss.
+    ///
+    /// # Errors
+    /// As [`Tracker::localize_in`].
+    pub fn continue_in(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
+        let mut t = Self::localize_in(config, camera, map)?;
+        t.localization = None;
+        t.relocalise_in_map = true;
+        t.frames_seen = 0;
         Ok(t)
     }
 
@@ -418,18 +438,22 @@ impl Tracker {
             loop_query: None,
             times,
         };
-        if self.last.is_none() && self.localization.is_some() {
+        if self.last.is_none() && (self.localization.is_some() || self.relocalise_in_map) {
             let t = Instant::now();
             let tracked = self
                 .track_by_keyframes(&mut frame, None)
                 .and_then(|pose| self.track_local_map(&mut frame, &pose).ok());
             times.fine = t.elapsed();
-            let log = self.localization.get_or_insert_with(Vec::new);
             return Ok(match tracked {
                 Some(cam_from_world) => {
                     frame.world_from_cam = cam_from_world.inverse();
                     let pose = frame.world_from_cam;
-                    log.push((timestamp_ns, Some(pose)));
+                    if let Some(log) = self.localization.as_mut() {
+                        log.push((timestamp_ns, Some(pose)));
+                    } else if let Some(r) = self.live_reference() {
+                        self.map.record_frame(timestamp_ns, &pose, r)?;
+                        self.relocalise_in_map = false;
+                    }
                     let n = frame.tracked();
                     self.lost_frames = 0;
                     self.velocity = None;
@@ -437,7 +461,16 @@ impl Tracker {
                     report(TrackingState::Ok, Some(pose), n, None, times)
                 }
                 None => {
-                    log.push((timestamp_ns, None));
+                    if let Some(log) = self.localization.as_mut() {
+                        log.push((timestamp_ns, None));
+                    } else {
+                        self.map.record_lost_frame(timestamp_ns);
+                        self.lost_frames += 1;
+                        if self.lost_frames >= self.config.reset_after_lost_frames {
+                            self.relocalise_in_map = false;
+                            self.reset()?;
+                        }
+                    }
                     report(
                         TrackingState::Lost(LostReason::NotRelocalised),
                         None,

@@ -32,10 +32,15 @@ pub struct RunOptions {
     pub camera: Option<PathBuf>,
     /// Localisation only, in the map saved at this path ([`crate::Slam::localize_in`]).
     pub localize_in: Option<PathBuf>,
+    /// Go on mapping in the map saved at this path ([`crate::Slam::load_map`]).
+    pub load_map: Option<PathBuf>,
     /// Output folder.
     pub out: PathBuf,
     /// At most this many frames.
     pub frames: Option<usize>,
+    /// Start at this frame of the sequence (0-based; with `load_map`, to go on where the
+    /// saved run stopped).
+    pub start: usize,
     /// Use the learned extractor.
     pub learned: bool,
     /// Loop closing off.
@@ -57,8 +62,10 @@ impl Default for RunOptions {
             config: None,
             camera: None,
             localize_in: None,
+            load_map: None,
             out: PathBuf::from("out/run"),
             frames: None,
+            start: 0,
             learned: false,
             no_loop: false,
             coarse: false,
@@ -186,8 +193,10 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         config,
         camera: camera_file,
         localize_in,
+        load_map,
         out,
         frames,
+        start: first,
         learned,
         no_loop,
         coarse,
@@ -252,13 +261,38 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         }
         camera = c;
     }
-    let mut slam = match localize_in {
-        Some(map) => Slam::localize_in(cfg.clone(), camera, map)
+    let mut slam = match (localize_in, load_map) {
+        (Some(_), Some(_)) => bail!("--localize-in and --load-map exclude each other"),
+        (Some(map), None) => Slam::localize_in(cfg.clone(), camera, map)
             .with_context(|| format!("localisation in {}", map.display()))?,
-        None => Slam::new(cfg.clone(), camera)?,
+        (None, Some(map)) => {
+            let slam = Slam::load_map(map, cfg.clone())
+                .with_context(|| format!("loading {}", map.display()))?;
+            let c = slam.camera();
+            if (c.width, c.height) != (camera.width, camera.height) {
+                bail!(
+                    "{}: the map's camera is {}x{}, the images of {} are {}x{}",
+                    map.display(),
+                    c.width,
+                    c.height,
+                    data.name(),
+                    camera.width,
+                    camera.height
+                );
+            }
+            slam
+        }
+        (None, None) => Slam::new(cfg.clone(), camera)?,
     };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let n = frames.unwrap_or(data.len()).min(data.len());
+    let first = *first;
+    if first >= data.len() {
+        bail!("--start {first}: {} has {} frames", data.name(), data.len());
+    }
+    let end = frames
+        .map_or(data.len(), |f| first.saturating_add(f))
+        .min(data.len());
+    let n = end - first;
     eprintln!(
         "dkslam: {} ({n} frames, {}x{}), extractor {}, loop closing {}, {} mode",
         data.name(),
@@ -339,9 +373,12 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     };
     let slam = if cfg.mode == crate::Mode::Async {
         let mut run = crate::AsyncSlam::from_slam(slam)?;
-        for k in 0..n {
+        for k in first..end {
             if stopped() {
-                eprintln!("dkslam: interrupted after {k} frames; writing what there is");
+                eprintln!(
+                    "dkslam: interrupted after {} frames; writing what there is",
+                    k - first
+                );
                 interrupted = true;
                 break;
             }
@@ -359,9 +396,12 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         }
         slam
     } else {
-        for k in 0..n {
+        for k in first..end {
             if stopped() {
-                eprintln!("dkslam: interrupted after {k} frames; writing what there is");
+                eprintln!(
+                    "dkslam: interrupted after {} frames; writing what there is",
+                    k - first
+                );
                 interrupted = true;
                 break;
             }

@@ -349,6 +349,30 @@ impl Slam {
         Self::with_tracker(config, camera, tracker)
     }
 
+    /// Goes on mapping in the map saved at `path` (by [`Slam::save_map`] or `dkslam run`), with
+    /// the camera of its keyframes: the first frame is relocalised in the map through its BoW
+    /// database, and from then on new keyframes, landmarks and loop closures (also with the
+    /// loaded keyframes) extend it, in its world frame. [`Slam::trajectory`] holds the loaded
+    /// frames and the new ones. Should the first frames not be placed in the map for
+    /// `tracker.reset_after_lost_frames` frames, the loaded map is archived and a new one
+    /// started, as after a loss. The extractor must be the one the map was built with.
+    ///
+    /// # Errors
+    /// As [`Slam::new`]; [`SlamError::Map`] for a map file that cannot be read;
+    /// [`SlamError::Track`] for a map without keyframes or BoW database.
+    pub fn load_map(path: &Path, config: SlamConfig) -> crate::Result<Self> {
+        config.validate()?;
+        let map = dkslam_map::Map::load(path)?;
+        let camera = map.keyframes().next().map(|k| *k.camera()).ok_or_else(|| {
+            SlamError::Track(dkslam_track::TrackError::UnusableMap(format!(
+                "{}: it has no keyframes",
+                path.display()
+            )))
+        })?;
+        let tracker = Tracker::continue_in(config.tracker, camera, map)?;
+        Self::with_tracker(config, camera, tracker)
+    }
+
     fn with_tracker(
         config: SlamConfig,
         camera: PinholeCamera,

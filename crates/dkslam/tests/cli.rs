@@ -289,3 +289,60 @@ fn localisation_tracks_in_a_saved_map_without_changing_it() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/map.dkmap"));
 }
+
+#[test]
+fn a_run_goes_on_in_a_saved_map_from_a_later_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&std::ffi::OsStr], out: &str| {
+        let o = dkslam()
+            .arg("run")
+            .args(extra)
+            .arg("--out")
+            .arg(dir.path().join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(out).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        s
+    };
+    let first = run(&["--frames".as_ref(), "30".as_ref()], "first");
+    let map = dir.path().join("first/map.dkmap");
+    let more = run(
+        &[
+            "--load-map".as_ref(),
+            map.as_os_str(),
+            "--start".as_ref(),
+            "30".as_ref(),
+            "--frames".as_ref(),
+            "20".as_ref(),
+        ],
+        "more",
+    );
+    assert_eq!(more["frames"], 20);
+    assert_eq!(more["maps"], 1, "{more}");
+    assert!(more["tracked"].as_u64().unwrap() >= 18, "{more}");
+    assert!(
+        more["keyframes"].as_u64().unwrap() > first["keyframes"].as_u64().unwrap(),
+        "{first} {more}"
+    );
+    // The trajectory holds the new frames only, their timestamps after the first run's.
+    let traj = std::fs::read_to_string(dir.path().join("more/trajectory_tum.txt")).unwrap();
+    let first_t: f64 = traj
+        .lines()
+        .find(|l| !l.starts_with('#'))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap();
+    assert!(first_t >= 30.0 / 20.0 - 1e-6, "{first_t}");
+    // A start past the end is an error that says so.
+    let o = dkslam()
+        .args(["run", "--start", "100000", "--out"])
+        .arg(dir.path().join("x"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--start 100000"));
+}

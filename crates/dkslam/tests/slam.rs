@@ -183,3 +183,71 @@ fn async_mode_gives_the_sync_results_and_refuses_bad_input_at_once() {
             .count()
     );
 }
+
+#[test]
+fn a_loaded_map_goes_on_growing_in_its_own_frame() {
+    let seq = sequence(45);
+    let (whole, _) = run(&seq);
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    // The first 25 frames, saved.
+    let mut first = Slam::new(SlamConfig::default(), seq.camera).expect("slam");
+    for i in 0..25 {
+        let image = seq.render_frame(&mut renderer, i);
+        first.process(&image, seq.timestamps_ns[i]).expect("frame");
+    }
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("first.dkmap");
+    first.save_map(&path).expect("save");
+    let keyframes = first.map().num_keyframes();
+    assert!(keyframes >= 3, "{keyframes} keyframes");
+    // The rest, in the loaded map.
+    let mut more = Slam::load_map(&path, SlamConfig::default()).expect("load");
+    assert_eq!(more.camera(), &seq.camera);
+    let mut outcomes = Vec::new();
+    for i in 25..seq.len() {
+        let image = seq.render_frame(&mut renderer, i);
+        outcomes.push(more.process(&image, seq.timestamps_ns[i]).expect("frame"));
+    }
+    assert_eq!(
+        outcomes[0].report.state,
+        TrackingState::Ok,
+        "the first frame is placed in the loaded map"
+    );
+    assert!(outcomes.iter().all(|o| o.report.state.is_tracked()));
+    assert!(outcomes.iter().any(|o| o.report.keyframe.is_some()));
+    assert!(more.map().num_keyframes() > keyframes);
+    assert!(more.archived_maps().is_empty());
+    // Poses in the map's frame: close to those of one run over all the frames.
+    let traj = more.trajectory();
+    assert_eq!(traj.len(), seq.len(), "the loaded frames and the new ones");
+    let whole: std::collections::BTreeMap<i64, dkslam_geom::Se3> = whole
+        .trajectory()
+        .into_iter()
+        .filter_map(|(t, p)| Some((t, p?)))
+        .collect();
+    let mut worst = 0.0f64;
+    for (t, p) in &traj[25..] {
+        let (Some(p), Some(w)) = (p, whole.get(t)) else {
+            continue;
+        };
+        worst = worst.max((p.translation - w.translation).norm());
+    }
+    let path_length = (whole.values().last().expect("pose").translation
+        - whole.values().next().expect("pose").translation)
+        .norm();
+    eprintln!(
+        "continued: {} keyframes -> {}, worst {worst:.4} against a path of {path_length:.4}",
+        keyframes,
+        more.map().num_keyframes()
+    );
+    assert!(
+        worst < 0.1 * path_length.max(1e-3),
+        "{worst} against a path of {path_length}"
+    );
+    // A map without keyframes is refused with a reason.
+    let empty = dir.path().join("empty.dkmap");
+    dkslam_map::Map::new().save(&empty).expect("save");
+    let e = Slam::load_map(&empty, SlamConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("no keyframes"), "{e}");
+}

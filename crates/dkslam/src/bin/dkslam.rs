@@ -73,12 +73,20 @@ enum Command {
         /// keyframes, no loop closing, poses in that map's frame.
         #[arg(long, value_name = "MAP")]
         localize_in: Option<PathBuf>,
+        /// Go on mapping in a map saved by an earlier run (the first frame is relocalised in
+        /// it; new keyframes and loops extend it, in its world frame).
+        #[arg(long, value_name = "MAP", conflicts_with = "localize_in")]
+        load_map: Option<PathBuf>,
         /// Output folder.
         #[arg(long, default_value = "out/run")]
         out: PathBuf,
         /// Process at most this many frames.
         #[arg(long)]
         frames: Option<usize>,
+        /// Start at this frame of the sequence (0-based), e.g. to go on with `--load-map`
+        /// where the saved run stopped.
+        #[arg(long, default_value_t = 0)]
+        start: usize,
         /// Use the learned extractor (the bundled model unless the configuration names one).
         #[arg(long)]
         learned: bool,
@@ -284,8 +292,10 @@ fn main() {
             config,
             camera,
             localize_in,
+            load_map,
             out,
             frames,
+            start,
             learned,
             no_loop,
             coarse,
@@ -306,8 +316,10 @@ fn main() {
                 config: config.clone(),
                 camera: camera.clone(),
                 localize_in: localize_in.clone(),
+                load_map: load_map.clone(),
                 out: out.clone(),
                 frames: *frames,
+                start: *start,
                 learned: *learned,
                 no_loop: *no_loop,
                 coarse: *coarse,
