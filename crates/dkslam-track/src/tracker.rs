@@ -208,11 +208,15 @@ impl Tracker {
     /// # Errors
     /// [`TrackError::Config`] from [`TrackerConfig::validate`].
     pub fn new(config: TrackerConfig, camera: PinholeCamera) -> Result<Self> {
+        Self::with_map(config, camera, Self::fresh_map()?)
+    }
+
+    fn with_map(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
         config.validate()?;
         Ok(Self {
             config,
             camera,
-            map: Self::fresh_map()?,
+            map,
             first: None,
             last: None,
             velocity: None,
@@ -248,8 +252,7 @@ impl Tracker {
                 "it has no BoW database (relocalisation needs one)".into(),
             ));
         }
-        let mut t = Self::new(config, camera)?;
-        t.map = map;
+        let mut t = Self::with_map(config, camera, map)?;
         t.localization = Some(Vec::new());
         Ok(t)
     }
