@@ -24,6 +24,8 @@
 mod config;
 mod observer;
 mod pipeline;
+#[cfg(feature = "rerun")]
+mod rerun_observer;
 pub mod runner;
 mod slam;
 
@@ -31,6 +33,8 @@ pub use config::{ExtractorKind, ExtractorSettings, Mode, SlamConfig, SLAM_CONFIG
 pub use dkslam_track::{FrameReport, StageTimes, TrackingState};
 pub use observer::{LogObserver, Observer};
 pub use pipeline::{AsyncSlam, QUEUE_FRAMES};
+#[cfg(feature = "rerun")]
+pub use rerun_observer::{RerunError, RerunObserver};
 pub use slam::{FrameOutcome, Slam, SlamError};
 
 /// Result alias of the facade.

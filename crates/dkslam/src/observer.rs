@@ -1,13 +1,26 @@
 //! Observers: callbacks for viewers and loggers, every method a no-op by default.
 
+use dkslam_features::{Features, ImageF32};
 use dkslam_loop::LoopClosure;
 use dkslam_map::{KeyframeId, Map};
 use dkslam_track::TrackingState;
 
 use crate::slam::FrameOutcome;
 
-/// Receives what the SLAM does, in order, on the thread that calls [`crate::Slam::process`].
+/// Receives what the SLAM does, in order, on the thread that tracks: the one that calls [`crate::Slam::process`],
+/// or the tracking thread of [`crate::AsyncSlam`].
 pub trait Observer: Send {
+    /// Before a frame is tracked: its index, timestamp, image (gray values in [0, 1]) and
+    /// features (keypoints at level-0 pixels).
+    fn frame_input(
+        &mut self,
+        index: usize,
+        timestamp_ns: i64,
+        image: &ImageF32,
+        features: &Features,
+    ) {
+        let _ = (index, timestamp_ns, image, features);
+    }
     /// After every frame.
     fn frame(&mut self, outcome: &FrameOutcome) {
         let _ = outcome;

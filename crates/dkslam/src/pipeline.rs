@@ -201,7 +201,7 @@ impl Drop for GlobalBaWorker {
 pub struct AsyncSlam {
     input: InputCheck,
     extractor_name: String,
-    images: Option<SyncSender<(GrayImage, i64)>>,
+    images: Option<SyncSender<(usize, GrayImage, i64)>>,
     outcomes: Receiver<crate::Result<FrameOutcome>>,
     extraction: Option<JoinHandle<Box<dyn FeatureExtractor>>>,
     tracking: Option<JoinHandle<Core>>,
@@ -236,7 +236,7 @@ impl AsyncSlam {
         if core.config.loop_closing.enabled && core.config.loop_closing.global_ba {
             core.run_global_ba_on_a_thread()?;
         }
-        let (images, image_rx) = mpsc::sync_channel::<(GrayImage, i64)>(QUEUE_FRAMES);
+        let (images, image_rx) = mpsc::sync_channel::<(usize, GrayImage, i64)>(QUEUE_FRAMES);
         let (features, feature_rx) = mpsc::sync_channel::<crate::Result<Extracted>>(QUEUE_FRAMES);
         let (outcome_tx, outcomes) = mpsc::channel();
         let spawn_error = |what: &str, e: std::io::Error| {
@@ -245,8 +245,8 @@ impl AsyncSlam {
         let extraction = std::thread::Builder::new()
             .name("dkslam-extract".into())
             .spawn(move || {
-                for (image, timestamp_ns) in image_rx {
-                    let e = extract(extractor.as_mut(), &image, timestamp_ns);
+                for (index, image, timestamp_ns) in image_rx {
+                    let e = extract(extractor.as_mut(), index, &image, timestamp_ns);
                     let failed = e.is_err();
                     if features.send(e).is_err() || failed {
                         break;
@@ -307,8 +307,8 @@ impl AsyncSlam {
             .ok_or_else(|| SlamError::Pipeline("finished".into()))?;
         let (w, h) = (image.width(), image.height());
         let mut check = self.input;
-        check.admit(w, h, timestamp_ns)?;
-        sender.send((image, timestamp_ns)).map_err(|_| {
+        let index = check.admit(w, h, timestamp_ns)?;
+        sender.send((index, image, timestamp_ns)).map_err(|_| {
             SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
         })?;
         self.input = check;

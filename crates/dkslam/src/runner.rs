@@ -49,6 +49,8 @@ pub struct RunOptions {
     pub coarse: bool,
     /// Async mode ([`crate::AsyncSlam`]) whatever the configuration says.
     pub async_mode: bool,
+    /// Write a rerun recording of the run here (needs the `rerun` cargo feature).
+    pub rerun: Option<PathBuf>,
     /// Stop (cleanly) when this flag is set, e.g. by a Ctrl-C handler.
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
@@ -70,6 +72,7 @@ impl Default for RunOptions {
             no_loop: false,
             coarse: false,
             async_mode: false,
+            rerun: None,
             stop: None,
         }
     }
@@ -201,6 +204,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         no_loop,
         coarse,
         async_mode,
+        rerun,
         stop,
     } = opts;
     let (speed, frames, learned, no_loop, coarse) = (*speed, *frames, *learned, *no_loop, *coarse);
@@ -285,6 +289,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         (None, None) => Slam::new(cfg.clone(), camera)?,
     };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    if let Some(path) = rerun {
+        add_rerun_observer(&mut slam, path)?;
+    }
     let first = *first;
     if first >= data.len() {
         bail!("--start {first}: {} has {} frames", data.name(), data.len());
@@ -534,4 +541,20 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         json,
         interrupted,
     })
+}
+
+#[cfg(feature = "rerun")]
+fn add_rerun_observer(slam: &mut Slam, path: &std::path::Path) -> Result<()> {
+    let camera = *slam.camera();
+    let observer = crate::RerunObserver::create(path, &camera, 1)?;
+    slam.add_observer(Box::new(observer));
+    Ok(())
+}
+
+#[cfg(not(feature = "rerun"))]
+fn add_rerun_observer(_slam: &mut Slam, path: &std::path::Path) -> Result<()> {
+    bail!(
+        "--rerun {}: this dkslam was built without the `rerun` feature (cargo run --release -p dkslam --features rerun -- run ...)",
+        path.display()
+    )
 }

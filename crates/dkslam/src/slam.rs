@@ -146,6 +146,7 @@ impl InputCheck {
 /// One image's features, extracted (on the caller's thread in sync mode, on the extraction
 /// thread in async mode).
 pub(crate) struct Extracted {
+    pub(crate) index: usize,
     pub(crate) features: Features,
     pub(crate) image: ImageF32,
     pub(crate) timestamp_ns: i64,
@@ -155,12 +156,14 @@ pub(crate) struct Extracted {
 /// Extracts one image's features.
 pub(crate) fn extract(
     extractor: &mut dyn FeatureExtractor,
+    index: usize,
     image: &GrayImage,
     timestamp_ns: i64,
 ) -> crate::Result<Extracted> {
     let t = Instant::now();
     let features = extractor.extract(image)?;
     Ok(Extracted {
+        index,
         features,
         image: ImageF32::from_gray(image),
         timestamp_ns,
@@ -191,6 +194,9 @@ impl Core {
             Some(w) => w.merge_finished(self.tracker.map_mut(), epoch, false)?,
             None => None,
         };
+        for o in &mut self.observers {
+            o.frame_input(e.index, e.timestamp_ns, &e.image, &e.features);
+        }
         let mut report =
             self.tracker
                 .track_features(e.features, e.image, e.timestamp_ns, self.pyramid)?;
@@ -445,9 +451,10 @@ impl Slam {
     /// [`SlamError::ImageSize`], [`SlamError::Timestamp`]; errors of extraction, tracking or
     /// loop closing (internal failures, not "lost": that is a [`TrackingState`]).
     pub fn process(&mut self, image: &GrayImage, timestamp_ns: i64) -> crate::Result<FrameOutcome> {
-        self.input
+        let index = self
+            .input
             .admit(image.width(), image.height(), timestamp_ns)?;
-        let e = extract(self.extractor.as_mut(), image, timestamp_ns)?;
+        let e = extract(self.extractor.as_mut(), index, image, timestamp_ns)?;
         self.core.process(e)
     }
 

@@ -251,3 +251,30 @@ fn a_loaded_map_goes_on_growing_in_its_own_frame() {
     let e = Slam::load_map(&empty, SlamConfig::default()).unwrap_err();
     assert!(e.to_string().contains("no keyframes"), "{e}");
 }
+
+#[cfg(feature = "rerun")]
+#[test]
+fn the_rerun_observer_writes_a_recording() {
+    let seq = sequence(12);
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("run.rrd");
+    let mut slam = Slam::new(SlamConfig::default(), seq.camera).expect("slam");
+    slam.add_observer(Box::new(
+        dkslam::RerunObserver::create(&path, &seq.camera, 1).expect("recording"),
+    ));
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    for i in 0..seq.len() {
+        let image = seq.render_frame(&mut renderer, i);
+        slam.process(&image, seq.timestamps_ns[i]).expect("frame");
+    }
+    drop(slam);
+    // The images are 12 x 300 kB before the recording's compression (about 290 kB each for
+    // rendered frames).
+    let size = std::fs::metadata(&path).expect("file").len();
+    assert!(size > 12 * 100_000, "{size} bytes");
+    // A folder that does not exist is an error naming the file.
+    let bad = dir.path().join("missing/run.rrd");
+    let e = dkslam::RerunObserver::create(&bad, &seq.camera, 1).unwrap_err();
+    assert!(e.to_string().contains("missing"), "{e}");
+}

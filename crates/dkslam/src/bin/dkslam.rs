@@ -101,6 +101,10 @@ enum Command {
         /// (the configuration's `mode = "async"` does the same).
         #[arg(long = "async")]
         async_mode: bool,
+        /// Write a rerun recording (.rrd: camera path, keyframes, map points, image with
+        /// keypoints) to this file; needs a build with `--features rerun`.
+        #[arg(long, value_name = "FILE.rrd")]
+        rerun: Option<PathBuf>,
     },
     /// Configuration files.
     Config {
@@ -300,6 +304,7 @@ fn main() {
             no_loop,
             coarse,
             async_mode,
+            rerun,
         } => {
             // Ctrl-C stops after the current frame; everything up to it is still written.
             let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -324,6 +329,7 @@ fn main() {
                 no_loop: *no_loop,
                 coarse: *coarse,
                 async_mode: *async_mode,
+                rerun: rerun.clone(),
                 stop: Some(stop),
             };
             runner::run(&opts).map(|s| {
