@@ -356,31 +356,27 @@ impl<const W: usize> BinaryIndex<W> {
         let mut second: Option<(WordId, u32)> = None;
         let mut checks = 0usize;
         // Greedy descent of every tree first (at least one leaf per tree is examined) ...
-        let mut paths: Vec<(u32, Vec<(u32, usize)>)> = Vec::with_capacity(self.trees.len());
-        for t in 0..self.trees.len() {
-            let mut path = Vec::new();
+        for (t, tree) in self.trees.iter().enumerate() {
             let mut node = 0u32;
-            let tree = &self.trees[t];
             while let Node::Internal { centers, children } = &tree.nodes[node as usize] {
-                let k = nearest(centers, q);
-                path.push((node, k));
-                node = children[k];
+                node = children[nearest(centers, q)];
             }
             self.scan_leaf(t as u32, node, q, &mut best, &mut second, &mut checks);
-            paths.push((t as u32, path));
         }
-        // ... then, while the budget lasts, best-bin-first over the branches not taken.
+        // ... then, while the budget lasts, best-bin-first over the branches not taken (the
+        // descent is walked again for them: with the default budget the leaves alone use it
+        // up, and the common case allocates nothing).
         if checks < self.params.max_checks {
-            for (t, path) in &paths {
-                let tree = &self.trees[*t as usize];
-                for &(node, taken) in path {
-                    if let Node::Internal { centers, children } = &tree.nodes[node as usize] {
-                        for (i, (c, &child)) in centers.iter().zip(children).enumerate() {
-                            if i != taken {
-                                heap.push(Reverse((hamming(q, c), *t, child)));
-                            }
+            for (t, tree) in self.trees.iter().enumerate() {
+                let mut node = 0u32;
+                while let Node::Internal { centers, children } = &tree.nodes[node as usize] {
+                    let taken = nearest(centers, q);
+                    for (i, (c, &child)) in centers.iter().zip(children).enumerate() {
+                        if i != taken {
+                            heap.push(Reverse((hamming(q, c), t as u32, child)));
                         }
                     }
+                    node = children[taken];
                 }
             }
         }
@@ -745,16 +741,22 @@ impl<const W: usize> BinaryIndex<W> {
                 }
                 word.members += 1;
                 let n = word.members;
-                for (b, c) in counts.iter_mut().enumerate() {
-                    let bit = (desc[b / 64] >> (b % 64)) & 1;
-                    *c += bit as u8;
-                    let twice = 2 * u32::from(*c);
-                    let mask = 1u64 << (b % 64);
-                    if twice > n {
-                        word.desc[b / 64] |= mask;
-                    } else if twice < n {
-                        word.desc[b / 64] &= !mask;
+                // 64 bits at a time, without branches (vectorisable): a bit is set where more
+                // than half the members have it, cleared where fewer, kept on a tie.
+                for ((out, &d), counts) in word
+                    .desc
+                    .iter_mut()
+                    .zip(desc)
+                    .zip(counts.chunks_exact_mut(64))
+                {
+                    let (mut set, mut clear) = (0u64, 0u64);
+                    for (j, c) in counts.iter_mut().enumerate() {
+                        *c += ((d >> j) & 1) as u8;
+                        let twice = 2 * u32::from(*c);
+                        set |= u64::from(twice > n) << j;
+                        clear |= u64::from(twice < n) << j;
                     }
+                    *out = (*out | set) & !clear;
                 }
                 return;
             }
