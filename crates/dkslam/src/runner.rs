@@ -392,7 +392,13 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             let (frame_index, timestamp_ns, image) = data.frame(k)?;
             index_of.insert(timestamp_ns, frame_index);
             inputs.push((frame_index, timestamp_ns));
-            run.submit(image, timestamp_ns)?;
+            if let Err(e) = run.submit(image, timestamp_ns) {
+                // A stopped pipeline says why through finish().
+                return Err(match run.finish() {
+                    Err(reason) => reason.into(),
+                    Ok(_) => e.into(),
+                });
+            }
             while let Some(o) = run.try_recv() {
                 record(&o?)?;
             }
