@@ -199,11 +199,11 @@ pub fn check_synth_fixture(committed: &Path) -> Result<Vec<String>> {
 /// The embedded default model of dkslam-features (a copy of the shipped training run's
 /// exported model) and its path relative to the workspace root.
 pub fn default_model() -> Result<(&'static str, Vec<u8>)> {
-    use dkslam_features::model::DEFAULT_MODEL_RUN;
+    use dkslam_features::model::{DEFAULT_MODEL_FILE, DEFAULT_MODEL_RUN};
     let run = crate::workspace_root()
         .join("training/runs")
         .join(DEFAULT_MODEL_RUN)
-        .join("model.onnx");
+        .join(DEFAULT_MODEL_FILE);
     let bytes = std::fs::read(&run).with_context(|| {
         format!(
             "reading {} (the shipped training run's model; see training/README.md)",

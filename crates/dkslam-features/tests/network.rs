@@ -198,7 +198,7 @@ fn the_embedded_default_model_loads_with_its_manifest() {
     // The shipped model is a trained one, not random weights.
     let run = &ex.manifest().training_run;
     assert!(
-        run.starts_with(dkslam_features::model::DEFAULT_MODEL_RUN),
+        run.contains(dkslam_features::model::DEFAULT_MODEL_RUN),
         "{run}"
     );
     assert!(ex.extract(&frame(128, 96)).unwrap().len() <= 100);

@@ -73,9 +73,13 @@ impl Manifest {
 pub const DEFAULT_MODEL: &[u8] = include_bytes!("../../models/default.onnx");
 /// The architecture of [`DEFAULT_MODEL`].
 pub const DEFAULT_ARCHITECTURE: Architecture = Architecture::Lite;
-/// The training run (`training/runs/<run>/model.onnx`) that [`DEFAULT_MODEL`] is a copy of;
-/// its manifest's training run starts with this name.
-pub const DEFAULT_MODEL_RUN: &str = "lite-3-joint-maml";
+/// The training run (`training/runs/<run>/`) that [`DEFAULT_MODEL`] comes from; its manifest's
+/// training run names it.
+pub const DEFAULT_MODEL_RUN: &str = "lite-4-maml-long";
+/// The file in that run's folder that [`DEFAULT_MODEL`] is a copy of: the checkpoint chosen by
+/// `cargo xtask eval features` (iteration 3300 of the run; docs/training.md), exported with
+/// `dkslam-train --export`. (`model.onnx` is what the run writes at its end.)
+pub const DEFAULT_MODEL_FILE: &str = "step-3300.onnx";
 
 /// A model with weights drawn from `seed` and its manifest (for tests, and as the
 /// random-weights floor in evaluations).
