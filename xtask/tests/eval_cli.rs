@@ -270,11 +270,11 @@ fn the_shipped_model_beats_random_weights_on_churchill() {
             .unwrap();
     let score = |i: usize, k: &str| json[i]["churchill"][k].as_f64().unwrap();
     let (trained, random) = (score(0, "repeatability"), score(1, "repeatability"));
+    // The default model names the training run it comes from.
+    let weights = json[0]["weights"].as_str().unwrap();
     assert!(
-        json[0]["weights"]
-            .as_str()
-            .unwrap()
-            .starts_with("default: lite-3"),
+        weights.starts_with("default: ")
+            && weights.contains(dkslam_features::model::DEFAULT_MODEL_RUN),
         "{json}"
     );
     assert!(
