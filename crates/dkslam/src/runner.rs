@@ -378,53 +378,61 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         stop.as_ref()
             .is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst))
     };
-    let slam = if cfg.mode == crate::Mode::Async {
-        let mut run = crate::AsyncSlam::from_slam(slam)?;
-        for k in first..end {
-            if stopped() {
-                eprintln!(
-                    "dkslam: interrupted after {} frames; writing what there is",
-                    k - first
-                );
-                interrupted = true;
-                break;
-            }
-            let (frame_index, timestamp_ns, image) = data.frame(k)?;
-            index_of.insert(timestamp_ns, frame_index);
-            inputs.push((frame_index, timestamp_ns));
-            if let Err(e) = run.submit(image, timestamp_ns) {
-                // A stopped pipeline says why through finish().
-                return Err(match run.finish() {
-                    Err(reason) => reason.into(),
-                    Ok(_) => e.into(),
-                });
-            }
-            while let Some(o) = run.try_recv() {
-                record(&o?)?;
-            }
-        }
-        let (slam, rest) = run.finish()?;
-        for o in &rest {
-            record(o)?;
-        }
-        slam
+    // One loop for both modes: sync processes each frame before the next is read, async
+    // hands it over and records the outcomes as they come back.
+    enum Driver {
+        Sync(Box<Slam>),
+        Async(crate::AsyncSlam),
+    }
+    let mut driver = if cfg.mode == crate::Mode::Async {
+        Driver::Async(crate::AsyncSlam::from_slam(slam)?)
     } else {
-        for k in first..end {
-            if stopped() {
-                eprintln!(
-                    "dkslam: interrupted after {} frames; writing what there is",
-                    k - first
-                );
-                interrupted = true;
-                break;
-            }
-            let (frame_index, timestamp_ns, image) = data.frame(k)?;
-            let o = slam.process(&image, timestamp_ns)?;
-            index_of.insert(timestamp_ns, frame_index);
-            inputs.push((frame_index, timestamp_ns));
-            record(&o)?;
+        Driver::Sync(Box::new(slam))
+    };
+    let mut submit_error = None;
+    for k in first..end {
+        if stopped() {
+            eprintln!(
+                "dkslam: interrupted after {} frames; writing what there is",
+                k - first
+            );
+            interrupted = true;
+            break;
         }
-        slam
+        let (frame_index, timestamp_ns, image) = data.frame(k)?;
+        match &mut driver {
+            Driver::Sync(slam) => {
+                let o = slam.process(&image, timestamp_ns)?;
+                index_of.insert(timestamp_ns, frame_index);
+                inputs.push((frame_index, timestamp_ns));
+                record(&o)?;
+            }
+            Driver::Async(run) => {
+                index_of.insert(timestamp_ns, frame_index);
+                inputs.push((frame_index, timestamp_ns));
+                if let Err(e) = run.submit(image, timestamp_ns) {
+                    // A stopped pipeline says why through finish(), below.
+                    submit_error = Some(e);
+                    break;
+                }
+                while let Some(o) = run.try_recv() {
+                    record(&o?)?;
+                }
+            }
+        }
+    }
+    let slam = match driver {
+        Driver::Sync(slam) => *slam,
+        Driver::Async(run) => {
+            let (slam, rest) = run.finish()?;
+            if let Some(e) = submit_error {
+                return Err(e.into());
+            }
+            for o in &rest {
+                record(o)?;
+            }
+            slam
+        }
     };
     timings.flush()?;
     let n = inputs.len();
