@@ -7,6 +7,9 @@ use crate::ids::{KeyframeId, LandmarkId};
 /// What can go wrong changing, saving or loading a map.
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
+    /// A BA thread ([`crate::BaWorker`]) could not be started or has stopped.
+    #[error("{0}")]
+    Thread(String),
     /// No keyframe with this id (never created, or removed).
     #[error("{0} is not in the map")]
     UnknownKeyframe(KeyframeId),

@@ -58,6 +58,7 @@ mod landmark;
 mod map;
 pub mod synthetic;
 mod trajectory;
+mod worker;
 
 pub use ba::{
     map_ba_options, BaExport, BaExportOptions, BaImportReport, BaSelection, BundleAdjustment,
@@ -74,6 +75,7 @@ pub use landmark::{
 };
 pub use map::{EssentialEdge, EssentialGraph, LocalMap, Map, MapBow, MemoryUsage, ReplaceOutcome};
 pub use trajectory::{FrameRecord, RelativePose};
+pub use worker::{BaWorker, Solved};
 
 /// The crate README's example, compiled and run as a doctest.
 #[cfg(doctest)]

@@ -773,3 +773,39 @@ fn memory_usage_counts_keyframes_and_landmarks() {
     assert!(m.graphs > 0 && m.frames > 0);
     assert_eq!(m.total(), m.keyframes + m.landmarks + m.graphs + m.frames);
 }
+
+#[test]
+fn the_ba_worker_solves_on_its_thread_and_drops_superseded_results() {
+    use dkslam_map::{map_ba_options, BaWorker};
+    let mut map = small();
+    let export = map
+        .export_ba(&BaSelection::global(&map), &BaExportOptions::default())
+        .expect("export");
+    assert!(!export.problem.points.is_empty());
+    let mut worker = BaWorker::spawn("test BA").expect("spawn");
+    // A job dropped by an invalidation, then one that comes back.
+    worker
+        .start(export.clone(), 0, map_ba_options(5))
+        .expect("start");
+    worker.invalidate();
+    assert!(worker.finished(0, true).expect("finished").is_none());
+    assert_eq!(worker.in_flight(), 0);
+    worker
+        .start(export.clone(), 0, map_ba_options(5))
+        .expect("start");
+    // A result for another map (epoch) is dropped too.
+    assert!(worker.finished(1, true).expect("finished").is_none());
+    worker
+        .start(export.clone(), 0, map_ba_options(5))
+        .expect("start");
+    let solved = worker.finished(0, true).expect("finished").expect("solved");
+    assert_eq!(solved.epoch, 0);
+    assert!(solved.report.is_usable());
+    assert!(solved.report.final_cost <= solved.report.initial_cost);
+    // It goes back into the map like an in-place BA.
+    let r = map
+        .import_ba(&solved.export, &solved.problem, &solved.report.outliers)
+        .expect("import");
+    assert!(r.landmarks > 0);
+    assert_eq!(r.skipped, 0);
+}

@@ -6,7 +6,10 @@ use dkslam_ba::CHI2_2DOF_95;
 use dkslam_bow::LoopResult;
 use dkslam_features::matcher::GridIndex;
 use dkslam_geom::{PinholeCamera, Se3};
-use dkslam_map::{hamming, map_ba_options, BaSelection, CullParams, KeyframeId, LandmarkId, Map};
+use dkslam_map::{
+    hamming, map_ba_options, BaExport, BaExportOptions, BaSelection, CullParams, KeyframeId,
+    LandmarkId, Map,
+};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::config::TrackerConfig;
@@ -29,7 +32,10 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 /// Runs local mapping for keyframe `kf` (just inserted, with its tracked observations);
-/// `recent` are the landmarks created by the last keyframes. Returns the new recent list.
+/// `recent` are the landmarks created by the last keyframes. Returns the new recent list. With
+/// `run_local_ba` false the local BA and the keyframe culling after it are left out (the
+/// caller solves [`export_local_ba`]'s problem elsewhere, the mapping thread of an async run,
+/// then calls [`cull_keyframes`]).
 ///
 /// # Errors
 /// Map or BA errors (bugs).
@@ -39,6 +45,7 @@ pub fn local_mapping(
     recent: Vec<LandmarkId>,
     config: &TrackerConfig,
     camera: &PinholeCamera,
+    run_local_ba: bool,
 ) -> Result<(Vec<LandmarkId>, Option<LoopResult>)> {
     // BoW vector, and the database's loop result for loop closing.
     let mut loop_result = None;
@@ -59,11 +66,23 @@ pub fn local_mapping(
     let mut recent = map.cull_recent_landmarks(kf, &recent, &cull).still_recent;
     recent.extend(triangulate_new(map, kf, config, camera)?);
     fuse(map, kf, config)?;
-    local_ba(map, kf, config)?;
-    if config.mapping.cull_keyframes {
-        map.cull_keyframes(kf, &cull)?;
+    if run_local_ba {
+        local_ba(map, kf, config)?;
+        cull_keyframes(map, kf, config)?;
     }
     Ok((recent, loop_result))
+}
+
+/// The last step of local mapping, after the local BA: redundant keyframes of `kf`'s
+/// neighbourhood are culled (when configured).
+///
+/// # Errors
+/// Map errors (bugs).
+pub fn cull_keyframes(map: &mut Map, kf: KeyframeId, config: &TrackerConfig) -> Result<()> {
+    if config.mapping.cull_keyframes && map.keyframe(kf).is_some() {
+        map.cull_keyframes(kf, &CullParams::default())?;
+    }
+    Ok(())
 }
 
 fn median_depth(map: &Map, kf: KeyframeId) -> Option<f64> {
@@ -348,6 +367,16 @@ fn fuse(map: &mut Map, kf: KeyframeId, config: &TrackerConfig) -> Result<()> {
         fuse_into(map, n, kf, config.matching.th_low)?;
     }
     Ok(())
+}
+
+/// The local BA of keyframe `kf` as [`local_mapping`] solves it, exported (the keyframes it
+/// moves and those it holds fixed, as [`BaSelection::local`] chooses them).
+///
+/// # Errors
+/// Map errors (an unknown keyframe).
+pub fn export_local_ba(map: &Map, kf: KeyframeId, config: &TrackerConfig) -> Result<BaExport> {
+    let selection = BaSelection::local(map, kf, config.mapping.local_ba_min_weight)?;
+    Ok(map.export_ba(&selection, &BaExportOptions::default())?)
 }
 
 fn local_ba(map: &mut Map, kf: KeyframeId, config: &TrackerConfig) -> Result<()> {

@@ -10,7 +10,10 @@ use dkslam_ba::{
 };
 use dkslam_features::{FeatureExtractor, ImageF32};
 use dkslam_geom::{PinholeCamera, Se3};
-use dkslam_map::{BaExportOptions, BaSelection, KeyframeId, LandmarkId, Map, MapBow, Pyramid};
+use dkslam_map::{
+    BaExportOptions, BaImportReport, BaSelection, BaWorker, KeyframeId, LandmarkId, Map, MapBow,
+    Pyramid,
+};
 use image::GrayImage;
 use nalgebra::{Vector2, Vector3};
 
@@ -153,6 +156,9 @@ pub struct FrameReport {
     pub keyframe: Option<KeyframeId>,
     /// The BoW database's loop result for that keyframe (for loop closing, `dkslam-loop`).
     pub loop_query: Option<dkslam_bow::LoopResult>,
+    /// With the mapping thread ([`Tracker::set_local_ba_thread`]): the local BA of an
+    /// earlier keyframe written into the map before this frame was tracked.
+    pub local_ba_merged: Option<BaImportReport>,
     /// Stage times.
     pub times: StageTimes,
 }
@@ -181,6 +187,11 @@ pub struct Tracker {
     localization: Option<Vec<(i64, Option<Se3>)>>,
     /// Mapping in a loaded map ([`Tracker::continue_in`]) until the first frame is placed in it.
     relocalise_in_map: bool,
+    /// The mapping thread that solves each keyframe's local BA
+    /// ([`Tracker::set_local_ba_thread`]); `None`: local BA runs in [`Tracker::track`].
+    local_ba: Option<BaWorker>,
+    /// The keyframe whose local BA is in flight, and the index of the frame it was made from.
+    local_ba_for: Option<(KeyframeId, usize)>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -231,6 +242,8 @@ impl Tracker {
             last_loop_result: None,
             localization: None,
             relocalise_in_map: false,
+            local_ba: None,
+            local_ba_for: None,
         })
     }
 
@@ -321,12 +334,22 @@ impl Tracker {
     /// translation by `scale`, the scale of the correction at the current keyframe (a loop
     /// closure's `correction.scale`; 1 for a rigid correction): the scene around the camera
     /// grew or shrank by it, and so does the motion between frames.
+    /// A local BA in flight on the mapping thread is dropped: it was solved on the map before
+    /// the correction.
     pub fn map_corrected(&mut self, scale: f64) {
         if let Some(v) = self.velocity.as_mut() {
             if scale.is_finite() && scale > 0.0 {
                 v.translation *= scale;
             }
         }
+        if let Some(w) = self.local_ba.as_mut() {
+            w.invalidate();
+        }
+        self.reread_last_frame();
+    }
+
+    /// The last frame's pose from the map's trajectory, without the landmarks removed since.
+    fn reread_last_frame(&mut self) {
         let Some(last) = self.last.as_mut() else {
             return;
         };
@@ -346,6 +369,68 @@ impl Tracker {
         {
             self.reference = self.live_reference();
         }
+    }
+
+    /// Solves each new keyframe's local BA on a mapping thread when `on` (the async mode of
+    /// `dkslam`): local mapping triangulates, fuses and culls as before, exports the local BA
+    /// and hands it to the thread, and [`Tracker::track`] returns; the solution is written
+    /// back ([`Map::import_ba`]) when the next frame comes, before it is tracked (waiting for
+    /// it if needed), so the BA overlaps with what the caller does between frames (loop
+    /// closing, observers, the next extraction) and the results do not depend on timing.
+    /// (Writing it back later, while frames go on being tracked against the landmarks it
+    /// will move, lost the scale on the KITTI 06 snippet: 0.13 m ATE became 1.2-8 m.)
+    /// A loop correction ([`Tracker::map_corrected`]) or a new map drops the one in flight.
+    /// Off (the default), local BA runs before [`Tracker::track`] returns; switching it off
+    /// writes back the one in flight first.
+    ///
+    /// # Errors
+    /// [`dkslam_map::MapError::Thread`] when the thread cannot be started or has stopped;
+    /// map errors from the write-back.
+    pub fn set_local_ba_thread(&mut self, on: bool) -> Result<()> {
+        match (on, self.local_ba.is_some()) {
+            (true, false) => self.local_ba = Some(BaWorker::spawn("local BA")?),
+            (false, true) => {
+                self.merge_local_ba(true)?;
+                self.local_ba = None;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Writes the mapping thread's finished local BA into the map (waiting for one in flight
+    /// when `wait`), and re-reads the last frame's pose from the map's trajectory.
+    fn merge_local_ba(&mut self, wait: bool) -> Result<Option<BaImportReport>> {
+        let epoch = self.archived_maps.len();
+        let Some(solved) = (match self.local_ba.as_mut() {
+            Some(w) => w.finished(epoch, wait)?,
+            None => None,
+        }) else {
+            if self.local_ba.as_ref().is_some_and(|w| w.in_flight() == 0) {
+                // Dropped (a correction overtook it) or not usable: still cull.
+                if let Some((kf, _)) = self.local_ba_for.take() {
+                    mapping::cull_keyframes(&mut self.map, kf, &self.config)?;
+                    self.reread_last_frame();
+                }
+            }
+            return Ok(None);
+        };
+        let report =
+            self.map
+                .import_ba(&solved.export, &solved.problem, &solved.report.outliers)?;
+        self.reread_last_frame();
+        if let Some((kf, index)) = self.local_ba_for.take() {
+            // As in sync mode: the keyframe's frame takes the adjusted keyframe's pose, then
+            // the neighbourhood is culled.
+            if let (Some(last), Some(k)) = (self.last.as_mut(), self.map.keyframe(kf)) {
+                if last.index == index {
+                    last.world_from_cam = *k.world_from_cam();
+                }
+            }
+            mapping::cull_keyframes(&mut self.map, kf, &self.config)?;
+            self.reread_last_frame();
+        }
+        Ok(Some(report))
     }
 
     /// Maps given up after tracking was lost for too long (oldest first).
@@ -426,6 +511,10 @@ impl Tracker {
     /// Only on internal failures of the map or BA (bugs); tracking failures are states.
     pub fn track(&mut self, mut frame: Frame) -> Result<FrameReport> {
         self.frames_seen += 1;
+        // The previous keyframe's local BA goes in before this frame is tracked: tracking
+        // against landmarks that a local BA will move two or more frames later loses the
+        // scale on the KITTI snippet (docs/benchmarks.md, "End to end").
+        let local_ba_merged = self.merge_local_ba(true)?;
         let mut times = StageTimes::default();
         let keypoints = frame.len();
         let index = frame.index;
@@ -439,6 +528,7 @@ impl Tracker {
             tracked,
             keyframe,
             loop_query: None,
+            local_ba_merged,
             times,
         };
         if self.last.is_none() && (self.localization.is_some() || self.relocalise_in_map) {
@@ -621,6 +711,10 @@ impl Tracker {
         self.reference = None;
         self.recent_landmarks.clear();
         self.lost_frames = 0;
+        if let Some(w) = self.local_ba.as_mut() {
+            w.invalidate();
+        }
+        self.local_ba_for = None;
         Ok(())
     }
 
@@ -1037,8 +1131,29 @@ impl Tracker {
         self.last_keyframe_index = frame.index;
         self.last_keyframe_ns = frame.timestamp_ns;
         let recent = std::mem::take(&mut self.recent_landmarks);
-        let (recent, loop_result) =
-            mapping::local_mapping(&mut self.map, kf, recent, &self.config, &self.camera)?;
+        let (recent, loop_result) = mapping::local_mapping(
+            &mut self.map,
+            kf,
+            recent,
+            &self.config,
+            &self.camera,
+            self.local_ba.is_none(),
+        )?;
+        if let Some(w) = self.local_ba.as_mut() {
+            if self.map.keyframe(kf).is_some() {
+                let export = mapping::export_local_ba(&self.map, kf, &self.config)?;
+                if export.problem.points.is_empty() {
+                    mapping::cull_keyframes(&mut self.map, kf, &self.config)?;
+                } else {
+                    self.local_ba_for = Some((kf, frame.index));
+                }
+                w.start(
+                    export,
+                    self.archived_maps.len(),
+                    dkslam_map::map_ba_options(self.config.mapping.local_ba_iterations),
+                )?;
+            }
+        }
         self.recent_landmarks = recent;
         self.last_loop_result = loop_result;
         // The frame's matches follow fusions and removals made by local mapping.

@@ -110,6 +110,14 @@ pub struct SlamConfig {
     pub version: u32,
     /// `sync` (default) or `async`; what `dkslam run` uses ([`Mode`]).
     pub mode: Mode,
+    /// Async mode: solve each keyframe's local BA on a mapping thread (default false; see
+    /// `dkslam_track::Tracker::set_local_ba_thread`). The BA then overlaps with loop closing,
+    /// the observers and the wait for the next frame's features, and is written back before
+    /// the next frame is tracked; results stay independent of timing but differ from sync
+    /// mode's. Off, an async run without loop closures gives exactly the sync run's results.
+    /// On the 2-core reference machine it does not raise the frame rate (docs/benchmarks.md,
+    /// "End to end"), hence off by default. Sync mode ignores it.
+    pub local_ba_thread: bool,
     /// Keypoint extraction.
     pub extractor: ExtractorSettings,
     /// Tracking and local mapping (see [`TrackerConfig`]).
@@ -123,6 +131,7 @@ impl Default for SlamConfig {
         Self {
             version: SLAM_CONFIG_VERSION,
             mode: Mode::Sync,
+            local_ba_thread: false,
             extractor: ExtractorSettings::default(),
             tracker: TrackerConfig::default(),
             loop_closing: LoopConfig::default(),

@@ -10,20 +10,24 @@
 //! ```
 //!
 //! Extraction and tracking of consecutive frames overlap, so the rate is set by the slower of
-//! the two instead of their sum. Local mapping stays on the tracking thread, between frames, as
-//! in sync mode: with the two cores of the reference machine the extraction thread keeps one
-//! busy and tracking with local mapping the other. The global BA after a loop closure is
-//! exported on the tracking thread, solved on its own thread while tracking goes on, and
-//! merged with what was added meanwhile ([`dkslam_map::Map::import_ba_merged`]); a later loop
-//! closure supersedes a BA still running. Without loop closures an async run gives exactly the
-//! sync run's results; with them, when the global BA lands depends on timing.
+//! the two instead of their sum. Local mapping (triangulation, fusion, culling) stays on the
+//! tracking thread, between frames; its local BA stays there too unless
+//! [`crate::SlamConfig::local_ba_thread`] is set, which solves it on a mapping thread
+//! ([`dkslam_track::Tracker::set_local_ba_thread`]) and writes it back before the next frame
+//! is tracked. With the two cores of the reference machine the extraction thread keeps one
+//! busy and tracking with local mapping the other, so the mapping thread does not raise the
+//! rate there (docs/benchmarks.md). The global BA after a loop closure is exported on the
+//! tracking thread, solved on its own thread ([`dkslam_map::BaWorker`]) while tracking goes
+//! on, and merged with what was added meanwhile ([`dkslam_map::Map::import_ba_merged`]); a
+//! later loop closure supersedes a BA still running. Without loop closures (and without the
+//! mapping thread) an async run gives exactly the sync run's results; with them, when the
+//! global BA lands depends on timing.
 
-use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
+use std::sync::mpsc::{self, Receiver, SyncSender};
 use std::thread::JoinHandle;
 
-use dkslam_ba::{solve, BaError, BaOptions, BaProblem, BaReport};
 use dkslam_features::FeatureExtractor;
-use dkslam_map::{map_ba_options, BaExport, BaExportOptions, BaImportReport, BaSelection, Map};
+use dkslam_map::{map_ba_options, BaExportOptions, BaImportReport, BaSelection, BaWorker, Map};
 use image::GrayImage;
 
 use crate::slam::{extract, Core, Extracted, FrameOutcome, InputCheck, Slam, SlamError};
@@ -32,149 +36,35 @@ use crate::SlamConfig;
 /// Frames waiting for extraction, and extracted frames waiting for tracking.
 pub const QUEUE_FRAMES: usize = 2;
 
-struct Job {
-    generation: u64,
+/// Exports a global BA of `map` (the `epoch`-th map) and hands it to `worker`.
+pub(crate) fn start_global_ba(
+    worker: &mut BaWorker,
+    map: &Map,
     epoch: usize,
-    export: BaExport,
-    options: BaOptions,
+    iterations: usize,
+) -> crate::Result<()> {
+    let export = map.export_ba(&BaSelection::global(map), &BaExportOptions::default())?;
+    Ok(worker.start(export, epoch, map_ba_options(iterations))?)
 }
 
-struct Solved {
-    generation: u64,
+/// Merges the latest finished global BA of `worker` into `map` (the `epoch`-th map) with
+/// [`Map::import_ba_merged`]; `wait` blocks until none is in flight.
+pub(crate) fn merge_global_ba(
+    worker: &mut BaWorker,
+    map: &mut Map,
     epoch: usize,
-    export: BaExport,
-    problem: BaProblem,
-    report: Result<BaReport, BaError>,
-}
-
-/// The global BA's thread.
-pub(crate) struct GlobalBaWorker {
-    jobs: Option<SyncSender<Job>>,
-    results: Receiver<Solved>,
-    thread: Option<JoinHandle<()>>,
-    /// Of the latest BA started; older results are dropped.
-    generation: u64,
-    in_flight: usize,
-}
-
-impl GlobalBaWorker {
-    pub(crate) fn spawn() -> crate::Result<Self> {
-        let (jobs, job_rx) = mpsc::sync_channel::<Job>(QUEUE_FRAMES);
-        let (done, results) = mpsc::channel::<Solved>();
-        let thread = std::thread::Builder::new()
-            .name("dkslam-global-ba".into())
-            .spawn(move || {
-                for job in job_rx {
-                    let mut problem = job.export.problem.clone();
-                    let report = solve(&mut problem, &job.options);
-                    let solved = Solved {
-                        generation: job.generation,
-                        epoch: job.epoch,
-                        export: job.export,
-                        problem,
-                        report,
-                    };
-                    if done.send(solved).is_err() {
-                        break;
-                    }
-                }
-            })
-            .map_err(|e| SlamError::Pipeline(format!("cannot start the global BA thread: {e}")))?;
-        Ok(Self {
-            jobs: Some(jobs),
-            results,
-            thread: Some(thread),
-            generation: 0,
-            in_flight: 0,
-        })
-    }
-
-    /// Exports a global BA of `map` (the `epoch`-th map of the run) and hands it to the thread.
-    pub(crate) fn start(
-        &mut self,
-        map: &Map,
-        epoch: usize,
-        iterations: usize,
-    ) -> crate::Result<()> {
-        let export = map.export_ba(&BaSelection::global(map), &BaExportOptions::default())?;
-        if export.problem.points.is_empty() {
-            return Ok(());
-        }
-        self.generation += 1;
-        let job = Job {
-            generation: self.generation,
-            epoch,
-            export,
-            options: map_ba_options(iterations),
-        };
-        self.jobs
-            .as_ref()
-            .ok_or_else(|| SlamError::Pipeline("the global BA thread was stopped".into()))?
-            .send(job)
-            .map_err(|_| SlamError::Pipeline("the global BA thread stopped".into()))?;
-        self.in_flight += 1;
-        Ok(())
-    }
-
-    /// Merges the latest finished global BA into `map` (the `epoch`-th map), dropping older
-    /// ones and any solved for a map given up since; `wait` blocks until none is in flight.
-    pub(crate) fn merge_finished(
-        &mut self,
-        map: &mut Map,
-        epoch: usize,
-        wait: bool,
-    ) -> crate::Result<Option<BaImportReport>> {
-        let mut merged = None;
-        while self.in_flight > 0 {
-            let solved = if wait {
-                self.results
-                    .recv()
-                    .map_err(|_| SlamError::Pipeline("the global BA thread stopped".into()))?
-            } else {
-                match self.results.try_recv() {
-                    Ok(s) => s,
-                    Err(TryRecvError::Empty) => break,
-                    Err(TryRecvError::Disconnected) => {
-                        return Err(SlamError::Pipeline("the global BA thread stopped".into()))
-                    }
-                }
-            };
-            self.in_flight -= 1;
-            if solved.generation != self.generation || solved.epoch != epoch {
-                tracing::debug!(
-                    generation = solved.generation,
-                    "global BA superseded by a later loop or map; dropped"
-                );
-                continue;
-            }
-            match solved.report {
-                Ok(report) if report.is_usable() => {
-                    let r =
-                        map.import_ba_merged(&solved.export, &solved.problem, &report.outliers)?;
-                    tracing::info!(
-                        keyframes = r.keyframes,
-                        landmarks = r.landmarks,
-                        "global BA merged"
-                    );
-                    merged = Some(r);
-                }
-                Ok(report) => {
-                    tracing::warn!(?report.termination, "global BA not usable; map unchanged");
-                }
-                Err(e) => tracing::warn!(%e, "global BA refused its problem; map unchanged"),
-            }
-        }
-        Ok(merged)
-    }
-}
-
-impl Drop for GlobalBaWorker {
-    fn drop(&mut self) {
-        self.jobs = None;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
+    wait: bool,
+) -> crate::Result<Option<BaImportReport>> {
+    let Some(s) = worker.finished(epoch, wait)? else {
+        return Ok(None);
+    };
+    let r = map.import_ba_merged(&s.export, &s.problem, &s.report.outliers)?;
+    tracing::info!(
+        keyframes = r.keyframes,
+        landmarks = r.landmarks,
+        "global BA merged"
+    );
+    Ok(Some(r))
 }
 
 /// The SLAM system in async mode: [`AsyncSlam::submit`] hands an image over and returns at
@@ -235,6 +125,9 @@ impl AsyncSlam {
         let (input, mut extractor, mut core) = slam.into_parts();
         if core.config.loop_closing.enabled && core.config.loop_closing.global_ba {
             core.run_global_ba_on_a_thread()?;
+        }
+        if core.config.local_ba_thread {
+            core.run_local_ba_on_a_thread()?;
         }
         let (images, image_rx) = mpsc::sync_channel::<(usize, GrayImage, i64)>(QUEUE_FRAMES);
         let (features, feature_rx) = mpsc::sync_channel::<crate::Result<Extracted>>(QUEUE_FRAMES);
@@ -369,7 +262,7 @@ impl AsyncSlam {
         let (Some(extractor), Some(mut core)) = (extractor, core) else {
             return Err(SlamError::Pipeline("finished twice".into()));
         };
-        if let Some(r) = core.finish_global_ba()? {
+        if let Some(r) = core.finish_threads()? {
             tracing::info!(keyframes = r.keyframes, "last global BA merged at the end");
         }
         Ok((Slam::from_parts(self.input, extractor, core), rest))

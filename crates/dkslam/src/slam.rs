@@ -12,7 +12,8 @@ use dkslam_map::{BaImportReport, KeyframeId, Map, Pyramid};
 use dkslam_track::{pyramid_of, FrameReport, Tracker, TrackingState};
 use image::GrayImage;
 
-use crate::pipeline::GlobalBaWorker;
+use crate::pipeline::{merge_global_ba, start_global_ba};
+use dkslam_map::BaWorker;
 
 use crate::config::{ExtractorKind, SlamConfig};
 use crate::observer::Observer;
@@ -183,7 +184,7 @@ pub(crate) struct Core {
     last_state: Option<TrackingState>,
     loops: Vec<(KeyframeId, KeyframeId)>,
     /// Async mode: the global BA's thread.
-    global_ba: Option<GlobalBaWorker>,
+    global_ba: Option<BaWorker>,
 }
 
 impl Core {
@@ -191,9 +192,13 @@ impl Core {
     pub(crate) fn process(&mut self, e: Extracted) -> crate::Result<FrameOutcome> {
         let epoch = self.tracker.archived_maps().len();
         let global_ba_merged = match self.global_ba.as_mut() {
-            Some(w) => w.merge_finished(self.tracker.map_mut(), epoch, false)?,
+            Some(w) => merge_global_ba(w, self.tracker.map_mut(), epoch, false)?,
             None => None,
         };
+        if global_ba_merged.is_some() {
+            // Frames follow their keyframes; a local BA solved before the merge is dropped.
+            self.tracker.map_corrected(1.0);
+        }
         for o in &mut self.observers {
             o.frame_input(e.index, e.timestamp_ns, &e.image, &e.features);
         }
@@ -221,9 +226,10 @@ impl Core {
                         let iterations = self.config.loop_closing.global_ba_iterations;
                         let epoch = self.tracker.archived_maps().len();
                         if let Some(w) = self.global_ba.as_mut() {
-                            w.start(self.tracker.map(), epoch, iterations)?;
+                            start_global_ba(w, self.tracker.map(), epoch, iterations)?;
                         }
                     }
+
                     self.tracker.map_corrected(c.correction.scale);
                     self.loops.push((c.current, c.loop_keyframe));
                     for o in &mut self.observers {
@@ -261,18 +267,24 @@ impl Core {
     /// Async mode: solves the global BA on its own thread from now on.
     pub(crate) fn run_global_ba_on_a_thread(&mut self) -> crate::Result<()> {
         if self.global_ba.is_none() {
-            self.global_ba = Some(GlobalBaWorker::spawn()?);
+            self.global_ba = Some(BaWorker::spawn("global BA")?);
             self.closer.set_defer_global_ba(true);
         }
         Ok(())
     }
 
-    /// Waits for a global BA in flight, merges it, and stops its thread (the end of an async
-    /// run). Returns what the merge changed.
-    pub(crate) fn finish_global_ba(&mut self) -> crate::Result<Option<BaImportReport>> {
+    /// Async mode: solves each keyframe's local BA on a mapping thread from now on.
+    pub(crate) fn run_local_ba_on_a_thread(&mut self) -> crate::Result<()> {
+        Ok(self.tracker.set_local_ba_thread(true)?)
+    }
+
+    /// Waits for the local and global BA in flight, merges them, and stops their threads (the
+    /// end of an async run). Returns what the global BA's merge changed.
+    pub(crate) fn finish_threads(&mut self) -> crate::Result<Option<BaImportReport>> {
+        self.tracker.set_local_ba_thread(false)?;
         let epoch = self.tracker.archived_maps().len();
         let merged = match self.global_ba.as_mut() {
-            Some(w) => w.merge_finished(self.tracker.map_mut(), epoch, true)?,
+            Some(w) => merge_global_ba(w, self.tracker.map_mut(), epoch, true)?,
             None => None,
         };
         self.global_ba = None;

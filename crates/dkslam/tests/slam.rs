@@ -120,24 +120,36 @@ fn bad_input_is_refused_with_a_reason() {
     assert!(e.to_string().contains("extractor.levels"), "{e}");
 }
 
-#[test]
-fn async_mode_gives_the_sync_results_and_refuses_bad_input_at_once() {
-    let seq = sequence(40);
-    let (sync, sync_out) = run(&seq);
-    let counter = std::sync::Arc::new(std::sync::Mutex::new(Counter::default()));
-    let mut slam = Slam::new(SlamConfig::default(), seq.camera).expect("slam");
-    slam.add_observer(Box::new(Shared(counter.clone())));
-    let mut slam = dkslam::AsyncSlam::from_slam(slam).expect("async");
-    let textures = seq.textures();
-    let mut renderer = seq.renderer(&textures);
+/// Submits every frame of `seq`, collecting the outcomes that are ready meanwhile.
+fn submit_all(
+    slam: &mut dkslam::AsyncSlam,
+    seq: &Sequence,
+    renderer: &mut dkslam_data::synth::Renderer<'_>,
+) -> Vec<dkslam::FrameOutcome> {
     let mut outcomes = Vec::new();
     for i in 0..seq.len() {
-        let image = seq.render_frame(&mut renderer, i);
+        let image = seq.render_frame(renderer, i);
         slam.submit(image, seq.timestamps_ns[i]).expect("submit");
         while let Some(o) = slam.try_recv() {
             outcomes.push(o.expect("frame"));
         }
     }
+    outcomes
+}
+
+#[test]
+fn async_mode_gives_the_sync_results_and_refuses_bad_input_at_once() {
+    let seq = sequence(40);
+    let (sync, sync_out) = run(&seq);
+    let counter = std::sync::Arc::new(std::sync::Mutex::new(Counter::default()));
+    // Local BA on the tracking thread (the default): then an async run without loops is the
+    // sync run.
+    let mut slam = Slam::new(SlamConfig::default(), seq.camera).expect("slam");
+    slam.add_observer(Box::new(Shared(counter.clone())));
+    let mut slam = dkslam::AsyncSlam::from_slam(slam).expect("async");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let mut outcomes = submit_all(&mut slam, &seq, &mut renderer);
     // Bad input is refused at once, and the pipeline goes on.
     let last = seq.timestamps_ns[seq.len() - 1];
     assert!(matches!(
@@ -181,6 +193,78 @@ fn async_mode_gives_the_sync_results_and_refuses_bad_input_at_once() {
             .iter()
             .filter(|o| o.report.keyframe.is_some())
             .count()
+    );
+}
+
+/// Sim(3) ATE of a trajectory against the sequence's ground truth.
+fn ate_sim3(seq: &Sequence, traj: &[(i64, Option<dkslam_geom::Se3>)]) -> f64 {
+    use dkslam_data::metrics::{associate, ate, Association};
+    use dkslam_data::Trajectory;
+    let gt = Trajectory::from_se3(
+        seq.poses
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i as u64, Some(seq.timestamps_ns[i]), *p)),
+    );
+    let est = Trajectory::from_se3(
+        traj.iter()
+            .enumerate()
+            .filter_map(|(i, (t, p))| Some((i as u64, Some(*t), (*p)?))),
+    );
+    let pairs = associate(&gt, &est, Association::default()).expect("pairs");
+    ate(&pairs, Some(dkslam_geom::AlignmentKind::Sim3))
+        .expect("ate")
+        .stats
+        .rmse
+}
+
+#[test]
+fn async_mode_solves_local_ba_on_the_mapping_thread() {
+    let seq = sequence(60);
+    let (sync, sync_out) = run(&seq);
+    let config = SlamConfig {
+        local_ba_thread: true,
+        ..SlamConfig::default()
+    };
+    let mut slam = dkslam::AsyncSlam::new(config, seq.camera).expect("async");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let mut outcomes = submit_all(&mut slam, &seq, &mut renderer);
+    let (slam, rest) = slam.finish().expect("finish");
+    outcomes.extend(rest);
+    assert_eq!(outcomes.len(), seq.len());
+    let keyframes = outcomes
+        .iter()
+        .filter(|o| o.report.keyframe.is_some())
+        .count();
+    let merged = outcomes
+        .iter()
+        .filter(|o| o.report.local_ba_merged.is_some())
+        .count();
+    assert!(keyframes >= 5, "{keyframes} keyframes");
+    // Every keyframe after the initial map asks for a local BA; all but the last one are
+    // written back during the run (the last at `finish`).
+    assert!(
+        merged + 2 >= keyframes,
+        "{merged} local BAs merged for {keyframes} keyframes"
+    );
+    assert!(outcomes
+        .iter()
+        .filter_map(|o| o.report.local_ba_merged.as_ref())
+        .all(|r| r.keyframes > 0 && r.landmarks > 0));
+    assert!(sync_out.iter().all(|o| o.report.local_ba_merged.is_none()));
+    // As good as sync mode on this sequence.
+    let tracked =
+        |o: &[dkslam::FrameOutcome]| o.iter().filter(|o| o.report.state.is_tracked()).count();
+    let (a, s) = (tracked(&outcomes), tracked(&sync_out));
+    assert!(a + 3 >= s && a > 50, "async tracked {a}, sync {s}");
+    let (ate_async, ate_sync) = (
+        ate_sim3(&seq, &slam.trajectory()),
+        ate_sim3(&seq, &sync.trajectory()),
+    );
+    assert!(
+        ate_async < 1.5 * ate_sync + 0.02,
+        "ATE async {ate_async:.4} m, sync {ate_sync:.4} m"
     );
 }
 
