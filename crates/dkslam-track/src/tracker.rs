@@ -94,6 +94,14 @@ pub enum LostReason {
         /// Inliers needed.
         required: usize,
     },
+    /// After lost frames, the pose found again is too far from where the motion model puts
+    /// the camera (map units).
+    ImplausibleJump {
+        /// Distance from the predicted camera centre.
+        jump: f64,
+        /// Distance allowed.
+        allowed: f64,
+    },
     /// An earlier frame was lost and tracking has not recovered.
     StillLost,
     /// Localisation mode: no keyframe of the map matched the frame well enough.
@@ -632,7 +640,10 @@ impl Tracker {
             frame.landmarks.iter_mut().for_each(|l| *l = None);
             frame.outliers.iter_mut().for_each(|o| *o = false);
             if let Some(pose) = self.track_by_keyframes(&mut frame, Some(&last)) {
-                fine = Ok(pose);
+                fine = match self.implausible_jump(&pose, &predicted_cam_from_world, gap) {
+                    Some(reason) => Err(reason),
+                    None => Ok(pose),
+                };
             }
         }
         times.fine = t.elapsed();
@@ -837,6 +848,22 @@ impl Tracker {
         Ok(pose)
     }
 
+    /// After lost frames, a pose found again by descriptor matching alone must lie near where
+    /// the constant-velocity model puts the camera: within three times the distance it
+    /// predicts travelled since the last tracked frame, plus 0.05 map units (the map's scale is
+    /// set to a median depth of 1 at initialisation). Far points constrain the rotation well
+    /// and the position badly, and a position found from them can be tens of metres off (the
+    /// open-field turn of the city loop), which new keyframes would then build on.
+    fn implausible_jump(&self, pose: &Se3, predicted: &Se3, gap: f64) -> Option<LostReason> {
+        if self.lost_frames == 0 {
+            return None;
+        }
+        let v = self.velocity.as_ref()?;
+        let allowed = 3.0 * gap * v.translation.norm() + 0.05;
+        let jump = (pose.inverse().translation - predicted.inverse().translation).norm();
+        (jump > allowed).then_some(LostReason::ImplausibleJump { jump, allowed })
+    }
+
     /// ORB-SLAM's `TrackReferenceKeyFrame` and relocalisation without a motion prior: the
     /// frame's keypoints are matched by descriptor (strict threshold, ratio test, rotation
     /// check) to the landmarks of the reference keyframe, then to those of the best BoW
@@ -845,7 +872,10 @@ impl Tracker {
         // (keyframe, start pose; None: estimate it by PnP RANSAC)
         let mut candidates: Vec<(KeyframeId, Option<Se3>)> = Vec::new();
         if let (Some(r), Some(last)) = (self.live_reference(), last) {
-            candidates.push((r, Some(last.world_from_cam.inverse())));
+            // Right after the last frame the camera is still near its pose; after lost frames
+            // it may have turned far from it, so the pose comes from PnP RANSAC instead.
+            let start = (self.lost_frames == 0).then(|| last.world_from_cam.inverse());
+            candidates.push((r, start));
         }
         // While tracking (the last frame was tracked) only keyframes near the reference may
         // take over: an old keyframe of a revisited place would pull the pose onto the drifted
@@ -1406,6 +1436,41 @@ mod tests {
         tracker.map_corrected(0.0);
         let w = tracker.velocity.expect("velocity kept");
         assert!((w.translation - v.translation).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_pose_found_again_far_from_the_prediction_is_refused() {
+        let camera = PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480, Distortion::None)
+            .expect("camera");
+        let mut tracker = Tracker::new(TrackerConfig::default(), camera).expect("tracker");
+        // 0.02 map units per frame forward; 9 frames since the last tracked one.
+        tracker.velocity = Some(Se3::new(
+            UnitQuaternion::identity(),
+            Vector3::new(0.0, 0.0, -0.02),
+        ));
+        let predicted = Se3::new(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, -0.18));
+        let at = |z: f64| Se3::new(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, z));
+        // While tracking (no lost frame) nothing is refused.
+        assert!(tracker
+            .implausible_jump(&at(-5.0), &predicted, 9.0)
+            .is_none());
+        tracker.lost_frames = 9;
+        // allowed: 3 * 9 * 0.02 + 0.05 = 0.59
+        assert!(tracker
+            .implausible_jump(&at(-0.6), &predicted, 9.0)
+            .is_none());
+        match tracker.implausible_jump(&at(-1.0), &predicted, 9.0) {
+            Some(LostReason::ImplausibleJump { jump, allowed }) => {
+                assert!((jump - 0.82).abs() < 1e-9, "{jump}");
+                assert!((allowed - 0.59).abs() < 1e-9, "{allowed}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // Without a motion model there is no prediction to compare with.
+        tracker.velocity = None;
+        assert!(tracker
+            .implausible_jump(&at(-1.0), &predicted, 9.0)
+            .is_none());
     }
 
     #[test]
