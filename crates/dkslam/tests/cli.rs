@@ -11,6 +11,20 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// `dkslam run ARGS --out DIR/OUT`, which must succeed; returns its `summary.json`.
+fn run_ok(dir: &std::path::Path, args: &[&std::ffi::OsStr], out: &str) -> serde_json::Value {
+    let o = dkslam()
+        .arg("run")
+        .args(args)
+        .arg("--out")
+        .arg(dir.join(out))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(dir.join(out).join("summary.json")).unwrap())
+        .unwrap()
+}
+
 #[test]
 fn a_short_run_writes_every_output() {
     let out = tempfile::tempdir().unwrap();
@@ -236,23 +250,19 @@ fn an_orbslam3_settings_file_gives_the_camera() {
 #[test]
 fn localisation_tracks_in_a_saved_map_without_changing_it() {
     let dir = tempfile::tempdir().unwrap();
-    let run = |extra: &[&std::ffi::OsStr], out: &str| {
-        let o = dkslam()
-            .args(["run", "--frames", "60", "--out"])
-            .arg(dir.path().join(out))
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let s: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(dir.path().join(out).join("summary.json")).unwrap(),
-        )
-        .unwrap();
-        s
-    };
-    let mapping = run(&[], "mapping");
+    let frames: [&std::ffi::OsStr; 2] = ["--frames".as_ref(), "60".as_ref()];
+    let mapping = run_ok(dir.path(), &frames, "mapping");
     let map = dir.path().join("mapping/map.dkmap");
-    let loc = run(&["--localize-in".as_ref(), map.as_os_str()], "localisation");
+    let loc = run_ok(
+        dir.path(),
+        &[
+            frames[0],
+            frames[1],
+            "--localize-in".as_ref(),
+            map.as_os_str(),
+        ],
+        "localisation",
+    );
     // Every frame is placed (the mapping run needs a few frames to initialise), and the map
     // gains no keyframe.
     assert!(loc["tracked"].as_u64().unwrap() >= 57, "{loc}");
@@ -293,24 +303,10 @@ fn localisation_tracks_in_a_saved_map_without_changing_it() {
 #[test]
 fn a_run_goes_on_in_a_saved_map_from_a_later_frame() {
     let dir = tempfile::tempdir().unwrap();
-    let run = |extra: &[&std::ffi::OsStr], out: &str| {
-        let o = dkslam()
-            .arg("run")
-            .args(extra)
-            .arg("--out")
-            .arg(dir.path().join(out))
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let s: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(dir.path().join(out).join("summary.json")).unwrap(),
-        )
-        .unwrap();
-        s
-    };
-    let first = run(&["--frames".as_ref(), "30".as_ref()], "first");
+    let first = run_ok(dir.path(), &["--frames".as_ref(), "30".as_ref()], "first");
     let map = dir.path().join("first/map.dkmap");
-    let more = run(
+    let more = run_ok(
+        dir.path(),
         &[
             "--load-map".as_ref(),
             map.as_os_str(),
