@@ -19,10 +19,10 @@ fn run_ok(dir: &std::path::Path, args: &[&std::ffi::OsStr], out: &str) -> serde_
         .arg("--out")
         .arg(dir.join(out))
         .output()
-        .unwrap();
+        .expect("dkslam runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    serde_json::from_str(&std::fs::read_to_string(dir.join(out).join("summary.json")).unwrap())
-        .unwrap()
+    let summary = std::fs::read_to_string(dir.join(out).join("summary.json")).expect("summary");
+    serde_json::from_str(&summary).expect("summary.json is JSON")
 }
 
 #[test]
