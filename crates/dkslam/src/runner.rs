@@ -49,6 +49,9 @@ pub struct RunOptions {
     pub coarse: bool,
     /// Async mode ([`crate::AsyncSlam`]) whatever the configuration says.
     pub async_mode: bool,
+    /// Async mode with the local BA on a mapping thread
+    /// ([`crate::SlamConfig::local_ba_thread`]).
+    pub local_ba_thread: bool,
     /// Write a rerun recording of the run here (needs the `rerun` cargo feature).
     pub rerun: Option<PathBuf>,
     /// Stop (cleanly) when this flag is set, e.g. by a Ctrl-C handler.
@@ -72,6 +75,7 @@ impl Default for RunOptions {
             no_loop: false,
             coarse: false,
             async_mode: false,
+            local_ba_thread: false,
             rerun: None,
             stop: None,
         }
@@ -204,6 +208,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         no_loop,
         coarse,
         async_mode,
+        local_ba_thread,
         rerun,
         stop,
     } = opts;
@@ -223,8 +228,11 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     if coarse {
         cfg.tracker.coarse_stage = true;
     }
-    if async_mode {
+    if async_mode || *local_ba_thread {
         cfg.mode = crate::Mode::Async;
+    }
+    if *local_ba_thread {
+        cfg.local_ba_thread = true;
     }
     let seq;
     let textures;
@@ -301,7 +309,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         .min(data.len());
     let n = end - first;
     eprintln!(
-        "dkslam: {} ({n} frames, {}x{}), extractor {}, loop closing {}, {} mode",
+        "dkslam: {} ({n} frames, {}x{}), extractor {}, loop closing {}, {} mode{}",
         data.name(),
         camera.width,
         camera.height,
@@ -311,7 +319,12 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         } else {
             "off"
         },
-        cfg.mode.name()
+        cfg.mode.name(),
+        if cfg.mode == crate::Mode::Async && cfg.local_ba_thread {
+            " (local BA on a mapping thread)"
+        } else {
+            ""
+        }
     );
     let timings_path = out.join("timings.csv");
     let mut timings = std::io::BufWriter::new(
@@ -495,6 +508,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "loop_closing": cfg.loop_closing.enabled,
         "coarse_stage": cfg.tracker.coarse_stage,
         "mode": cfg.mode.name(),
+        "local_ba_thread": cfg.mode == crate::Mode::Async && cfg.local_ba_thread,
         "frames": n,
         "tracked": tracked,
         "maps": slam.archived_maps().len() + 1,

@@ -342,3 +342,24 @@ fn a_run_goes_on_in_a_saved_map_from_a_later_frame() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--start 100000"));
 }
+
+#[test]
+fn the_mapping_thread_flag_runs_async_with_local_ba_on_its_thread() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = run_ok(
+        dir.path(),
+        &[
+            "--frames".as_ref(),
+            "30".as_ref(),
+            "--local-ba-thread".as_ref(),
+        ],
+        "lba",
+    );
+    assert_eq!(s["mode"], "async", "{s}");
+    assert_eq!(s["local_ba_thread"], true, "{s}");
+    assert!(s["tracked"].as_u64().unwrap() >= 25, "{s}");
+    assert!(s["keyframes"].as_u64().unwrap() >= 3, "{s}");
+    // Without the flag it is off.
+    let s = run_ok(dir.path(), &["--frames".as_ref(), "3".as_ref()], "plain");
+    assert_eq!(s["local_ba_thread"], false, "{s}");
+}

@@ -101,6 +101,10 @@ enum Command {
         /// (the configuration's `mode = "async"` does the same).
         #[arg(long = "async")]
         async_mode: bool,
+        /// Async mode with each keyframe's local BA on a mapping thread (the configuration's
+        /// `local_ba_thread = true`; docs/benchmarks.md, "End to end").
+        #[arg(long)]
+        local_ba_thread: bool,
         /// Write a rerun recording (.rrd: camera path, keyframes, map points, image with
         /// keypoints) to this file; needs a build with `--features rerun`.
         #[arg(long, value_name = "FILE.rrd")]
@@ -304,6 +308,7 @@ fn main() {
             no_loop,
             coarse,
             async_mode,
+            local_ba_thread,
             rerun,
         } => {
             // Ctrl-C stops after the current frame; everything up to it is still written.
@@ -329,6 +334,7 @@ fn main() {
                 no_loop: *no_loop,
                 coarse: *coarse,
                 async_mode: *async_mode,
+                local_ba_thread: *local_ba_thread,
                 rerun: rerun.clone(),
                 stop: Some(stop),
             };
