@@ -30,6 +30,9 @@ struct Case {
     /// Async mode (`dkslam run --async`).
     #[serde(default, rename = "async")]
     async_mode: bool,
+    /// Async mode with the local BA on a mapping thread (`dkslam run --local-ba-thread`).
+    #[serde(default)]
+    local_ba_thread: bool,
     /// Measured: ATE after Sim(3) alignment, metres.
     ate_sim3_m: f64,
     /// Measured: fraction of frames tracked.
@@ -126,6 +129,7 @@ pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result
             frames: c.frames,
             no_loop: c.no_loop,
             async_mode: c.async_mode,
+            local_ba_thread: c.local_ba_thread,
             ..Default::default()
         })
         .with_context(|| format!("running case `{}`", c.name))?;
