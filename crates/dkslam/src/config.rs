@@ -33,7 +33,8 @@ pub enum Mode {
     /// default.
     #[default]
     Sync,
-    /// [`crate::AsyncSlam`]: extraction, tracking and the global BA on their own threads.
+    /// [`crate::AsyncSlam`]: extraction, tracking and the global BA on their own threads (and
+    /// each keyframe's local BA too with [`SlamConfig::local_ba_thread`]).
     Async,
 }
 

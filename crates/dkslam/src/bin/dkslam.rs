@@ -98,7 +98,7 @@ enum Command {
         #[arg(long)]
         coarse: bool,
         /// Async mode: extraction, tracking and the global BA after a loop on their own threads
-        /// (the configuration's `mode = "async"` does the same).
+        /// (the configuration's `mode = "async"` does the same; see also --local-ba-thread).
         #[arg(long = "async")]
         async_mode: bool,
         /// Async mode with each keyframe's local BA on a mapping thread (the configuration's
