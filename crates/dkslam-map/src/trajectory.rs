@@ -82,16 +82,21 @@ impl Map {
     /// Every recorded frame with its current `world_from_cam` (its reference keyframe's pose
     /// composed with the stored relative pose); `None` for lost frames.
     pub fn trajectory(&self) -> Vec<(i64, Option<Se3>)> {
-        self.frames
-            .iter()
-            .map(|f| {
-                let pose = f.pose.and_then(|p| {
-                    self.keyframe(p.reference)
-                        .map(|kf| kf.world_from_cam().compose(&p.reference_from_cam))
-                });
-                (f.timestamp_ns, pose)
-            })
-            .collect()
+        self.frames.iter().map(|f| self.frame_pose(f)).collect()
+    }
+
+    /// The last recorded frame with its current `world_from_cam`, as in
+    /// [`Map::trajectory`] (without building the whole trajectory).
+    pub fn last_frame(&self) -> Option<(i64, Option<Se3>)> {
+        self.frames.last().map(|f| self.frame_pose(f))
+    }
+
+    fn frame_pose(&self, f: &FrameRecord) -> (i64, Option<Se3>) {
+        let pose = f.pose.and_then(|p| {
+            self.keyframe(p.reference)
+                .map(|kf| kf.world_from_cam().compose(&p.reference_from_cam))
+        });
+        (f.timestamp_ns, pose)
     }
 
     /// The keyframe trajectory: `(timestamp_ns, world_from_cam)` of every keyframe by id.

@@ -375,12 +375,22 @@ fn fuse(map: &mut Map, kf: KeyframeId, config: &TrackerConfig) -> Result<()> {
 /// # Errors
 /// Map errors (an unknown keyframe).
 pub fn export_local_ba(map: &Map, kf: KeyframeId, config: &TrackerConfig) -> Result<BaExport> {
-    let selection = BaSelection::local(map, kf, config.mapping.local_ba_min_weight)?;
-    Ok(map.export_ba(&selection, &BaExportOptions::default())?)
+    Ok(map.export_ba(
+        &local_selection(map, kf, config)?,
+        &BaExportOptions::default(),
+    )?)
+}
+
+fn local_selection(map: &Map, kf: KeyframeId, config: &TrackerConfig) -> Result<BaSelection> {
+    Ok(BaSelection::local(
+        map,
+        kf,
+        config.mapping.local_ba_min_weight,
+    )?)
 }
 
 fn local_ba(map: &mut Map, kf: KeyframeId, config: &TrackerConfig) -> Result<()> {
-    let selection = BaSelection::local(map, kf, config.mapping.local_ba_min_weight)?;
+    let selection = local_selection(map, kf, config)?;
     map.bundle_adjust(
         &selection,
         &map_ba_options(config.mapping.local_ba_iterations),

@@ -198,8 +198,8 @@ pub struct Tracker {
     /// The mapping thread that solves each keyframe's local BA
     /// ([`Tracker::set_local_ba_thread`]); `None`: local BA runs in [`Tracker::track`].
     local_ba: Option<BaWorker>,
-    /// The keyframe whose local BA is in flight, and the index of the frame it was made from.
-    local_ba_for: Option<(KeyframeId, usize)>,
+    /// The keyframe whose local BA is in flight.
+    local_ba_for: Option<KeyframeId>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -361,7 +361,7 @@ impl Tracker {
         let Some(last) = self.last.as_mut() else {
             return;
         };
-        if let Some((t, Some(pose))) = self.map.trajectory().last().copied() {
+        if let Some((t, Some(pose))) = self.map.last_frame() {
             if t == last.timestamp_ns {
                 last.world_from_cam = pose;
             }
@@ -398,7 +398,7 @@ impl Tracker {
         match (on, self.local_ba.is_some()) {
             (true, false) => self.local_ba = Some(BaWorker::spawn("local BA")?),
             (false, true) => {
-                self.merge_local_ba(true)?;
+                self.merge_local_ba()?;
                 self.local_ba = None;
             }
             _ => {}
@@ -406,39 +406,34 @@ impl Tracker {
         Ok(())
     }
 
-    /// Writes the mapping thread's finished local BA into the map (waiting for one in flight
-    /// when `wait`), and re-reads the last frame's pose from the map's trajectory.
-    fn merge_local_ba(&mut self, wait: bool) -> Result<Option<BaImportReport>> {
+    /// Writes the mapping thread's local BA into the map, waiting for it if it is still in
+    /// flight, then culls the keyframe's neighbourhood (as local mapping does after an
+    /// in-place BA; also when the BA was dropped or not usable) and re-reads the last frame's
+    /// pose from the map's trajectory.
+    fn merge_local_ba(&mut self) -> Result<Option<BaImportReport>> {
         let epoch = self.archived_maps.len();
-        let Some(solved) = (match self.local_ba.as_mut() {
-            Some(w) => w.finished(epoch, wait)?,
+        let solved = match self.local_ba.as_mut() {
+            Some(w) => w.finished(epoch, true)?,
             None => None,
-        }) else {
-            if self.local_ba.as_ref().is_some_and(|w| w.in_flight() == 0) {
-                // Dropped (a correction overtook it) or not usable: still cull.
-                if let Some((kf, _)) = self.local_ba_for.take() {
-                    mapping::cull_keyframes(&mut self.map, kf, &self.config)?;
-                    self.reread_last_frame();
-                }
-            }
-            return Ok(None);
         };
-        let report =
-            self.map
-                .import_ba(&solved.export, &solved.problem, &solved.report.outliers)?;
-        self.reread_last_frame();
-        if let Some((kf, index)) = self.local_ba_for.take() {
-            // As in sync mode: the keyframe's frame takes the adjusted keyframe's pose, then
-            // the neighbourhood is culled.
-            if let (Some(last), Some(k)) = (self.last.as_mut(), self.map.keyframe(kf)) {
-                if last.index == index {
-                    last.world_from_cam = *k.world_from_cam();
-                }
+        let report = match solved {
+            Some(s) => Some(
+                self.map
+                    .import_ba(&s.export, &s.problem, &s.report.outliers)?,
+            ),
+            None => None,
+        };
+        let culled = match self.local_ba_for.take() {
+            Some(kf) => {
+                mapping::cull_keyframes(&mut self.map, kf, &self.config)?;
+                true
             }
-            mapping::cull_keyframes(&mut self.map, kf, &self.config)?;
+            None => false,
+        };
+        if report.is_some() || culled {
             self.reread_last_frame();
         }
-        Ok(Some(report))
+        Ok(report)
     }
 
     /// Maps given up after tracking was lost for too long (oldest first).
@@ -522,7 +517,7 @@ impl Tracker {
         // The previous keyframe's local BA goes in before this frame is tracked: tracking
         // against landmarks that a local BA will move two or more frames later loses the
         // scale on the KITTI snippet (docs/benchmarks.md, "End to end").
-        let local_ba_merged = self.merge_local_ba(true)?;
+        let local_ba_merged = self.merge_local_ba()?;
         let mut times = StageTimes::default();
         let keypoints = frame.len();
         let index = frame.index;
@@ -1175,7 +1170,7 @@ impl Tracker {
                 if export.problem.points.is_empty() {
                     mapping::cull_keyframes(&mut self.map, kf, &self.config)?;
                 } else {
-                    self.local_ba_for = Some((kf, frame.index));
+                    self.local_ba_for = Some(kf);
                 }
                 w.start(
                     export,

@@ -234,6 +234,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     if *local_ba_thread {
         cfg.local_ba_thread = true;
     }
+    // The mapping thread exists in async mode only.
+    let mapping_thread = cfg.mode == crate::Mode::Async && cfg.local_ba_thread;
     let seq;
     let textures;
     let mut data = match dataset {
@@ -320,7 +322,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             "off"
         },
         cfg.mode.name(),
-        if cfg.mode == crate::Mode::Async && cfg.local_ba_thread {
+        if mapping_thread {
             " (local BA on a mapping thread)"
         } else {
             ""
@@ -508,7 +510,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "loop_closing": cfg.loop_closing.enabled,
         "coarse_stage": cfg.tracker.coarse_stage,
         "mode": cfg.mode.name(),
-        "local_ba_thread": cfg.mode == crate::Mode::Async && cfg.local_ba_thread,
+        "local_ba_thread": mapping_thread,
         "frames": n,
         "tracked": tracked,
         "maps": slam.archived_maps().len() + 1,

@@ -8,12 +8,11 @@ use dkslam_features::{
 };
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome};
-use dkslam_map::{BaImportReport, KeyframeId, Map, Pyramid};
+use dkslam_map::{BaImportReport, BaWorker, KeyframeId, Map, Pyramid};
 use dkslam_track::{pyramid_of, FrameReport, Tracker, TrackingState};
 use image::GrayImage;
 
 use crate::pipeline::{merge_global_ba, start_global_ba};
-use dkslam_map::BaWorker;
 
 use crate::config::{ExtractorKind, SlamConfig};
 use crate::observer::Observer;
@@ -229,7 +228,6 @@ impl Core {
                             start_global_ba(w, self.tracker.map(), epoch, iterations)?;
                         }
                     }
-
                     self.tracker.map_corrected(c.correction.scale);
                     self.loops.push((c.current, c.loop_keyframe));
                     for o in &mut self.observers {
