@@ -1251,6 +1251,13 @@ impl Tracker {
             })
             .collect();
         match two_view::reconstruct(&p1, &p2, &scale, &self.camera.k_matrix(), &p.two_view, seed) {
+            Err(e @ two_view::TwoViewFailure::FewInliers { .. }) => {
+                // The matches with the first frame have degraded: start again from this one.
+                let prior = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
+                self.pending_untracked.push(frame.timestamp_ns);
+                self.first = Some((frame, prior));
+                Ok(TrackingState::NotInitialised(InitStatus::TwoView(e)))
+            }
             Err(e) => {
                 self.pending_untracked.push(frame.timestamp_ns);
                 self.first = Some((first, prior));

@@ -41,6 +41,11 @@ pub struct TwoViewParams {
     /// Refuse as pure rotation when a rotation alone explains this fraction of the homography's
     /// inliers (default 0.9).
     pub max_rotation_explained: f64,
+    /// Fraction of the matches that the chosen model must explain (default 0.25). Below it
+    /// the matches with the first frame have degraded (the baseline outgrew the descriptors'
+    /// invariance and most matches are wrong): the reconstruction is refused with
+    /// [`TwoViewFailure::FewInliers`] and the tracker starts again from the current frame.
+    pub min_inlier_fraction: f64,
 }
 
 impl Default for TwoViewParams {
@@ -53,6 +58,7 @@ impl Default for TwoViewParams {
             min_triangulated: 50,
             min_good_fraction: 0.9,
             max_rotation_explained: 0.9,
+            min_inlier_fraction: 0.25,
         }
     }
 }
@@ -92,6 +98,15 @@ pub enum TwoViewFailure {
     PureRotation {
         /// Fraction of the homography's inliers that the best rotation explains.
         explained: f64,
+    },
+    /// The chosen model explains too small a fraction of the matches: most matches are wrong.
+    FewInliers {
+        /// The model that was chosen.
+        model: TwoViewModel,
+        /// Its inliers.
+        inliers: usize,
+        /// Matches given.
+        matches: usize,
     },
     /// Too few points pass the checks.
     TooFewTriangulated {
@@ -583,6 +598,7 @@ pub fn reconstruct(
         }
     }
     let th2: Vec<f64> = sigma2.iter().map(|s| 4.0 * s).collect();
+    let f_inliers = f.inliers.iter().filter(|&&b| b).count();
     let (model, inliers, motions) = if ratio > params.homography_ratio {
         (
             TwoViewModel::Homography,
@@ -598,6 +614,21 @@ pub fn reconstruct(
         )
     };
     let n_inliers = inliers.iter().filter(|&&b| b).count();
+    tracing::debug!(
+        matches = n,
+        h_inliers = h_inliers.len(),
+        f_inliers,
+        ratio,
+        ?model,
+        "two-view models"
+    );
+    if (n_inliers as f64) < params.min_inlier_fraction * n as f64 {
+        return Err(TwoViewFailure::FewInliers {
+            model,
+            inliers: n_inliers,
+            matches: n,
+        });
+    }
     let checked: Vec<Checked> = motions
         .iter()
         .map(|(r, t)| check_rt(r, t, p1, p2, &inliers, k, &th2))
@@ -614,7 +645,7 @@ pub fn reconstruct(
         });
     };
     let best_good = checked[best].good;
-    tracing::trace!(goods = ?checked.iter().map(|c| (c.good, c.parallax_deg)).collect::<Vec<_>>(), "two-view motions");
+    tracing::debug!(goods = ?checked.iter().map(|c| (c.good, c.parallax_deg)).collect::<Vec<_>>(), "two-view motions");
     // A competitor counts when it explains nearly as many points and would itself be
     // acceptable (a motion whose points have too little parallax is refused anyway).
     let similar = checked
@@ -753,6 +784,46 @@ mod tests {
         );
         let tri = v.points.iter().flatten().count();
         assert!(tri > 250, "{tri}");
+    }
+
+    #[test]
+    fn mostly_wrong_matches_are_refused_as_few_inliers() {
+        let r = *Rotation3::from_euler_angles(0.02, -0.05, 0.01).matrix();
+        let t = Vector3::new(-0.8, 0.1, 0.2);
+        let pts = scene(false, 300, 3);
+        let i3 = Matrix3::identity();
+        let z = Vector3::zeros();
+        let p1: Vec<_> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, x)| project(&k(), &i3, &z, x, 0.5, i))
+            .collect();
+        let p2: Vec<_> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, x)| project(&k(), &r, &t, x, 0.5, i + 1))
+            .collect();
+        // Pair the first `wrong` points with other points' projections (a rotation of the
+        // index): wrong matches, as from a baseline the descriptors no longer bridge.
+        let with_wrong = |wrong: usize| {
+            let mut q = p2.clone();
+            for (i, v) in q.iter_mut().enumerate().take(wrong) {
+                *v = p2[(i + 37) % wrong];
+            }
+            reconstruct(&p1, &q, &[], &k(), &TwoViewParams::default(), 11)
+        };
+        match with_wrong(270) {
+            Err(TwoViewFailure::FewInliers {
+                inliers, matches, ..
+            }) => {
+                assert_eq!(matches, 300);
+                assert!(inliers < 75, "{inliers}");
+            }
+            other => panic!("expected FewInliers, got {other:?}"),
+        }
+        // A third of the matches wrong still reconstructs.
+        let v = with_wrong(100).expect("reconstruction with a third of the matches wrong");
+        assert!((v.rotation - r).norm() < 2e-2, "{}", v.rotation);
     }
 
     #[test]

@@ -335,7 +335,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     );
     writeln!(
         timings,
-        "frame,timestamp_ns,state,keypoints,tracked,keyframe,extract_ms,init_ms,coarse_ms,fine_ms,local_map_ms,keyframe_ms,loop_ms"
+        "frame,timestamp_ns,state,keypoints,tracked,keyframe,extract_ms,init_ms,coarse_ms,fine_ms,local_map_ms,keyframe_ms,loop_ms,reason"
     )?;
     let start = Instant::now();
     let mut index_of: BTreeMap<i64, u64> = BTreeMap::new();
@@ -343,14 +343,16 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     let mut inputs: Vec<(u64, i64)> = Vec::with_capacity(n);
     let mut interrupted = false;
     let mut done = 0usize;
+    let mut last_reason = String::new();
     let mut record = |o: &crate::FrameOutcome| -> Result<()> {
         tracked += usize::from(o.report.state.is_tracked());
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         let state = format!("{:?}", o.report.state);
         let kind = state.split(['(', ' ']).next().unwrap_or("");
+        let reason = csv_reason(&state, kind);
         writeln!(
             timings,
-            "{},{},{kind},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+            "{},{},{kind},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{reason}",
             o.report.index,
             o.report.timestamp_ns,
             o.report.keypoints,
@@ -367,6 +369,14 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             ms(o.report.times.keyframe),
             ms(o.loop_time)
         )?;
+        // Say why frames are not tracked, once per change of reason (not of its figures).
+        let key: String = reason.split(['{', ';']).next().unwrap_or("").to_string();
+        if key != last_reason {
+            if !reason.is_empty() {
+                eprintln!("  frame {}: {kind}: {reason}", o.report.index);
+            }
+            last_reason = key;
+        }
         if let Some(c) = &o.loop_closure {
             eprintln!(
                 "  frame {}: loop closed, {} -> {} ({} matches, scale {:.3})",
@@ -587,4 +597,49 @@ fn add_rerun_observer(_slam: &mut Slam, path: &std::path::Path) -> Result<()> {
         "--rerun {}: this dkslam was built without the `rerun` feature (cargo run --release -p dkslam --features rerun -- run ...)",
         path.display()
     )
+}
+
+/// The reason a frame was not tracked, one CSV field: the state's payload without its
+/// outer variant, spaces removed and commas replaced by `;` (for example
+/// `TwoView(LowParallax{model:Homography;parallax_deg:0.41})`). Empty for tracked frames.
+fn csv_reason(state: &str, kind: &str) -> String {
+    let inner = state
+        .strip_prefix(kind)
+        .and_then(|s| s.strip_prefix('('))
+        .and_then(|s| s.strip_suffix(')'))
+        .unwrap_or("");
+    inner
+        .chars()
+        .filter(|c| !c.is_whitespace())
+        .map(|c| if c == ',' { ';' } else { c })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::csv_reason;
+    use dkslam_track::{InitStatus, LostReason, TrackingState};
+
+    fn field(state: &TrackingState) -> String {
+        let s = format!("{state:?}");
+        let kind = s.split(['(', ' ']).next().unwrap_or("").to_string();
+        csv_reason(&s, &kind)
+    }
+
+    #[test]
+    fn the_reason_column_is_one_csv_field() {
+        assert_eq!(field(&TrackingState::Ok), "");
+        assert_eq!(field(&TrackingState::Initialised), "");
+        assert_eq!(
+            field(&TrackingState::NotInitialised(InitStatus::TooFewMatches {
+                matches: 40,
+                required: 100
+            })),
+            "TooFewMatches{matches:40;required:100}"
+        );
+        assert_eq!(
+            field(&TrackingState::Lost(LostReason::StillLost)),
+            "StillLost"
+        );
+    }
 }

@@ -291,6 +291,15 @@ fn eval(a: &EvalArgs<'_>) -> Result<()> {
 }
 
 fn main() {
+    // Log output on stderr: warnings by default, more with `RUST_LOG` (for example
+    // `RUST_LOG=dkslam_track=debug`).
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(true)
+        .init();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Run {
