@@ -26,6 +26,13 @@ pub enum Gauge {
     FixFirstPoseAndScale,
     /// Fix the poses of the first two cameras (this fixes the scale too).
     FixFirstTwoPoses,
+    /// [`Gauge::AsMarked`], except that when the marks leave the scale free (no point fixed
+    /// and at most one camera fixed, camera 0) it is held as by
+    /// [`Gauge::FixFirstPoseAndScale`]. A monocular local BA right after initialisation has
+    /// only the first keyframe fixed; with a free scale, far points and a short baseline let
+    /// it shrink the cameras towards the fixed one, which fits noise better and ruins the
+    /// scale of everything tracked afterwards.
+    AsMarkedHoldScale,
 }
 
 /// Which sparse Cholesky factorisation the reduced camera system uses.

@@ -294,6 +294,23 @@ fn apply_gauge(
     };
     match gauge {
         Gauge::AsMarked => Ok(None),
+        Gauge::AsMarkedHoldScale => {
+            let fixed = pose_fixed.iter().filter(|&&f| f).count();
+            let scale_free = problem.cameras.len() >= 2
+                && !problem.points.iter().any(|p| p.fixed)
+                && (fixed == 0 || (fixed == 1 && pose_fixed[0]));
+            if !scale_free {
+                return Ok(None);
+            }
+            let d = (problem.cameras[1].center_in_world() - problem.cameras[0].center_in_world())
+                .norm();
+            if d.is_nan() || d <= MIN_SCALE_BASELINE {
+                // Nothing to hold: leave it to the damping, as AsMarked does.
+                return Ok(None);
+            }
+            pose_fixed[0] = true;
+            Ok(Some((0, 1, d)))
+        }
         Gauge::FixFirstPose => {
             need(1)?;
             pose_fixed[0] = true;

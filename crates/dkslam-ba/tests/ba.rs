@@ -319,6 +319,51 @@ fn the_scale_gauge_holds_the_first_baseline() {
 }
 
 #[test]
+fn the_hold_scale_gauge_holds_it_only_where_the_marks_leave_it_free() {
+    let baseline = |p: &dkslam_ba::BaProblem, a: usize, b: usize| {
+        (p.cameras[b].center_in_world() - p.cameras[a].center_in_world()).norm()
+    };
+    let options = BaOptions {
+        gauge: Gauge::AsMarkedHoldScale,
+        ..Default::default()
+    };
+    // Only camera 0 fixed: the scale is free, so its baseline to camera 1 is held.
+    let mut s = generate(&SyntheticSpec {
+        cameras: 6,
+        points: 400,
+        ..Default::default()
+    });
+    s.problem.cameras[0].pose_fixed = true;
+    let c0 = s.problem.cameras[0];
+    let d0 = baseline(&s.problem, 0, 1);
+    let report = solve(&mut s.problem, &options).expect("solves");
+    assert!(report.termination.is_converged(), "{report:?}");
+    let d1 = baseline(&s.problem, 0, 1);
+    assert!((d1 - d0).abs() < 1e-9 * d0, "{d0} -> {d1}");
+    assert_eq!(s.problem.cameras[0], c0);
+    // Two cameras fixed fix the scale already: the same as AsMarked, no rescaling.
+    let mut a = generate(&SyntheticSpec {
+        cameras: 6,
+        points: 400,
+        ..Default::default()
+    });
+    a.problem.cameras[0].pose_fixed = true;
+    a.problem.cameras[3].pose_fixed = true;
+    let mut b = a.problem.clone();
+    solve(&mut a.problem, &options).expect("solves");
+    solve(
+        &mut b,
+        &BaOptions {
+            gauge: Gauge::AsMarked,
+            ..Default::default()
+        },
+    )
+    .expect("solves");
+    assert_eq!(a.problem.cameras, b.cameras);
+    assert_eq!(a.problem.points, b.points);
+}
+
+#[test]
 fn pose_only_refinement_recovers_the_pose_and_rejects_outliers() {
     let mut rng = SplitMix64::new(7);
     let truth = Se3::exp(&Vector6::new(0.2, -0.1, 0.3, 0.05, -0.08, 0.02));

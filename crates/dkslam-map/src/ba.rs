@@ -115,12 +115,13 @@ pub struct BaImportReport {
 }
 
 /// The options the tracker's local BA and the loop closer's global BA use: poses fixed as the
-/// selection marks them ([`Gauge::AsMarked`]), Huber at the 95 % chi-square bound of a 2-D
+/// selection marks them, the scale held when only the root is fixed
+/// ([`Gauge::AsMarkedHoldScale`]), Huber at the 95 % chi-square bound of a 2-D
 /// residual, `max_iterations` Levenberg-Marquardt iterations.
 pub fn map_ba_options(max_iterations: usize) -> BaOptions {
     BaOptions {
         max_iterations,
-        gauge: Gauge::AsMarked,
+        gauge: Gauge::AsMarkedHoldScale,
         kernel: RobustKernel::Huber {
             delta: CHI2_2DOF_95.sqrt(),
         },

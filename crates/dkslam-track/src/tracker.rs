@@ -677,12 +677,6 @@ impl Tracker {
                 frame.world_from_cam = cam_from_world.inverse();
                 let motion = cam_from_world.compose(&last.world_from_cam);
                 self.velocity = Some(Se3::exp(&(motion.log() / gap)));
-                if let Some(log) = self.localization.as_mut() {
-                    log.push((timestamp_ns, Some(frame.world_from_cam)));
-                } else if let Some(r) = self.live_reference() {
-                    self.map
-                        .record_frame(timestamp_ns, &frame.world_from_cam, r)?;
-                }
                 let t = Instant::now();
                 let keyframe = if self.localization.is_none() && self.need_keyframe(&frame) {
                     Some(self.insert_keyframe(&mut frame)?)
@@ -690,6 +684,18 @@ impl Tracker {
                     None
                 };
                 times.keyframe = t.elapsed();
+                // The trajectory stores the pose relative to the reference keyframe; a frame
+                // that became a keyframe is its own reference (as in ORB-SLAM), so it follows
+                // whatever local BA, loop correction or global BA does to that keyframe.
+                if let Some(log) = self.localization.as_mut() {
+                    log.push((timestamp_ns, Some(frame.world_from_cam)));
+                } else if let Some(r) = keyframe
+                    .filter(|k| self.map.keyframe(*k).is_some())
+                    .or_else(|| self.live_reference())
+                {
+                    self.map
+                        .record_frame(timestamp_ns, &frame.world_from_cam, r)?;
+                }
                 let pose = frame.world_from_cam;
                 let tracked = frame.tracked();
                 self.last = Some(frame);
@@ -833,6 +839,15 @@ impl Tracker {
             frame.landmarks[k] = last.landmarks[i];
         }
         let (pose, inliers) = self.refine_pose(frame, cam_from_world);
+        tracing::debug!(
+            frame = frame.index,
+            projected = projected.len(),
+            matches = found.len(),
+            inliers,
+            start = ?cam_from_world.inverse().translation.as_slice(),
+            refined = ?pose.inverse().translation.as_slice(),
+            "tracked the last frame"
+        );
         if inliers < self.config.min_frame_inliers {
             return Err(LostReason::TooFewInliers {
                 inliers,
@@ -1085,6 +1100,15 @@ impl Tracker {
             frame.landmarks[k] = Some(ids[item]);
         }
         let (pose, inliers) = self.refine_pose(frame, cam_from_world);
+        tracing::debug!(
+            frame = frame.index,
+            projected = projected.len(),
+            matches = found.len(),
+            inliers,
+            start = ?cam_from_world.inverse().translation.as_slice(),
+            refined = ?pose.inverse().translation.as_slice(),
+            "tracked the local map"
+        );
         for (l, o) in frame.landmarks.iter().zip(&frame.outliers) {
             if let (Some(l), false) = (l, o) {
                 let _ = self.map.increase_found(*l, 1);
@@ -1110,6 +1134,14 @@ impl Tracker {
         let by_count = since >= p.max_frames;
         let by_time = p.max_interval_ns > 0
             && frame.timestamp_ns - self.last_keyframe_ns >= p.max_interval_ns;
+        // The two initial keyframes' landmarks have two observations each, so count those
+        // until a third keyframe exists (as ORB-SLAM does); otherwise the ratio rules cannot
+        // fire right after initialisation, when tracked landmarks fall fastest.
+        let min_observations = if self.map.num_keyframes() <= 2 {
+            p.min_observations.min(2)
+        } else {
+            p.min_observations
+        };
         let reference_tracked = self
             .reference
             .and_then(|r| self.map.keyframe(r))
@@ -1120,7 +1152,7 @@ impl Tracker {
                     .filter(|l| {
                         self.map
                             .landmark(**l)
-                            .is_some_and(|lm| lm.num_observations() >= p.min_observations)
+                            .is_some_and(|lm| lm.num_observations() >= min_observations)
                     })
                     .count()
             })
