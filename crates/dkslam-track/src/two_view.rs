@@ -36,7 +36,9 @@ pub struct TwoViewParams {
     pub min_parallax_deg: f64,
     /// Minimum triangulated points (default 50).
     pub min_triangulated: usize,
-    /// Fraction of the model's inliers that the chosen motion must triangulate (default 0.9).
+    /// Fraction of the model's inliers that the chosen motion must triangulate (default 0.8;
+    /// ORB-SLAM: 0.9, which refuses most adjacent KITTI frames with learned keypoints by a few
+    /// points).
     pub min_good_fraction: f64,
     /// Refuse as pure rotation when a rotation alone explains this fraction of the homography's
     /// inliers (default 0.9).
@@ -56,7 +58,7 @@ impl Default for TwoViewParams {
             homography_ratio: 0.50,
             min_parallax_deg: 1.0,
             min_triangulated: 50,
-            min_good_fraction: 0.9,
+            min_good_fraction: 0.8,
             max_rotation_explained: 0.9,
             min_inlier_fraction: 0.25,
         }
