@@ -251,6 +251,7 @@ fn kitti_06_snippet_is_tracked_end_to_end_within_the_target() {
     )
     .expect("pairs");
     let a = ate(&pairs, Some(AlignmentKind::Sim3)).expect("ate");
-    // The target (libviso2: 0.30 m); measured 0.104 m.
+    // The target (libviso2: 0.30 m); measured 0.145 m from frame 0, 0.02-0.15 m from
+    // the other start frames 2, 4, ..., 20 (docs/benchmarks.md).
     assert!(a.stats.rmse <= 0.15, "ATE {} m", a.stats.rmse);
 }
