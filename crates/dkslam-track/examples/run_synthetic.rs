@@ -75,6 +75,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ..Default::default()
     })?;
     let mut loops = 0usize;
+    let truth_pairs: std::collections::BTreeSet<(usize, usize)> =
+        seq.loop_pairs().into_iter().collect();
     let mut tracked = 0usize;
     let mut sums = [Duration::ZERO; 6];
     let mut counted = 0u32;
@@ -101,8 +103,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 dkslam_loop::LoopOutcome::Closed(c) => {
                     tracker.map_corrected(c.correction.scale);
                     loops += 1;
+                    // Against the sequence's loop ground truth: the loop keyframe's frame
+                    // must be one that frame i revisits.
+                    let loop_frame = tracker.map().keyframe(c.loop_keyframe).and_then(|k| {
+                        seq.timestamps_ns
+                            .iter()
+                            .position(|&t| t == k.timestamp_ns())
+                    });
+                    let truth = match loop_frame {
+                        Some(f) if truth_pairs.contains(&(i, f)) => {
+                            format!("frame {f}, a true revisit")
+                        }
+                        Some(f) => format!("frame {f}, NOT a revisit by the ground truth"),
+                        None => "frame unknown".into(),
+                    };
                     println!(
-                        "frame {i}: loop {} -> {} (matches {}, scale {:.3}, {:.0} ms)",
+                        "frame {i}: loop {} -> {} ({truth}; matches {}, scale {:.3}, {:.0} ms)",
                         c.current,
                         c.loop_keyframe,
                         c.matches,
