@@ -211,7 +211,20 @@ pub fn optimize_pose(
         let mut v = 2.0;
         for _ in 0..options.iterations_per_round {
             report.iterations += 1;
-            let ne = normal_equations(&camera, matches, &inliers, &kernel);
+            // Matches whose point cannot be projected from the current pose (behind or at
+            // the camera) take no part in this step: the normal equations cannot use them,
+            // and counting them as infinitely bad would reject every step and freeze the
+            // pose where it started. A step that moves an active point behind the camera is
+            // still refused (its cost is infinite).
+            let active: Vec<bool> = matches
+                .iter()
+                .zip(&inliers)
+                .map(|(m, &a)| {
+                    a && reprojection_residual(&camera, &m.point_in_world, &m.pixel).is_some()
+                })
+                .collect();
+            let inliers = &active;
+            let ne = normal_equations(&camera, matches, inliers, &kernel);
             let lam = *lambda.get_or_insert_with(|| {
                 INITIAL_DAMPING_RATIO * (0..6).map(|d| ne.h[(d, d)]).fold(0.0, f64::max)
             });
@@ -226,7 +239,7 @@ pub fn optimize_pose(
             };
             let delta = chol.solve(&(-ne.g));
             let candidate = Camera::new(Se3::exp(&delta) * camera.cam_from_world, *intrinsics);
-            let new_cost = cost_at(&candidate, matches, &inliers, &kernel);
+            let new_cost = cost_at(&candidate, matches, inliers, &kernel);
             let predicted = -(ne.g.dot(&delta) + 0.5 * (delta.transpose() * ne.h * delta)[0]);
             let rho = if predicted > 0.0 {
                 (ne.cost - new_cost) / predicted

@@ -84,10 +84,15 @@ impl Se3 {
         }
     }
 
-    /// Composition `self * other` (apply `other` first).
+    /// Composition `self * other` (apply `other` first). The rotation is renormalised:
+    /// `inverse` is the conjugate, so a quaternion of norm `1 + e` gives `a * b^-1 * b` a norm
+    /// of about `1 + 3e`, and a chain of relative poses (the coarse stage's
+    /// `predicted * last^-1`, then `* last`, frame after frame) grows float noise into a
+    /// visibly non-unit quaternion within 30 frames (norm 1.004 on KITTI), at which point
+    /// rotating by the quaternion and by its matrix disagree.
     pub fn compose(&self, other: &Se3) -> Self {
         Self {
-            rotation: self.rotation * other.rotation,
+            rotation: UnitQuaternion::new_normalize((self.rotation * other.rotation).into_inner()),
             translation: self.rotation * other.translation + self.translation,
         }
     }

@@ -88,7 +88,8 @@ impl Sim3 {
     /// Composition `self * other`.
     pub fn compose(&self, other: &Sim3) -> Self {
         Self {
-            rotation: self.rotation * other.rotation,
+            // Renormalised, as in `Se3::compose`.
+            rotation: UnitQuaternion::new_normalize((self.rotation * other.rotation).into_inner()),
             translation: self.rotation * other.translation * self.scale + self.translation,
             scale: self.scale * other.scale,
         }

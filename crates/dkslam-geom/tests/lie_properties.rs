@@ -166,3 +166,28 @@ fn sim3_with_unit_scale_is_se3() {
     let jl7 = Sim3::left_jacobian(&v);
     assert!((jl7.fixed_view::<6, 6>(0, 0) - jl6).norm() < 1e-12);
 }
+
+#[test]
+fn relative_pose_chains_keep_the_quaternion_unit() {
+    // The coarse tracking stage's pattern, frame after frame: a prediction relative to the
+    // last pose, then composed back onto it. Start from a quaternion a hair off unit norm (as
+    // float noise leaves it) and run 60 frames of it.
+    let q = nalgebra::Quaternion::new(0.9, 0.1, -0.3, 0.2).normalize() * (1.0 + 1e-12);
+    let mut last = Se3::new(
+        nalgebra::UnitQuaternion::new_unchecked(q),
+        Vector3::new(0.1, 0.2, 0.3),
+    );
+    let step = Se3::exp(&Vector6::new(0.01, 0.0, 0.05, 0.001, 0.002, 0.0));
+    for _ in 0..60 {
+        let predicted = step.compose(&last);
+        let relative = predicted.compose(&last.inverse());
+        last = relative.compose(&last);
+    }
+    let n = last.rotation.quaternion().norm();
+    assert!((n - 1.0).abs() < 1e-12, "quaternion norm {n}");
+    // Rotating by the quaternion and by its matrix agree.
+    let p = Vector3::new(1.0, -2.0, 5.0);
+    assert!(
+        (last.transform_point(&p) - (last.rotation_matrix() * p + last.translation)).norm() < 1e-9
+    );
+}

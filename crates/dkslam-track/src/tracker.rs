@@ -764,6 +764,16 @@ impl Tracker {
             &options,
         ) {
             Ok(rep) => {
+                tracing::trace!(
+                    matches = matches.len(),
+                    inliers = rep.num_inliers,
+                    rounds = rep.rounds,
+                    iterations = rep.iterations,
+                    initial_cost = rep.initial_inlier_cost,
+                    final_cost = rep.final_inlier_cost,
+                    optimised = rep.optimised,
+                    "pose refinement"
+                );
                 for (k, &i) in idx.iter().enumerate() {
                     frame.outliers[i] = !rep.inliers[k];
                 }
