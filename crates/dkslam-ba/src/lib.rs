@@ -6,7 +6,9 @@
 //!   problem structure. Robust kernels ([`RobustKernel`]), chi-square outlier marking, gauge
 //!   handling ([`Gauge`]), a [`BaReport`] with the termination reason and per-phase timings.
 //!   Local BA is a problem whose neighbouring keyframes are marked fixed; global BA fixes the
-//!   gauge with [`Gauge::FixFirstPose`] or [`Gauge::FixFirstPoseAndScale`].
+//!   gauge with [`Gauge::FixFirstPose`] or [`Gauge::FixFirstPoseAndScale`];
+//!   [`Gauge::AsMarkedHoldScale`] keeps the marks and holds the scale only when they leave it
+//!   free (a monocular local BA with only the first keyframe fixed).
 //! - [`optimize_pose`]: the tracker's pose-only 3D-2D refinement with ORB-SLAM-style outlier
 //!   rounds.
 //! - [`PoseGraph`]: SE(3) and Sim(3) pose-graph optimisation (the essential graph after a loop).
