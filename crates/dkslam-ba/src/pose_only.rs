@@ -223,8 +223,7 @@ pub fn optimize_pose(
                     a && reprojection_residual(&camera, &m.point_in_world, &m.pixel).is_some()
                 })
                 .collect();
-            let inliers = &active;
-            let ne = normal_equations(&camera, matches, inliers, &kernel);
+            let ne = normal_equations(&camera, matches, &active, &kernel);
             let lam = *lambda.get_or_insert_with(|| {
                 INITIAL_DAMPING_RATIO * (0..6).map(|d| ne.h[(d, d)]).fold(0.0, f64::max)
             });
@@ -239,7 +238,7 @@ pub fn optimize_pose(
             };
             let delta = chol.solve(&(-ne.g));
             let candidate = Camera::new(Se3::exp(&delta) * camera.cam_from_world, *intrinsics);
-            let new_cost = cost_at(&candidate, matches, inliers, &kernel);
+            let new_cost = cost_at(&candidate, matches, &active, &kernel);
             let predicted = -(ne.g.dot(&delta) + 0.5 * (delta.transpose() * ne.h * delta)[0]);
             let rho = if predicted > 0.0 {
                 (ne.cost - new_cost) / predicted

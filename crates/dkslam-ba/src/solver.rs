@@ -302,12 +302,10 @@ fn apply_gauge(
             if !scale_free {
                 return Ok(None);
             }
-            let d = (problem.cameras[1].center_in_world() - problem.cameras[0].center_in_world())
-                .norm();
-            if d.is_nan() || d <= MIN_SCALE_BASELINE {
-                // Nothing to hold: leave it to the damping, as AsMarked does.
+            // No baseline to hold: leave the scale to the damping, as AsMarked does.
+            let Some(d) = first_baseline(problem) else {
                 return Ok(None);
-            }
+            };
             pose_fixed[0] = true;
             Ok(Some((0, 1, d)))
         }
@@ -330,16 +328,21 @@ fn apply_gauge(
                 )));
             }
             pose_fixed[0] = true;
-            let d = (problem.cameras[1].center_in_world() - problem.cameras[0].center_in_world())
-                .norm();
-            if d.is_nan() || d <= MIN_SCALE_BASELINE {
-                return Err(BaError::InvalidProblem(
+            let d = first_baseline(problem).ok_or_else(|| {
+                BaError::InvalidProblem(
                     "gauge FixFirstPoseAndScale: cameras 0 and 1 share their centre".into(),
-                ));
-            }
+                )
+            })?;
             Ok(Some((0, 1, d)))
         }
     }
+}
+
+/// The distance between the centres of cameras 0 and 1, the baseline a scale gauge holds;
+/// `None` when it is too short (or not a number) to define the scale.
+fn first_baseline(problem: &BaProblem) -> Option<f64> {
+    let d = (problem.cameras[1].center_in_world() - problem.cameras[0].center_in_world()).norm();
+    (d > MIN_SCALE_BASELINE).then_some(d)
 }
 
 fn clamp_diag<const N: usize>(

@@ -849,14 +849,14 @@ impl Tracker {
             frame.landmarks[k] = last.landmarks[i];
         }
         let (pose, inliers) = self.refine_pose(frame, cam_from_world);
-        tracing::debug!(
-            frame = frame.index,
-            projected = projected.len(),
-            matches = found.len(),
+        log_stage(
+            "last frame",
+            frame.index,
+            projected.len(),
+            found.len(),
             inliers,
-            start = ?cam_from_world.inverse().translation.as_slice(),
-            refined = ?pose.inverse().translation.as_slice(),
-            "tracked the last frame"
+            cam_from_world,
+            &pose,
         );
         if inliers < self.config.min_frame_inliers {
             return Err(LostReason::TooFewInliers {
@@ -1110,14 +1110,14 @@ impl Tracker {
             frame.landmarks[k] = Some(ids[item]);
         }
         let (pose, inliers) = self.refine_pose(frame, cam_from_world);
-        tracing::debug!(
-            frame = frame.index,
-            projected = projected.len(),
-            matches = found.len(),
+        log_stage(
+            "local map",
+            frame.index,
+            projected.len(),
+            found.len(),
             inliers,
-            start = ?cam_from_world.inverse().translation.as_slice(),
-            refined = ?pose.inverse().translation.as_slice(),
-            "tracked the local map"
+            cam_from_world,
+            &pose,
         );
         for (l, o) in frame.landmarks.iter().zip(&frame.outliers) {
             if let (Some(l), false) = (l, o) {
@@ -1232,6 +1232,15 @@ impl Tracker {
         Ok(kf)
     }
 
+    /// Makes `frame` the first frame of a new initialisation attempt (its keypoints are the
+    /// prior positions for the next frame's matches) and reports `status` for it.
+    fn restart_initialisation(&mut self, frame: Frame, status: InitStatus) -> TrackingState {
+        let prior = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
+        self.pending_untracked.push(frame.timestamp_ns);
+        self.first = Some((frame, prior));
+        TrackingState::NotInitialised(status)
+    }
+
     fn initialise(&mut self, frame: Frame) -> Result<TrackingState> {
         let p = self.config.init;
         if frame.len() < p.min_keypoints {
@@ -1246,13 +1255,8 @@ impl Tracker {
             .as_ref()
             .is_some_and(|(f, _)| frame.index - f.index > p.max_frames_from_first);
         let Some((first, mut prior)) = self.first.take().filter(|_| !too_old) else {
-            let prior = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
             let n = frame.len();
-            self.pending_untracked.push(frame.timestamp_ns);
-            self.first = Some((frame, prior));
-            return Ok(TrackingState::NotInitialised(InitStatus::FirstFrame {
-                keypoints: n,
-            }));
+            return Ok(self.restart_initialisation(frame, InitStatus::FirstFrame { keypoints: n }));
         };
         let m = &self.config.matching;
         let pairs = search_for_initialization(
@@ -1269,10 +1273,7 @@ impl Tracker {
                 matches: pairs.len(),
                 required: p.min_matches,
             };
-            let prior = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
-            self.pending_untracked.push(frame.timestamp_ns);
-            self.first = Some((frame, prior));
-            return Ok(TrackingState::NotInitialised(status));
+            return Ok(self.restart_initialisation(frame, status));
         }
         for &(i, j) in &pairs {
             prior[i] = (frame.keypoints[j].x, frame.keypoints[j].y);
@@ -1295,10 +1296,7 @@ impl Tracker {
         match two_view::reconstruct(&p1, &p2, &scale, &self.camera.k_matrix(), &p.two_view, seed) {
             Err(e @ two_view::TwoViewFailure::FewInliers { .. }) => {
                 // The matches with the first frame have degraded: start again from this one.
-                let prior = frame.keypoints.iter().map(|k| (k.x, k.y)).collect();
-                self.pending_untracked.push(frame.timestamp_ns);
-                self.first = Some((frame, prior));
-                Ok(TrackingState::NotInitialised(InitStatus::TwoView(e)))
+                Ok(self.restart_initialisation(frame, InitStatus::TwoView(e)))
             }
             Err(e) => {
                 self.pending_untracked.push(frame.timestamp_ns);
@@ -1456,6 +1454,29 @@ impl Tracker {
         self.last = Some(frame);
         Ok(TrackingState::Initialised)
     }
+}
+
+/// Debug log of one fine-stage step: the stage (`last frame` or `local map`), the landmarks
+/// projected, the matches found, the inliers kept, and the start and refined camera centres.
+fn log_stage(
+    stage: &str,
+    frame: usize,
+    projected: usize,
+    matches: usize,
+    inliers: usize,
+    start: &Se3,
+    refined: &Se3,
+) {
+    tracing::debug!(
+        stage,
+        frame,
+        projected,
+        matches,
+        inliers,
+        start = ?start.inverse().translation.as_slice(),
+        refined = ?refined.inverse().translation.as_slice(),
+        "tracked"
+    );
 }
 
 #[cfg(test)]

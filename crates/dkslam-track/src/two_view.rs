@@ -750,25 +750,33 @@ mod tests {
         run_with(planar, r, t, &TwoViewParams::default())
     }
 
+    type Views = (Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+
+    /// The 300-point scene seen from the identity and from `(r, t)`, with 0.5 px jitter.
+    fn views(planar: bool, r: &Matrix3<f64>, t: &Vector3<f64>) -> Views {
+        let pts = scene(planar, 300, 3);
+        let i3 = Matrix3::identity();
+        let z = Vector3::zeros();
+        let p1 = pts
+            .iter()
+            .enumerate()
+            .map(|(i, x)| project(&k(), &i3, &z, x, 0.5, i))
+            .collect();
+        let p2 = pts
+            .iter()
+            .enumerate()
+            .map(|(i, x)| project(&k(), r, t, x, 0.5, i + 1))
+            .collect();
+        (p1, p2)
+    }
+
     fn run_with(
         planar: bool,
         r: Matrix3<f64>,
         t: Vector3<f64>,
         params: &TwoViewParams,
     ) -> Result<TwoView, TwoViewFailure> {
-        let pts = scene(planar, 300, 3);
-        let i3 = Matrix3::identity();
-        let z = Vector3::zeros();
-        let p1: Vec<_> = pts
-            .iter()
-            .enumerate()
-            .map(|(i, x)| project(&k(), &i3, &z, x, 0.5, i))
-            .collect();
-        let p2: Vec<_> = pts
-            .iter()
-            .enumerate()
-            .map(|(i, x)| project(&k(), &r, &t, x, 0.5, i + 1))
-            .collect();
+        let (p1, p2) = views(planar, &r, &t);
         reconstruct(&p1, &p2, &[], &k(), params, 11)
     }
 
@@ -792,19 +800,7 @@ mod tests {
     fn mostly_wrong_matches_are_refused_as_few_inliers() {
         let r = *Rotation3::from_euler_angles(0.02, -0.05, 0.01).matrix();
         let t = Vector3::new(-0.8, 0.1, 0.2);
-        let pts = scene(false, 300, 3);
-        let i3 = Matrix3::identity();
-        let z = Vector3::zeros();
-        let p1: Vec<_> = pts
-            .iter()
-            .enumerate()
-            .map(|(i, x)| project(&k(), &i3, &z, x, 0.5, i))
-            .collect();
-        let p2: Vec<_> = pts
-            .iter()
-            .enumerate()
-            .map(|(i, x)| project(&k(), &r, &t, x, 0.5, i + 1))
-            .collect();
+        let (p1, p2) = views(false, &r, &t);
         // Pair the first `wrong` points with other points' projections (a rotation of the
         // index): wrong matches, as from a baseline the descriptors no longer bridge.
         let with_wrong = |wrong: usize| {

@@ -349,7 +349,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         let state = format!("{:?}", o.report.state);
         let kind = state.split(['(', ' ']).next().unwrap_or("");
-        let reason = csv_reason(&state, kind);
+        let reason = csv_reason(&o.report.state);
         writeln!(
             timings,
             "{},{},{kind},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{reason}",
@@ -599,16 +599,17 @@ fn add_rerun_observer(_slam: &mut Slam, path: &std::path::Path) -> Result<()> {
     )
 }
 
-/// The reason a frame was not tracked, one CSV field: the state's payload without its
-/// outer variant, spaces removed and commas replaced by `;` (for example
+/// The reason a frame was not tracked, one CSV field: the `Debug` form of the state's reason
+/// with spaces removed and commas replaced by `;` (for example
 /// `TwoView(LowParallax{model:Homography;parallax_deg:0.41})`). Empty for tracked frames.
-fn csv_reason(state: &str, kind: &str) -> String {
-    let inner = state
-        .strip_prefix(kind)
-        .and_then(|s| s.strip_prefix('('))
-        .and_then(|s| s.strip_suffix(')'))
-        .unwrap_or("");
-    inner
+fn csv_reason(state: &dkslam_track::TrackingState) -> String {
+    use dkslam_track::TrackingState;
+    let reason = match state {
+        TrackingState::NotInitialised(s) => format!("{s:?}"),
+        TrackingState::Lost(r) => format!("{r:?}"),
+        TrackingState::Initialised | TrackingState::Ok => String::new(),
+    };
+    reason
         .chars()
         .filter(|c| !c.is_whitespace())
         .map(|c| if c == ',' { ';' } else { c })
@@ -620,25 +621,19 @@ mod tests {
     use super::csv_reason;
     use dkslam_track::{InitStatus, LostReason, TrackingState};
 
-    fn field(state: &TrackingState) -> String {
-        let s = format!("{state:?}");
-        let kind = s.split(['(', ' ']).next().unwrap_or("").to_string();
-        csv_reason(&s, &kind)
-    }
-
     #[test]
     fn the_reason_column_is_one_csv_field() {
-        assert_eq!(field(&TrackingState::Ok), "");
-        assert_eq!(field(&TrackingState::Initialised), "");
+        assert_eq!(csv_reason(&TrackingState::Ok), "");
+        assert_eq!(csv_reason(&TrackingState::Initialised), "");
         assert_eq!(
-            field(&TrackingState::NotInitialised(InitStatus::TooFewMatches {
+            csv_reason(&TrackingState::NotInitialised(InitStatus::TooFewMatches {
                 matches: 40,
                 required: 100
             })),
             "TooFewMatches{matches:40;required:100}"
         );
         assert_eq!(
-            field(&TrackingState::Lost(LostReason::StillLost)),
+            csv_reason(&TrackingState::Lost(LostReason::StillLost)),
             "StillLost"
         );
     }
