@@ -3,7 +3,7 @@
 //! before the next frame).
 
 use std::collections::BTreeSet;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use dkslam_bow::{LoopResult, NoLoopReason};
 use dkslam_geom::Sim3;
@@ -13,9 +13,9 @@ use crate::config::LoopConfig;
 use crate::correct::correct;
 use crate::error::Result;
 use crate::outcome::{LoopClosure, LoopOutcome, LoopTimings, Rejection};
-use crate::verify::verify;
+use crate::verify::{verify, VerifiedLoop};
 
-enum Candidates {
+pub(crate) enum Candidates {
     Some(Vec<KeyframeId>, f64),
     None(NoLoopReason),
     AllCovisible(Vec<(KeyframeId, Rejection)>),
@@ -53,10 +53,20 @@ impl LoopCloser {
         &self.closures
     }
 
+    /// Records a loop closed elsewhere (the loop thread's write-back).
+    pub(crate) fn record(&mut self, current: KeyframeId, loop_keyframe: KeyframeId) {
+        self.closures.push((current, loop_keyframe));
+    }
+
     /// The keyframes to verify for `current`, best first: the BoW candidate's image, then the
     /// rest of its island by distance to it, without `current`, its covisible keyframes and
     /// keyframes no longer in the map.
-    fn candidates(&self, map: &Map, current: KeyframeId, bow: &LoopResult) -> Candidates {
+    pub(crate) fn candidates(
+        &self,
+        map: &Map,
+        current: KeyframeId,
+        bow: &LoopResult,
+    ) -> Candidates {
         let c = match bow {
             LoopResult::NoLoop(r) => return Candidates::None(*r),
             LoopResult::Loop(c) => *c,
@@ -130,45 +140,14 @@ impl LoopCloser {
             }
         };
         timings.detect = t0.elapsed();
-        let mut rejected = Vec::new();
-        for k in candidates {
-            let t1 = Instant::now();
-            let verified = verify(map, current, k, &self.config);
-            timings.verify += t1.elapsed();
-            let v = match verified {
-                Ok(v) => v,
-                Err(r) => {
-                    tracing::debug!(%current, candidate = %k, reason = %r, "loop rejected");
-                    rejected.push((k, r));
-                    continue;
-                }
-            };
-            let before = map
-                .keyframe(current)
-                .map(|kf| Sim3::from_se3(kf.world_from_cam()))
-                .unwrap_or_else(Sim3::identity);
-            let correction = v
-                .corrected_cam_from_world
-                .inverse()
-                .compose(&before.inverse());
-            let mut closure = LoopClosure {
-                current,
-                loop_keyframe: k,
-                score,
-                gms_inliers: v.gms_inliers,
-                ransac_inliers: v.ransac_inliers,
-                sim3_inliers: v.sim3_inliers,
-                matches: v.matches.len(),
-                correction,
-                corrected_keyframes: 0,
-                fused: 0,
-                loop_connections: 0,
-                essential_keyframes: 0,
-                essential_edges: 0,
-                global_ba: false,
-                global_ba_deferred: false,
-                timings,
-            };
+        let Verification {
+            verified,
+            rejected,
+            time,
+        } = verify_candidates(map, current, &candidates, &self.config);
+        timings.verify = time;
+        if let Some((k, v)) = verified {
+            let mut closure = new_closure(map, current, k, &v, score, timings);
             if self.defer_global_ba && self.config.global_ba {
                 let config = LoopConfig {
                     global_ba: false,
@@ -180,12 +159,90 @@ impl LoopCloser {
                 correct(map, &v, &self.config, &mut closure)?;
             }
             self.closures.push((current, k));
-            tracing::info!(%current, loop_keyframe = %k, matches = closure.matches, scale = correction.scale, "loop closed");
+            tracing::info!(%current, loop_keyframe = %k, matches = closure.matches, scale = closure.correction.scale, "loop closed");
             return Ok(LoopOutcome::Closed(Box::new(closure)));
         }
         Ok(LoopOutcome::Rejected {
             candidates: rejected,
             timings,
         })
+    }
+}
+
+/// What [`verify_candidates`] found.
+pub(crate) struct Verification {
+    /// The first candidate that verified, with its loop.
+    pub(crate) verified: Option<(KeyframeId, VerifiedLoop)>,
+    /// The candidates rejected before it, with their reasons.
+    pub(crate) rejected: Vec<(KeyframeId, Rejection)>,
+    /// The time spent.
+    pub(crate) time: Duration,
+}
+
+/// Verifies `candidates` against `current` in order until one verifies.
+pub(crate) fn verify_candidates(
+    map: &Map,
+    current: KeyframeId,
+    candidates: &[KeyframeId],
+    config: &LoopConfig,
+) -> Verification {
+    let t = Instant::now();
+    let mut rejected = Vec::new();
+    for &k in candidates {
+        match verify(map, current, k, config) {
+            Ok(v) => {
+                return Verification {
+                    verified: Some((k, v)),
+                    rejected,
+                    time: t.elapsed(),
+                }
+            }
+            Err(r) => {
+                tracing::debug!(%current, candidate = %k, reason = %r, "loop rejected");
+                rejected.push((k, r));
+            }
+        }
+    }
+    Verification {
+        verified: None,
+        rejected,
+        time: t.elapsed(),
+    }
+}
+
+/// The closure of the verified loop `v` between `current` and `k`, before its correction:
+/// the verification's figures and the correction of the current keyframe's pose in `map`.
+pub(crate) fn new_closure(
+    map: &Map,
+    current: KeyframeId,
+    k: KeyframeId,
+    v: &VerifiedLoop,
+    score: f64,
+    timings: LoopTimings,
+) -> LoopClosure {
+    let before = map
+        .keyframe(current)
+        .map(|kf| Sim3::from_se3(kf.world_from_cam()))
+        .unwrap_or_else(Sim3::identity);
+    LoopClosure {
+        current,
+        loop_keyframe: k,
+        score,
+        gms_inliers: v.gms_inliers,
+        ransac_inliers: v.ransac_inliers,
+        sim3_inliers: v.sim3_inliers,
+        matches: v.matches.len(),
+        correction: v
+            .corrected_cam_from_world
+            .inverse()
+            .compose(&before.inverse()),
+        corrected_keyframes: 0,
+        fused: 0,
+        loop_connections: 0,
+        essential_keyframes: 0,
+        essential_edges: 0,
+        global_ba: false,
+        global_ba_deferred: false,
+        timings,
     }
 }

@@ -21,6 +21,12 @@
 //!
 //! Every rejection has a typed reason ([`Rejection`]) and every outcome a [`LoopOutcome`].
 //!
+//! [`LoopCloser::process`] does all of it in place before it returns (the sync mode).
+//! [`LoopWorker`] runs the verification and the essential graph on a thread of its own while
+//! the caller goes on changing the map, and writes the correction back in
+//! [`LoopWorker::poll`] (the async mode of the `dkslam` facade; see its module docs for what
+//! differs).
+//!
 //! ```no_run
 //! use dkslam_loop::{LoopCloser, LoopConfig, LoopOutcome};
 //! # fn run(map: &mut dkslam_map::Map, kf: dkslam_map::KeyframeId, bow: dkslam_bow::LoopResult) -> dkslam_loop::Result<()> {
@@ -45,9 +51,11 @@ mod error;
 mod outcome;
 pub mod synthetic;
 mod verify;
+mod worker;
 
 pub use closer::LoopCloser;
 pub use config::{LoopConfig, LOOP_CONFIG_VERSION};
 pub use error::{LoopError, Result};
 pub use outcome::{LoopClosure, LoopOutcome, LoopTimings, Rejection};
 pub use verify::{verify, VerifiedLoop};
+pub use worker::LoopWorker;

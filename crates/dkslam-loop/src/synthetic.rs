@@ -17,6 +17,7 @@ use crate::closer::LoopCloser;
 use crate::config::LoopConfig;
 use crate::error::Result;
 use crate::outcome::LoopOutcome;
+use crate::worker::LoopWorker;
 
 /// What to generate.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -142,11 +143,36 @@ fn scene(seed: u64, count: usize) -> Scene {
     }
 }
 
+/// How [`run_loop_with`] closes loops.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LoopMode {
+    /// [`LoopCloser::process`] after each keyframe (the sync mode).
+    Sync,
+    /// A [`LoopWorker`]: each keyframe submitted, then its work polled. With `wait` each poll
+    /// waits until nothing is in flight (deterministic: the loop is written back before the
+    /// next keyframe); without it the poll takes only what is finished, so keyframes go on
+    /// being added while the loop thread works (the async mode), and the last poll waits. A
+    /// global BA the worker defers runs at once, in place.
+    Thread {
+        /// Wait after every keyframe.
+        wait: bool,
+    },
+}
+
 /// Builds the scene's map keyframe by keyframe, running a loop closer with `config` after each.
 ///
 /// # Errors
 /// Invalid configuration or BoW parameters; a map operation refused.
 pub fn run_loop(spec: &LoopSceneSpec, config: LoopConfig) -> Result<LoopRun> {
+    run_loop_with(spec, config, LoopMode::Sync)
+}
+
+/// [`run_loop`] with the loops closed as `mode` says. In [`LoopMode::Thread`] an outcome is
+/// recorded with the keyframe number at which it came out of the worker.
+///
+/// # Errors
+/// As [`run_loop`]; the loop thread stopped.
+pub fn run_loop_with(spec: &LoopSceneSpec, config: LoopConfig, mode: LoopMode) -> Result<LoopRun> {
     let sc = scene(spec.seed, spec.points);
     let cam = dkslam_map::synthetic::synthetic_camera();
     let mut rng = SplitMix64::new(spec.seed ^ 0x5EED);
@@ -159,6 +185,10 @@ pub fn run_loop(spec: &LoopSceneSpec, config: LoopConfig) -> Result<LoopRun> {
         .map_err(dkslam_map::MapError::from)?,
     ));
     let mut closer = LoopCloser::new(config)?;
+    let mut worker = match mode {
+        LoopMode::Sync => None,
+        LoopMode::Thread { wait } => Some((LoopWorker::spawn(config)?, wait)),
+    };
     // Per point: its current landmark and the last keyframe that saw it.
     let mut current: Vec<Option<(LandmarkId, usize)>> = vec![None; sc.points.len()];
     let mut ids = Vec::new();
@@ -235,12 +265,49 @@ pub fn run_loop(spec: &LoopSceneSpec, config: LoopConfig) -> Result<LoopRun> {
             .unwrap_or_default();
         map.set_keyframe_bow(kf, out.image, v)?;
         let t = Instant::now();
-        let outcome = closer.process(&mut map, kf, &out.result)?;
-        let closed = matches!(outcome, LoopOutcome::Closed(_));
-        outcomes.push((k, outcome, t.elapsed()));
+        let mut closed = false;
+        if let Some((w, wait)) = worker.as_mut() {
+            if let Some(o) = w.submit(&map, 0, kf, &out.result)? {
+                outcomes.push((k, o, t.elapsed()));
+            }
+            for o in thread_outcomes(w, &mut map, *wait)? {
+                closed |= matches!(o, LoopOutcome::Closed(_));
+                outcomes.push((k, o, t.elapsed()));
+            }
+        } else {
+            let outcome = closer.process(&mut map, kf, &out.result)?;
+            closed = matches!(outcome, LoopOutcome::Closed(_));
+            outcomes.push((k, outcome, t.elapsed()));
+        }
         if closed && spec.stop_at_loop {
             break;
         }
     }
+    if let Some((w, _)) = worker.as_mut() {
+        let t = Instant::now();
+        let last = ids.len().saturating_sub(1);
+        for o in thread_outcomes(w, &mut map, true)? {
+            outcomes.push((last, o, t.elapsed()));
+        }
+    }
     Ok(LoopRun { map, ids, outcomes })
+}
+
+/// Polls `worker` and runs the global BA it defers.
+fn thread_outcomes(worker: &mut LoopWorker, map: &mut Map, wait: bool) -> Result<Vec<LoopOutcome>> {
+    let mut out = worker.poll(map, 0, wait)?;
+    for o in &mut out {
+        if let LoopOutcome::Closed(c) = o {
+            if c.global_ba_deferred {
+                let t = Instant::now();
+                let r = map.bundle_adjust(
+                    &dkslam_map::BaSelection::global(map),
+                    &dkslam_map::map_ba_options(worker.config().global_ba_iterations),
+                )?;
+                c.global_ba = r.is_applied();
+                c.timings.global_ba = t.elapsed();
+            }
+        }
+    }
+    Ok(out)
 }

@@ -4,7 +4,7 @@
 //! does not know it is back).
 
 use dkslam_bow::{LoopResult, NoLoopReason};
-use dkslam_loop::synthetic::{run_loop, LoopSceneSpec};
+use dkslam_loop::synthetic::{run_loop, run_loop_with, LoopMode, LoopRun, LoopSceneSpec};
 use dkslam_loop::{LoopCloser, LoopConfig, LoopOutcome, Rejection};
 
 fn spec(keyframes: usize, seed: u64) -> LoopSceneSpec {
@@ -142,4 +142,73 @@ fn a_loop_result_without_candidate_passes_the_reason_on() {
         .process(&mut map, r.ids[2], &LoopResult::NoLoop(reason))
         .unwrap();
     assert_eq!(o, LoopOutcome::NoCandidate(reason));
+}
+
+/// The first closure of a run: the keyframe number at which it came out, the scene numbers of
+/// its two keyframes, and the closure.
+fn first_closure(r: &LoopRun) -> (usize, usize, usize, dkslam_loop::LoopClosure) {
+    let (at, c) = r
+        .outcomes
+        .iter()
+        .find_map(|(k, o, _)| o.closure().map(|c| (*k, c.clone())))
+        .expect("no loop closed");
+    let index = |id| r.ids.iter().position(|i| *i == id).expect("a keyframe of the run");
+    (at, index(c.current), index(c.loop_keyframe), c)
+}
+
+#[test]
+fn the_loop_thread_closes_the_loop_the_sync_mode_closes() {
+    let s = spec(80, 3);
+    let sync = run_loop(&s, LoopConfig::default()).unwrap();
+    let thread = run_loop_with(&s, LoopConfig::default(), LoopMode::Thread { wait: true }).unwrap();
+    let (_, sc, sl, _) = first_closure(&sync);
+    let (at, tc, tl, c) = first_closure(&thread);
+    // Waiting after every keyframe, the thread's loop is written back before the next one.
+    assert_eq!((at, tc, tl), (sc, sc, sl));
+    assert!(c.global_ba_deferred && c.global_ba && c.fused > 0 && c.loop_connections >= 1);
+    thread.map.check().unwrap();
+    assert_eq!(
+        thread.map.loop_edges(c.current).unwrap(),
+        vec![c.loop_keyframe]
+    );
+    let (a_sync, a_thread) = (sync.ate(s.per_lap).unwrap(), thread.ate(s.per_lap).unwrap());
+    eprintln!(
+        "loop {tc} -> {tl}: ATE sync {a_sync:.4} m, loop thread {a_thread:.4} m; {:?}",
+        c.timings
+    );
+    // The fusion follows the graph on the thread, so the two differ a little.
+    assert!(
+        a_thread <= 1.5 * a_sync + 0.01,
+        "sync {a_sync:.4}, thread {a_thread:.4}"
+    );
+}
+
+#[test]
+fn keyframes_made_while_the_loop_thread_works_follow_its_correction() {
+    let s = spec(80, 3);
+    let thread =
+        run_loop_with(&s, LoopConfig::default(), LoopMode::Thread { wait: false }).unwrap();
+    let (at, current, loop_index, c) = first_closure(&thread);
+    eprintln!("loop {current} -> {loop_index} written back at keyframe {at}");
+    let per_lap = s.per_lap;
+    let d = (current % per_lap).abs_diff(loop_index % per_lap);
+    assert!(current - loop_index > per_lap / 2 && d.min(per_lap - d) <= 6);
+    assert!(at >= current && c.global_ba);
+    thread.map.check().unwrap();
+    // Every keyframe, those made after the loop's keyframe included, is corrected.
+    let mut drifted = run_loop(
+        &LoopSceneSpec {
+            keyframes: thread.ids.len(),
+            ..s
+        },
+        LoopConfig {
+            enabled: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    drifted.ids.truncate(thread.ids.len());
+    let (before, after) = (drifted.ate(per_lap).unwrap(), thread.ate(per_lap).unwrap());
+    eprintln!("ATE {before:.3} m -> {after:.3} m");
+    assert!(after * 3.0 <= before, "ATE {before:.3} m -> {after:.3} m");
 }

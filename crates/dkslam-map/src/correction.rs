@@ -1,6 +1,6 @@
 //! Sim(3) corrections of keyframes and their landmarks (loop closing).
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
 use dkslam_geom::{Se3, Sim3};
 
@@ -52,24 +52,23 @@ impl Map {
                 });
             }
         }
-        // Which keyframe carries each landmark.
-        let mut carrier: BTreeMap<LandmarkId, KeyframeId> = BTreeMap::new();
-        for &k in corrected.keys() {
-            for l in self
-                .keyframe(k)
-                .into_iter()
-                .flat_map(|kf| kf.landmarks().iter().flatten())
-            {
-                carrier.entry(*l).or_insert(k);
-            }
-        }
-        for (l, k) in carrier.iter_mut() {
-            if let Some(lm) = self.landmark(*l) {
+        // Which keyframe carries each landmark: its reference keyframe when that is corrected,
+        // else its lowest-id corrected observer (a landmark without one stays).
+        let carrier: Vec<(LandmarkId, KeyframeId)> = self
+            .landmarks
+            .iter()
+            .filter_map(|(&l, lm)| {
                 if corrected.contains_key(&lm.reference()) {
-                    *k = lm.reference();
+                    return Some((l, lm.reference()));
                 }
-            }
-        }
+                lm.observations()
+                    .iter()
+                    .map(|o| o.0)
+                    .filter(|k| corrected.contains_key(k))
+                    .min()
+                    .map(|k| (l, k))
+            })
+            .collect();
         // Old-to-new maps per keyframe, from the poses before any change.
         let moves: BTreeMap<KeyframeId, Sim3> = corrected
             .iter()
@@ -79,21 +78,20 @@ impl Map {
             })
             .collect();
         let mut report = CorrectionReport::default();
-        for (&l, k) in &carrier {
-            if let (Some(m), Some(lm)) = (moves.get(k), self.landmarks.get_mut(&l)) {
+        for (l, k) in &carrier {
+            if let (Some(m), Some(lm)) = (moves.get(k), self.landmarks.get_mut(l)) {
                 lm.point_in_world = m.transform_point(&lm.point_in_world);
                 report.landmarks += 1;
             }
         }
-        let mut touched: BTreeSet<LandmarkId> = carrier.keys().copied().collect();
         for (&k, s) in corrected {
             if let Some(kf) = self.keyframes.get_mut(&k) {
                 kf.data.world_from_cam = Se3::new(s.rotation, s.translation);
-                touched.extend(kf.landmarks.iter().flatten().copied());
                 report.keyframes += 1;
             }
         }
-        for l in touched {
+        // Every landmark a corrected keyframe observes has a carrier.
+        for (l, _) in carrier {
             self.refresh_geometry(l);
         }
         // Frames keep their place in the corrected scene: their offsets from the reference

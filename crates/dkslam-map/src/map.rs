@@ -145,6 +145,26 @@ impl Map {
     // ----------------------------------------------------------------------------------------
     // Reading.
 
+    /// A copy of the map without its BoW database: keyframes, landmarks, the covisibility,
+    /// spanning-tree and loop graphs, the frame trajectory and the BoW image ids of the
+    /// keyframes. For reading on another thread while the map goes on changing (the loop
+    /// verification of the async mode); [`Map::bow`] of the copy is `None`.
+    pub fn snapshot(&self) -> Map {
+        Map {
+            keyframes: self.keyframes.clone(),
+            landmarks: self.landmarks.clone(),
+            covisibility: self.covisibility.clone(),
+            tree: self.tree.clone(),
+            loops: self.loops.clone(),
+            root: self.root,
+            next_keyframe: self.next_keyframe,
+            next_landmark: self.next_landmark,
+            frames: self.frames.clone(),
+            bow: None,
+            bow_images: self.bow_images.clone(),
+        }
+    }
+
     /// Number of keyframes.
     pub fn num_keyframes(&self) -> usize {
         self.keyframes.len()

@@ -684,6 +684,15 @@ fn save_load_round_trip_is_exact_with_float_descriptors_bow_and_loops() {
     assert_eq!(loaded.to_bytes(), map.to_bytes(), "bit-exact round trip");
     assert_eq!(loaded.keyframe_of_bow_image(0), Some(ids[0]));
     assert_eq!(loaded.next_landmark_id(), map.next_landmark_id());
+    // A snapshot is the map without its BoW database.
+    let snapshot = map.snapshot();
+    assert!(snapshot.bow().is_none() && map.bow().is_some());
+    let mut without_bow = Map::load(&path).expect("load");
+    without_bow.set_bow(None);
+    assert!(snapshot == without_bow);
+    assert!(snapshot != map);
+    assert_eq!(snapshot.keyframe_of_bow_image(0), Some(ids[0]));
+    snapshot.check().expect("invariants");
     // No temporary file is left behind.
     let names: Vec<_> = std::fs::read_dir(dir.path())
         .expect("dir")

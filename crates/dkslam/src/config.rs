@@ -33,8 +33,8 @@ pub enum Mode {
     /// default.
     #[default]
     Sync,
-    /// [`crate::AsyncSlam`]: extraction, tracking and the global BA on their own threads (and
-    /// each keyframe's local BA too with [`SlamConfig::local_ba_thread`]).
+    /// [`crate::AsyncSlam`]: extraction, tracking, loop closing and the global BA on their
+    /// own threads (and each keyframe's local BA too with [`SlamConfig::local_ba_thread`]).
     Async,
 }
 
@@ -119,6 +119,13 @@ pub struct SlamConfig {
     /// On the 2-core reference machine it does not raise the frame rate (docs/benchmarks.md,
     /// "End to end"), hence off by default. Sync mode ignores it.
     pub local_ba_thread: bool,
+    /// Async mode: verify loop candidates and solve the essential graph of a loop correction
+    /// on a loop-closing thread (default true; [`dkslam_loop::LoopWorker`]), so that a loop
+    /// closure does not stall tracking; the correction is written back some frames after its
+    /// keyframe. Off, loop closing runs on the tracking thread after the keyframe, as in sync
+    /// mode. The global BA after a loop runs on its own thread either way. Sync mode ignores
+    /// it.
+    pub loop_thread: bool,
     /// Keypoint extraction.
     pub extractor: ExtractorSettings,
     /// Tracking and local mapping (see [`TrackerConfig`]).
@@ -133,6 +140,7 @@ impl Default for SlamConfig {
             version: SLAM_CONFIG_VERSION,
             mode: Mode::Sync,
             local_ba_thread: false,
+            loop_thread: true,
             extractor: ExtractorSettings::default(),
             tracker: TrackerConfig::default(),
             loop_closing: LoopConfig::default(),

@@ -1,12 +1,13 @@
-//! The async mode: extraction, tracking (with local mapping and loop detection, verification
-//! and correction) and the global BA on their own threads, over bounded channels.
+//! The async mode: extraction, tracking (with local mapping), loop closing and the global BA
+//! on their own threads, over bounded channels.
 //!
 //! ```text
 //! caller --images (2)--> extraction --features (2)--> tracking --outcomes--> caller
-//!                                                        |  ^
-//!                                       export after a loop  |  solved problem, merged
-//!                                                        v  |  before a later frame
-//!                                                      global BA
+//!                                                      |  ^    |  ^
+//!              map copy + candidates, essential graph  |  |    |  | solved global BA, merged
+//!                                                      v  |    v  | before a later frame
+//!                                verified loop, solved graph   global BA
+//!                                            loop closing
 //! ```
 //!
 //! Extraction and tracking of consecutive frames overlap, so the rate is set by the slower of
@@ -16,12 +17,20 @@
 //! ([`dkslam_track::Tracker::set_local_ba_thread`]) and writes it back before the next frame
 //! is tracked. With the two cores of the reference machine the extraction thread keeps one
 //! busy and tracking with local mapping the other, so the mapping thread does not raise the
-//! rate there (docs/benchmarks.md). The global BA after a loop closure is exported on the
-//! tracking thread, solved on its own thread ([`dkslam_map::BaWorker`]) while tracking goes
-//! on, and merged with what was added meanwhile ([`dkslam_map::Map::import_ba_merged`]); a
-//! later loop closure supersedes a BA still running. Without loop closures (and without the
-//! mapping thread) an async run gives exactly the sync run's results; with them, when the
-//! global BA lands depends on timing.
+//! rate there (docs/benchmarks.md).
+//!
+//! Loop closing ([`crate::SlamConfig::loop_thread`], on by default; [`dkslam_loop::LoopWorker`]):
+//! the tracking thread selects each keyframe's loop candidates; when there are some, it copies
+//! the map (without its BoW database) for the loop thread, which verifies them. A verified
+//! loop's essential graph is built on the tracking thread before a later frame, solved on the
+//! loop thread, and written back (with the fusion and the loop edge) before a later frame
+//! again; keyframes made meanwhile follow their spanning-tree ancestor's correction. The global
+//! BA that follows is exported on the tracking thread, solved on its own thread
+//! ([`dkslam_map::BaWorker`]) while tracking goes on, and merged with what was added meanwhile
+//! ([`dkslam_map::Map::import_ba_merged`]); a later loop closure supersedes a BA still running.
+//!
+//! Without loop closures (and without the mapping thread) an async run gives exactly the sync
+//! run's results; with them, when a loop and its global BA land depends on timing.
 
 use std::sync::mpsc::{self, Receiver, SyncSender};
 use std::thread::JoinHandle;
@@ -125,6 +134,9 @@ impl AsyncSlam {
         let (input, mut extractor, mut core) = slam.into_parts();
         if core.config.loop_closing.enabled && core.config.loop_closing.global_ba {
             core.run_global_ba_on_a_thread()?;
+        }
+        if core.config.loop_closing.enabled && core.config.loop_thread {
+            core.run_loop_closing_on_a_thread()?;
         }
         if core.config.local_ba_thread {
             core.run_local_ba_on_a_thread()?;

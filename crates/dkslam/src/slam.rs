@@ -7,7 +7,7 @@ use dkslam_features::{
     FeatureExtractor, Features, ImageF32, ModelSource, NetworkExtractor, OrbExtractor,
 };
 use dkslam_geom::{PinholeCamera, Se3};
-use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome};
+use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome, LoopWorker};
 use dkslam_map::{BaImportReport, BaWorker, KeyframeId, Map, Pyramid};
 use dkslam_track::{pyramid_of, FrameReport, Tracker, TrackingState};
 use image::GrayImage;
@@ -77,9 +77,13 @@ pub struct FrameOutcome {
     /// [`Slam::trajectory`] has the corrected one), keypoints, tracked landmarks, the keyframe
     /// made from this frame, and the stage times.
     pub report: FrameReport,
-    /// The loop closed at this frame's keyframe.
+    /// The loop closed at this frame: at its keyframe in sync mode; in async mode with the
+    /// loop thread ([`crate::SlamConfig::loop_thread`]), the loop of an earlier keyframe
+    /// ([`LoopClosure::current`]) written back before this frame was tracked.
     pub loop_closure: Option<Box<LoopClosure>>,
-    /// Loop closing time (detection, verification, correction).
+    /// Loop closing time on the tracking thread (detection, verification, correction; with
+    /// the loop thread: detection, the map copy for the verification, the graph's export and
+    /// its write-back).
     pub loop_time: Duration,
     /// Async mode: a global BA (solved on its own thread after an earlier loop closure) was
     /// merged into the map before this frame was tracked.
@@ -184,6 +188,8 @@ pub(crate) struct Core {
     loops: Vec<(KeyframeId, KeyframeId)>,
     /// Async mode: the global BA's thread.
     global_ba: Option<BaWorker>,
+    /// Async mode: the loop-closing thread.
+    loop_worker: Option<LoopWorker>,
 }
 
 impl Core {
@@ -198,6 +204,18 @@ impl Core {
             // Frames follow their keyframes; a local BA solved before the merge is dropped.
             self.tracker.map_corrected(1.0);
         }
+        // Async mode: loops the loop thread has finished since the last frame are written back
+        // before this frame is tracked.
+        let mut loop_closure = None;
+        let mut loop_time = Duration::ZERO;
+        if let Some(w) = self.loop_worker.as_mut() {
+            let t = Instant::now();
+            let outcomes = w.poll(self.tracker.map_mut(), epoch, false)?;
+            for c in outcomes.into_iter().filter_map(closed) {
+                loop_closure = Some(self.loop_closed(c)?);
+            }
+            loop_time = t.elapsed();
+        }
         for o in &mut self.observers {
             o.frame_input(e.index, e.timestamp_ns, &e.image, &e.features);
         }
@@ -207,8 +225,8 @@ impl Core {
         report.times.extract = e.extract_time;
         let mut outcome = FrameOutcome {
             report,
-            loop_closure: None,
-            loop_time: Duration::ZERO,
+            loop_closure,
+            loop_time,
             global_ba_merged,
             map_keyframes: 0,
             loops_closed: 0,
@@ -219,23 +237,15 @@ impl Core {
             }
             if let Some(q) = outcome.report.loop_query.as_ref() {
                 let t = Instant::now();
-                let result = self.closer.process(self.tracker.map_mut(), kf, q)?;
-                if let LoopOutcome::Closed(c) = result {
-                    if c.global_ba_deferred {
-                        let iterations = self.config.loop_closing.global_ba_iterations;
-                        let epoch = self.tracker.archived_maps().len();
-                        if let Some(w) = self.global_ba.as_mut() {
-                            start_global_ba(w, self.tracker.map(), epoch, iterations)?;
-                        }
-                    }
-                    self.tracker.map_corrected(c.correction.scale);
-                    self.loops.push((c.current, c.loop_keyframe));
-                    for o in &mut self.observers {
-                        o.loop_closed(&c, self.tracker.map());
-                    }
-                    outcome.loop_closure = Some(c);
+                let epoch = self.tracker.archived_maps().len();
+                if let Some(w) = self.loop_worker.as_mut() {
+                    w.submit(self.tracker.map(), epoch, kf, q)?;
+                } else if let Some(c) =
+                    closed(self.closer.process(self.tracker.map_mut(), kf, q)?)
+                {
+                    outcome.loop_closure = Some(self.loop_closed(c)?);
                 }
-                outcome.loop_time = t.elapsed();
+                outcome.loop_time += t.elapsed();
             }
         }
         if self
@@ -262,6 +272,33 @@ impl Core {
         Ok(outcome)
     }
 
+    /// A loop was closed (in place, or written back by the loop thread): the deferred global
+    /// BA goes to its thread, the tracker follows the correction, the observers hear of it.
+    fn loop_closed(&mut self, c: Box<LoopClosure>) -> crate::Result<Box<LoopClosure>> {
+        if c.global_ba_deferred {
+            let iterations = self.config.loop_closing.global_ba_iterations;
+            let epoch = self.tracker.archived_maps().len();
+            if let Some(w) = self.global_ba.as_mut() {
+                start_global_ba(w, self.tracker.map(), epoch, iterations)?;
+            }
+        }
+        self.tracker.map_corrected(c.correction.scale);
+        self.loops.push((c.current, c.loop_keyframe));
+        for o in &mut self.observers {
+            o.loop_closed(&c, self.tracker.map());
+        }
+        Ok(c)
+    }
+
+    /// Async mode: verifies loops and solves their essential graph on a loop-closing thread
+    /// from now on.
+    pub(crate) fn run_loop_closing_on_a_thread(&mut self) -> crate::Result<()> {
+        if self.loop_worker.is_none() {
+            self.loop_worker = Some(LoopWorker::spawn(self.config.loop_closing)?);
+        }
+        Ok(())
+    }
+
     /// Async mode: solves the global BA on its own thread from now on.
     pub(crate) fn run_global_ba_on_a_thread(&mut self) -> crate::Result<()> {
         if self.global_ba.is_none() {
@@ -281,6 +318,12 @@ impl Core {
     pub(crate) fn finish_threads(&mut self) -> crate::Result<Option<BaImportReport>> {
         self.tracker.set_local_ba_thread(false)?;
         let epoch = self.tracker.archived_maps().len();
+        if let Some(mut w) = self.loop_worker.take() {
+            let outcomes = w.poll(self.tracker.map_mut(), epoch, true)?;
+            for c in outcomes.into_iter().filter_map(closed) {
+                self.loop_closed(c)?;
+            }
+        }
         let merged = match self.global_ba.as_mut() {
             Some(w) => merge_global_ba(w, self.tracker.map_mut(), epoch, true)?,
             None => None,
@@ -307,6 +350,14 @@ impl std::fmt::Debug for Slam {
             .field("landmarks", &self.core.tracker.map().num_landmarks())
             .field("loops", &self.core.loops.len())
             .finish()
+    }
+}
+
+/// The closure of a closed loop.
+fn closed(o: LoopOutcome) -> Option<Box<LoopClosure>> {
+    match o {
+        LoopOutcome::Closed(c) => Some(c),
+        _ => None,
     }
 }
 
@@ -412,6 +463,7 @@ impl Slam {
                 last_state: None,
                 loops: Vec::new(),
                 global_ba: None,
+                loop_worker: None,
             },
         })
     }
