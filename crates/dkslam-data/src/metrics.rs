@@ -569,6 +569,35 @@ pub fn kitti_odometry(
     est: &Trajectory,
     alignment: Option<AlignmentKind>,
 ) -> Result<KittiResult> {
+    kitti_odometry_lengths(gt, est, alignment, &KITTI_SEGMENT_LENGTHS_M)
+}
+
+/// Segment lengths for drives shorter than the devkit's 100 m: 10, 20, ..., 50 m.
+pub const SHORT_SEGMENT_LENGTHS_M: [f64; 5] = [10.0, 20.0, 30.0, 40.0, 50.0];
+
+/// [`kitti_odometry`] with segments of the given `lengths` (metres) instead of the devkit's
+/// 100..800 m: the same drift measure (translation error per metre of segment, rotation error
+/// per metre) for drives too short for the devkit, for example the 60 m KITTI 06 snippet with
+/// [`SHORT_SEGMENT_LENGTHS_M`]. Not comparable with published KITTI t_rel figures, which use
+/// the devkit lengths.
+///
+/// # Errors
+/// As [`kitti_odometry`]; [`DataError::Invalid`] when `lengths` is empty or holds a length
+/// that is not a positive finite number.
+pub fn kitti_odometry_lengths(
+    gt: &Trajectory,
+    est: &Trajectory,
+    alignment: Option<AlignmentKind>,
+    lengths: &[f64],
+) -> Result<KittiResult> {
+    if lengths.is_empty() {
+        return Err(DataError::Invalid("segment lengths: none given".into()));
+    }
+    if let Some(l) = lengths.iter().find(|l| !(l.is_finite() && **l > 0.0)) {
+        return Err(DataError::Invalid(format!(
+            "segment length {l}: must be a positive number of metres"
+        )));
+    }
     if let Some((i, p)) = gt
         .poses
         .iter()
@@ -611,7 +640,7 @@ pub fn kitti_odometry(
     }
     let mut segments = Vec::new();
     for first_frame in (0..n_gt).step_by(KITTI_STEP_FRAMES) {
-        for &len in &KITTI_SEGMENT_LENGTHS_M {
+        for &len in lengths {
             let Some(last_frame) = (first_frame..n_gt).find(|&i| dist[i] > dist[first_frame] + len)
             else {
                 continue;
@@ -642,7 +671,7 @@ pub fn kitti_odometry(
     };
     let all: Vec<&KittiSegment> = segments.iter().collect();
     let to_deg100 = |r: f64| r.to_degrees() * 100.0;
-    let per_length = KITTI_SEGMENT_LENGTHS_M
+    let per_length = lengths
         .iter()
         .filter_map(|&len| {
             let s: Vec<&KittiSegment> = segments.iter().filter(|x| x.length_m == len).collect();
@@ -857,6 +886,37 @@ mod tests {
         // With Sim(3) alignment the scale drift is removed.
         let r = kitti_odometry(&gt, &est, Some(AlignmentKind::Sim3)).unwrap();
         assert!(r.t_rel_percent < 1e-9);
+    }
+
+    #[test]
+    fn short_segments_measure_the_drift_of_short_drives() {
+        // 60 frames of 1 m: too short for the devkit, long enough for 10..50 m segments.
+        let gt = traj(straight(60, 1.0), false);
+        let est = traj(straight(60, 1.02), false);
+        assert!(kitti_odometry(&gt, &est, None).unwrap().segments.is_empty());
+        let r = kitti_odometry_lengths(&gt, &est, None, &SHORT_SEGMENT_LENGTHS_M).unwrap();
+        let mut expected = Vec::new();
+        for f in (0..60).step_by(10) {
+            for len in SHORT_SEGMENT_LENGTHS_M {
+                if f + len as usize + 1 < 60 {
+                    expected.push(0.02 * (len + 1.0) / len);
+                }
+            }
+        }
+        assert_eq!(r.segments.len(), expected.len());
+        let expected = expected.iter().sum::<f64>() / expected.len() as f64 * 100.0;
+        assert!(
+            (r.t_rel_percent - expected).abs() < 1e-9,
+            "{}",
+            r.t_rel_percent
+        );
+        assert_eq!(r.per_length.len(), 5);
+        for bad in [&[][..], &[10.0, 0.0][..], &[f64::NAN][..], &[-5.0][..]] {
+            assert!(matches!(
+                kitti_odometry_lengths(&gt, &est, None, bad),
+                Err(DataError::Invalid(_))
+            ));
+        }
     }
 
     #[test]

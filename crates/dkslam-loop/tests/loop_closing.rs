@@ -152,7 +152,12 @@ fn first_closure(r: &LoopRun) -> (usize, usize, usize, dkslam_loop::LoopClosure)
         .iter()
         .find_map(|(k, o, _)| o.closure().map(|c| (*k, c.clone())))
         .expect("no loop closed");
-    let index = |id| r.ids.iter().position(|i| *i == id).expect("a keyframe of the run");
+    let index = |id| {
+        r.ids
+            .iter()
+            .position(|i| *i == id)
+            .expect("a keyframe of the run")
+    };
     (at, index(c.current), index(c.loop_keyframe), c)
 }
 

@@ -9,7 +9,9 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use dkslam_data::dataset::{Dataset, EurocMav, KittiOdometry, TumRgbd};
-use dkslam_data::metrics::{associate, ate, kitti_odometry, Association};
+use dkslam_data::metrics::{
+    associate, ate, kitti_odometry, kitti_odometry_lengths, Association, SHORT_SEGMENT_LENGTHS_M,
+};
 use dkslam_data::synth::{Preset, Sequence, SequenceSpec, ROOM_ORBIT_FRAMES};
 use dkslam_data::trajectory::{write_trajectory, Trajectory, TrajectoryFormat};
 use dkslam_geom::{AlignmentKind, PinholeCamera, Se3};
@@ -563,7 +565,25 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
                         k.segments.len()
                     ))
                 }
-                Ok(_) => summary.push_str("KITTI t_rel/r_rel: the path is shorter than 100 m\n"),
+                Ok(_) => {
+                    summary.push_str("KITTI t_rel/r_rel: the path is shorter than 100 m\n");
+                    let short = &SHORT_SEGMENT_LENGTHS_M;
+                    if let Ok(k) =
+                        kitti_odometry_lengths(gt, &est, Some(AlignmentKind::Sim3), short)
+                    {
+                        if !k.segments.is_empty() {
+                            json["short_segments_t_rel_percent"] = k.t_rel_percent.into();
+                            json["short_segments_r_rel_deg_per_100m"] = k.r_rel_deg_per_100m.into();
+                            summary.push_str(&format!(
+                                "drift over 10-50 m segments: t_rel {:.3} %, r_rel {:.3} deg/100 m \
+                                 ({} segments; not comparable with the devkit's 100-800 m)\n",
+                                k.t_rel_percent,
+                                k.r_rel_deg_per_100m,
+                                k.segments.len()
+                            ));
+                        }
+                    }
+                }
                 Err(e) => summary.push_str(&format!("KITTI t_rel/r_rel: {e}\n")),
             }
         }

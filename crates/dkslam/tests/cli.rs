@@ -149,6 +149,25 @@ fn eval_reports_ate_rpe_and_kitti_errors_and_names_bad_files() {
     for what in ["ATE m:", "RPE (1 frame)", "KITTI: t_rel"] {
         assert!(text.contains(what), "{what} missing in\n{text}");
     }
+    // Shorter segments than the devkit's (drives under 100 m), and a bad length named.
+    let short = |lengths: &str| {
+        dkslam()
+            .args(["eval", "--json", "--lengths", lengths, "--gt"])
+            .arg(demo.join("gt_kitti.txt"))
+            .arg("--est")
+            .arg(demo.join("est_kitti.txt"))
+            .output()
+            .unwrap()
+    };
+    let out = short("10,20");
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["kitti_segment_lengths_m"], serde_json::json!([10.0, 20.0]));
+    let t_short = v["kitti_t_rel_percent"].as_f64().unwrap();
+    assert!(t_short > 0.0 && t_short.is_finite());
+    let out = short("10,0");
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("segment length 0"));
     // Missing file, wrong format: status 1 and the file named once.
     let out = dkslam()
         .args(["eval", "--gt", "/nonexistent/gt.txt", "--est"])

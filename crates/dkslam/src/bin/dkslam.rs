@@ -142,6 +142,11 @@ enum Command {
         /// Maximum timestamp difference when associating by time (TUM, EuRoC), seconds.
         #[arg(long, default_value_t = 0.01)]
         max_diff: f64,
+        /// KITTI files: segment lengths of t_rel / r_rel in metres, comma-separated, instead of
+        /// the devkit's 100,200,...,800 (for drives shorter than 100 m, e.g. 10,20,30,40,50;
+        /// not comparable with published KITTI figures).
+        #[arg(long, value_delimiter = ',')]
+        lengths: Vec<f64>,
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
@@ -194,6 +199,7 @@ struct EvalArgs<'a> {
     align: &'a str,
     delta: usize,
     max_diff: f64,
+    lengths: &'a [f64],
     json: bool,
 }
 
@@ -235,7 +241,11 @@ fn eval(a: &EvalArgs<'_>) -> Result<()> {
     let ate = metrics::ate(&pairs, alignment)?;
     let rpe = metrics::rpe(&pairs, Delta::Frames(a.delta), alignment, false)?;
     let kitti = if format == TrajectoryFormat::Kitti {
-        let k = metrics::kitti_odometry(&gt, &est, alignment)?;
+        let k = if a.lengths.is_empty() {
+            metrics::kitti_odometry(&gt, &est, alignment)?
+        } else {
+            metrics::kitti_odometry_lengths(&gt, &est, alignment, &a.lengths)?
+        };
         (!k.segments.is_empty()).then_some((k.t_rel_percent, k.r_rel_deg_per_100m))
     } else {
         None
@@ -253,6 +263,11 @@ fn eval(a: &EvalArgs<'_>) -> Result<()> {
             "rpe_rot_deg": rpe.rot_deg,
             "kitti_t_rel_percent": kitti.map(|k| k.0),
             "kitti_r_rel_deg_per_100m": kitti.map(|k| k.1),
+            "kitti_segment_lengths_m": if a.lengths.is_empty() {
+                metrics::KITTI_SEGMENT_LENGTHS_M.to_vec()
+            } else {
+                a.lengths.to_vec()
+            },
         });
         out!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
@@ -282,10 +297,24 @@ fn eval(a: &EvalArgs<'_>) -> Result<()> {
         rpe.trans.rmse,
         rpe.rot_deg.rmse
     );
+    let lengths = if a.lengths.is_empty() {
+        String::new()
+    } else {
+        format!(
+            " over segments of {} m",
+            a.lengths
+                .iter()
+                .map(|l| l.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
     if let Some((t, r)) = kitti {
-        out!("KITTI: t_rel {t:.2} %, r_rel {r:.2} deg/100 m");
+        out!("KITTI: t_rel {t:.2} %, r_rel {r:.2} deg/100 m{lengths}");
+    } else if format == TrajectoryFormat::Kitti && a.lengths.is_empty() {
+        out!("KITTI: t_rel / r_rel need a drive of at least 100 m (--lengths 10,20,30,40,50 measures shorter segments)");
     } else if format == TrajectoryFormat::Kitti {
-        out!("KITTI: t_rel / r_rel need a drive of at least 100 m");
+        out!("KITTI: the drive is shorter than every segment{lengths}");
     }
     Ok(())
 }
@@ -377,6 +406,7 @@ fn main() {
             align,
             delta,
             max_diff,
+            lengths,
             json,
         } => eval(&EvalArgs {
             gt,
@@ -385,6 +415,7 @@ fn main() {
             align,
             delta: *delta,
             max_diff: *max_diff,
+            lengths,
             json: *json,
         }),
     };
