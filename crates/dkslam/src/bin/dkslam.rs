@@ -244,7 +244,7 @@ fn eval(a: &EvalArgs<'_>) -> Result<()> {
         let k = if a.lengths.is_empty() {
             metrics::kitti_odometry(&gt, &est, alignment)?
         } else {
-            metrics::kitti_odometry_lengths(&gt, &est, alignment, &a.lengths)?
+            metrics::kitti_odometry_lengths(&gt, &est, alignment, a.lengths)?
         };
         (!k.segments.is_empty()).then_some((k.t_rel_percent, k.r_rel_deg_per_100m))
     } else {
