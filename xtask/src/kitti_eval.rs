@@ -167,8 +167,14 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
                 fmt(number(&s, "tracked"), 0),
                 fmt(number(&s, "maps"), 0),
                 fmt(number(&s, "loops"), 0),
-                fmt(t_rel, 2),
-                fmt(r_rel, 2),
+                t_rel.map_or_else(
+                    || short(&s, "short_segments_t_rel_percent"),
+                    |t| fmt(Some(t), 2)
+                ),
+                r_rel.map_or_else(
+                    || short(&s, "short_segments_r_rel_deg_per_100m"),
+                    |r| fmt(Some(r), 2)
+                ),
                 fmt(number(&s, "ate_sim3_m"), 3),
                 fmt(number(&s, "frames_per_s"), 1),
             ));
@@ -199,8 +205,20 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
             ));
         }
     }
+    if table.contains("(10-50 m)") {
+        table.push_str(
+            "\n(10-50 m): the drive is shorter than the devkit's 100 m segments, so the errors are \
+             over segments of 10-50 m (`dkslam eval --lengths`); they are not comparable with \
+             published KITTI figures and are left out of the averages.\n",
+        );
+    }
     println!("{table}");
     let report = crate::eval::write_report(out, &table)?;
     eprintln!("wrote {}", report.display());
     Ok(())
+}
+
+/// A short-segment drift figure of a run summary, marked as such, or `-`.
+fn short(summary: &serde_json::Value, key: &str) -> String {
+    number(summary, key).map_or_else(|| "-".into(), |v| format!("{v:.2} (10-50 m)"))
 }

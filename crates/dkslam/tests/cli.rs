@@ -162,7 +162,10 @@ fn eval_reports_ate_rpe_and_kitti_errors_and_names_bad_files() {
     let out = short("10,20");
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["kitti_segment_lengths_m"], serde_json::json!([10.0, 20.0]));
+    assert_eq!(
+        v["kitti_segment_lengths_m"],
+        serde_json::json!([10.0, 20.0])
+    );
     let t_short = v["kitti_t_rel_percent"].as_f64().unwrap();
     assert!(t_short > 0.0 && t_short.is_finite());
     let out = short("10,0");
