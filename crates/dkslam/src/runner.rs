@@ -533,7 +533,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "wall_s": wall,
         "frames_per_s": n as f64 / wall.max(1e-9),
     });
-    if let Some(gt) = data.ground_truth() {
+    if data.ground_truth().is_some() && est.is_empty() {
+        summary.push_str("ATE: the final map has no tracked frame to evaluate\n");
+    } else if let Some(gt) = data.ground_truth() {
         let pairs = associate(gt, &est, Association::Frame);
         let pairs = if gt.has_timestamps() {
             associate(gt, &est, Association::default())

@@ -385,3 +385,18 @@ fn the_mapping_thread_flag_runs_async_with_local_ba_on_its_thread() {
     let s = run_ok(dir.path(), &["--frames".as_ref(), "3".as_ref()], "plain");
     assert_eq!(s["local_ba_thread"], false, "{s}");
 }
+
+#[test]
+fn the_configurations_in_docs_are_valid() {
+    let dir = root().join("docs/configs");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let config = dkslam::SlamConfig::from_file(&path);
+            assert!(config.is_ok(), "{}: {:?}", path.display(), config.err());
+            n += 1;
+        }
+    }
+    assert!(n >= 1, "no configuration in {}", dir.display());
+}
