@@ -233,6 +233,12 @@ impl LoopWorker {
         self.in_flight
     }
 
+    /// Whether a verified loop's correction is on the thread (keyframes submitted meanwhile
+    /// wait for it).
+    pub fn correcting(&self) -> bool {
+        self.pending.is_some()
+    }
+
     /// `(current, loop keyframe)` of every loop written back so far.
     pub fn closures(&self) -> &[(KeyframeId, KeyframeId)] {
         self.closer.closures()
@@ -276,6 +282,10 @@ impl LoopWorker {
     ) -> Result<Option<LoopOutcome>> {
         if !self.config().enabled {
             return Ok(Some(LoopOutcome::Disabled));
+        }
+        if self.pending.as_ref().is_some_and(|p| p.epoch != epoch) {
+            // The tracker gave the corrected map up: its correction will not be written back.
+            self.invalidate();
         }
         if self.pending.is_some() {
             self.deferred.push((epoch, current, *bow));
@@ -368,14 +378,15 @@ impl LoopWorker {
                     solved,
                     time,
                 } => {
-                    let Some(p) = self
-                        .pending
-                        .take_if(|p| p.generation == generation && p.epoch == e && e == epoch)
-                    else {
-                        tracing::debug!("essential graph of an older map dropped");
+                    let Some(p) = self.pending.take_if(|p| p.generation == generation) else {
+                        tracing::debug!("essential graph of a superseded loop dropped");
                         continue;
                     };
-                    out.push(LoopOutcome::Closed(self.write_back(map, p, solved, time)?));
+                    if p.epoch == e && e == epoch {
+                        out.push(LoopOutcome::Closed(self.write_back(map, p, solved, time)?));
+                    } else {
+                        tracing::debug!("essential graph of an older map dropped");
+                    }
                     for (e, current, bow) in std::mem::take(&mut self.deferred) {
                         if e != epoch || map.keyframe(current).is_none() {
                             continue;

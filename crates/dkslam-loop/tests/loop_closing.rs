@@ -217,3 +217,45 @@ fn keyframes_made_while_the_loop_thread_works_follow_its_correction() {
     eprintln!("ATE {before:.3} m -> {after:.3} m");
     assert!(after * 3.0 <= before, "ATE {before:.3} m -> {after:.3} m");
 }
+
+#[test]
+fn a_correction_for_a_map_given_up_is_dropped_and_detection_goes_on() {
+    // The map up to keyframe 56, which closes on keyframe 0 in the sync run.
+    let off = LoopConfig {
+        enabled: false,
+        ..Default::default()
+    };
+    let r = run_loop(&spec(57, 3), off).unwrap();
+    let mut map = r.map;
+    let (current, old) = (r.ids[56], r.ids[0]);
+    let image = map.keyframe(old).unwrap().bow_image().unwrap();
+    let bow = LoopResult::Loop(dkslam_bow::LoopCandidate {
+        image,
+        score: 0.5,
+        island: (image, image),
+        island_score: 0.5,
+    });
+    let mut worker = dkslam_loop::LoopWorker::spawn(LoopConfig::default()).unwrap();
+    // Verified on the thread, then its essential graph goes out: the worker is correcting.
+    assert!(worker.submit(&map, 0, current, &bow).unwrap().is_none());
+    let start = std::time::Instant::now();
+    while !worker.correcting() {
+        let out = worker.poll(&mut map, 0, false).unwrap();
+        assert!(out.is_empty(), "{out:?}");
+        assert!(start.elapsed().as_secs() < 60, "the loop never verified");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    let before = map.to_bytes();
+    // The tracker starts a new map (epoch 1) meanwhile: the correction is not written back.
+    assert!(worker.submit(&map, 1, current, &bow).unwrap().is_none());
+    assert!(!worker.correcting());
+    let out = worker.poll(&mut map, 1, true).unwrap();
+    // The keyframe submitted for the new map is verified (not left waiting) and closes.
+    assert_eq!(out.len(), 1, "{out:?}");
+    assert!(
+        matches!(&out[0], LoopOutcome::Closed(c) if c.current == current && c.loop_keyframe == old)
+    );
+    assert_ne!(map.to_bytes(), before);
+    assert_eq!(worker.closures(), &[(current, old)]);
+    assert_eq!(worker.in_flight(), 0);
+}
