@@ -28,6 +28,13 @@ pub struct ExtractorConfig {
     pub max_keypoints: usize,
     /// Detector probability threshold (SuperPoint: 0.015).
     pub threshold: f32,
+    /// Fallback detector threshold of the network extractor: at a pyramid level where fewer
+    /// keypoints than the level's quota pass `threshold` (after non-maximum suppression), the
+    /// candidates down to this threshold are taken instead, and the even spread keeps the
+    /// strongest of each cell, so the strong keypoints stay and weak ones fill the cells
+    /// without any (ORB-SLAM's FAST threshold falls back per cell the same way, for
+    /// low-texture views). Equal to `threshold` (the default): no fallback.
+    pub min_threshold: f32,
     /// Non-maximum suppression radius, pixels at each level.
     pub nms_radius: usize,
     /// Keypoints closer than this to the image border are dropped, pixels at each level.
@@ -45,6 +52,7 @@ impl Default for ExtractorConfig {
             scale_factor: 1.2,
             max_keypoints: 3000,
             threshold: 0.015,
+            min_threshold: 0.015,
             nms_radius: 4,
             border: 8,
             cell_px: 32,
@@ -77,6 +85,15 @@ impl ExtractorConfig {
             return bad(
                 "threshold",
                 format!("{} (expected in [0, 1))", self.threshold),
+            );
+        }
+        if !(self.min_threshold >= 0.0 && self.min_threshold <= self.threshold) {
+            return bad(
+                "min_threshold",
+                format!(
+                    "{} (expected in [0, threshold = {}])",
+                    self.min_threshold, self.threshold
+                ),
             );
         }
         if self.cell_px == 0 {

@@ -282,7 +282,11 @@ impl FeatureExtractor for NetworkExtractor {
             let heat = decode_semi(&semi, hc, wc, kind)
                 .ok_or_else(|| FeatureError::Inference("semi has the wrong size".into()))?;
             let cands = candidates(&heat, cfg.threshold, cfg.border, img.width, img.height);
-            let kept = nms(cands, cfg.nms_radius, heat.width, heat.height);
+            let mut kept = nms(cands, cfg.nms_radius, heat.width, heat.height);
+            if kept.len() < quotas[level] && cfg.min_threshold < cfg.threshold {
+                let weak = candidates(&heat, cfg.min_threshold, cfg.border, img.width, img.height);
+                kept = nms(weak, cfg.nms_radius, heat.width, heat.height);
+            }
             let chosen = distribute(&kept, quotas[level], cfg.cell_px, img.width, img.height);
             let pts: Vec<(f32, f32)> = chosen.iter().map(|c| (c.x as f32, c.y as f32)).collect();
             let (floats, bins) = describe(&desc, hc, wc, &pts);

@@ -203,3 +203,80 @@ fn the_embedded_default_model_loads_with_its_manifest() {
     );
     assert!(ex.extract(&frame(128, 96)).unwrap().len() <= 100);
 }
+
+#[test]
+fn the_fallback_threshold_fills_low_texture_levels_and_leaves_rich_ones_alone() {
+    let source = ModelSource::embedded_default();
+    let quota_total = 400;
+    let run = |img: &image::GrayImage, min_threshold: f32| {
+        let cfg = ExtractorConfig {
+            max_keypoints: quota_total,
+            min_threshold,
+            ..ExtractorConfig::default()
+        };
+        NetworkExtractor::new(&source, cfg)
+            .unwrap()
+            .extract(img)
+            .unwrap()
+    };
+    let quotas = level_quotas(quota_total, 3, 1.2);
+    let per_level = |f: &dkslam_features::Features, level: u8| {
+        f.keypoints.iter().filter(|k| k.level == level).count()
+    };
+    // A low-contrast image: a smooth ramp with faint squares.
+    let low = image::GrayImage::from_fn(320, 240, |x, y| {
+        let faint = u8::from((x / 40 + y / 40) % 2 == 0) * 6;
+        image::Luma([100 + (x / 16) as u8 + faint])
+    });
+    let strict = run(&low, 0.015);
+    let fallback = run(&low, 0.0005);
+    for level in 0..3u8 {
+        let (a, b) = (per_level(&strict, level), per_level(&fallback, level));
+        assert!(b <= quotas[level as usize], "level {level}: {b} > quota");
+        if a < quotas[level as usize] {
+            assert!(b > a, "level {level}: fallback {b} not above {a}");
+        }
+    }
+    assert!(
+        fallback.len() > strict.len(),
+        "{} vs {}",
+        fallback.len(),
+        strict.len()
+    );
+    // Invalid: above the threshold.
+    let bad = ExtractorConfig {
+        min_threshold: 0.02,
+        ..ExtractorConfig::default()
+    };
+    assert!(matches!(
+        NetworkExtractor::new(&source, bad),
+        Err(FeatureError::Config {
+            field: "min_threshold",
+            ..
+        })
+    ));
+    // A level that meets its quota at the threshold is not touched by the fallback.
+    let rich = frame(320, 240);
+    let (a, b) = (run(&rich, 0.015), run(&rich, 0.0005));
+    eprintln!(
+        "low: {:?} -> {:?}; rich: {:?} of {quotas:?}",
+        (0..3).map(|l| per_level(&strict, l)).collect::<Vec<_>>(),
+        (0..3).map(|l| per_level(&fallback, l)).collect::<Vec<_>>(),
+        (0..3).map(|l| per_level(&a, l)).collect::<Vec<_>>()
+    );
+    let mut compared = 0;
+    for level in 0..3u8 {
+        if per_level(&a, level) == quotas[level as usize] {
+            compared += 1;
+            let pick = |f: &dkslam_features::Features| -> Vec<(u32, u32)> {
+                f.keypoints
+                    .iter()
+                    .filter(|k| k.level == level)
+                    .map(|k| (k.x.to_bits(), k.y.to_bits()))
+                    .collect()
+            };
+            assert_eq!(pick(&a), pick(&b), "level {level}");
+        }
+    }
+    assert!(compared > 0, "no level of the textured frame met its quota");
+}

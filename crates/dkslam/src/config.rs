@@ -65,6 +65,16 @@ pub struct ExtractorSettings {
     pub scale_factor: f32,
     /// Extraction threads (default 1; the other core runs mapping in async mode).
     pub threads: usize,
+    /// `learned`: the detector's probability threshold (default 0.015, SuperPoint's).
+    pub threshold: f32,
+    /// `learned`: the fallback threshold for pyramid levels where fewer keypoints than their
+    /// quota pass `threshold` (`dkslam_features::ExtractorConfig::min_threshold`; default
+    /// 0.005; equal to `threshold`: no fallback). With it the built-in room orbit keeps at
+    /// least 468 keypoints per frame instead of 113 in its low-texture views, and is tracked on
+    /// 598 of 600 frames in one map (0.34 m ATE, loops closed) instead of 541 in two maps; the
+    /// KITTI snippet meets every level's quota at the threshold and is unchanged. 0.0015
+    /// tracked the room orbit too but lost its scale (docs/benchmarks.md, "End to end").
+    pub min_threshold: f32,
 }
 
 impl Default for ExtractorSettings {
@@ -76,6 +86,8 @@ impl Default for ExtractorSettings {
             levels: 8,
             scale_factor: 1.2,
             threads: 1,
+            threshold: 0.015,
+            min_threshold: 0.005,
         }
     }
 }
@@ -98,6 +110,8 @@ impl ExtractorSettings {
                 self.max_keypoints
             },
             threads: self.threads,
+            threshold: self.threshold,
+            min_threshold: self.min_threshold,
             ..ExtractorConfig::default()
         }
     }
@@ -168,6 +182,18 @@ impl SlamConfig {
         }
         if e.threads == 0 {
             return Err(SlamError::Config("`extractor.threads` must be >= 1".into()));
+        }
+        if !(0.0..1.0).contains(&e.threshold) {
+            return Err(SlamError::Config(format!(
+                "`extractor.threshold` is {} (expected in [0, 1))",
+                e.threshold
+            )));
+        }
+        if !(e.min_threshold >= 0.0 && e.min_threshold <= e.threshold) {
+            return Err(SlamError::Config(format!(
+                "`extractor.min_threshold` is {} (expected in [0, extractor.threshold = {}])",
+                e.min_threshold, e.threshold
+            )));
         }
         self.tracker
             .validate()
