@@ -167,6 +167,8 @@ struct PairReport {
     ate_chosen_m: ErrorStats,
     rpe: RpeReport,
     kitti: Option<KittiReport>,
+    /// For KITTI drives shorter than the devkit's 100 m: t_rel / r_rel over 10-50 m segments.
+    kitti_short_segments: Option<KittiReport>,
     plot: String,
 }
 
@@ -238,6 +240,17 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
     } else {
         None
     };
+    let kitti_short_segments = if format == TrajectoryFormat::Kitti && kitti.is_none() {
+        let k = metrics::kitti_odometry_lengths(
+            &gt,
+            &est,
+            o.align.kind(),
+            &metrics::SHORT_SEGMENT_LENGTHS_M,
+        )?;
+        (!k.segments.is_empty()).then(|| KittiReport::new(&k, o.align))
+    } else {
+        None
+    };
 
     std::fs::create_dir_all(&o.out).with_context(|| format!("creating {}", o.out.display()))?;
     let plot_path = o.out.join("trajectory.png");
@@ -293,6 +306,7 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
             rot_deg: rpe.rot_deg,
         },
         kitti,
+        kitti_short_segments,
         plot: plot_path.display().to_string(),
     };
 
@@ -332,6 +346,19 @@ pub fn run_pair(o: &PairOptions) -> Result<()> {
         rows.push(("KITTI t_rel [%]".into(), format!("{:.4}", k.t_rel_percent)));
         rows.push((
             "KITTI r_rel [deg/100 m]".into(),
+            format!("{:.4}", k.r_rel_deg_per_100m),
+        ));
+    } else if let Some(k) = &report.kitti_short_segments {
+        rows.push((
+            "KITTI t_rel / r_rel (100-800 m)".into(),
+            "n/a (ground truth shorter than 100 m)".into(),
+        ));
+        rows.push((
+            "t_rel over 10-50 m segments [%] (not the devkit's)".into(),
+            format!("{:.4}", k.t_rel_percent),
+        ));
+        rows.push((
+            "r_rel over 10-50 m segments [deg/100 m]".into(),
             format!("{:.4}", k.r_rel_deg_per_100m),
         ));
     } else if format == TrajectoryFormat::Kitti {

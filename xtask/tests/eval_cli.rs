@@ -233,6 +233,11 @@ fn synth_city_loop_loads_and_its_ground_truth_evaluates_to_zero() {
         assert!(rmse < 1e-9, "{kind}: {rmse}");
     }
     assert!(json["rpe"]["trans_m"]["rmse"].as_f64().unwrap() < 1e-9);
+    // 30 frames are shorter than the devkit's 100 m: the drift is over 10-50 m segments.
+    assert!(json["kitti"].is_null());
+    let short = &json["kitti_short_segments"];
+    assert!(short["segments"].as_u64().unwrap() > 0, "{short}");
+    assert!(short["t_rel_percent"].as_f64().unwrap() < 1e-9, "{short}");
     // A bad preset is refused clearly.
     let o = xtask(&["synth", "--preset", "city", "--out", seq_s]);
     let (_, stderr) = text(&o);
