@@ -350,13 +350,24 @@ pub(crate) fn correct(
     closure.timings.essential_graph += t1.elapsed();
     // 5. Global BA.
     if config.global_ba {
-        let t2 = Instant::now();
-        let outcome = map.bundle_adjust(
-            &BaSelection::global(map),
-            &map_ba_options(config.global_ba_iterations),
-        )?;
-        closure.global_ba = outcome.is_applied();
-        closure.timings.global_ba += t2.elapsed();
+        global_ba(map, config, closure)?;
     }
+    Ok(())
+}
+
+/// Step 5: a global BA of `map` in place, after the correction of `closure` (whose figures
+/// and times it fills in).
+pub(crate) fn global_ba(
+    map: &mut Map,
+    config: &LoopConfig,
+    closure: &mut LoopClosure,
+) -> Result<()> {
+    let t = Instant::now();
+    let outcome = map.bundle_adjust(
+        &BaSelection::global(map),
+        &map_ba_options(config.global_ba_iterations),
+    )?;
+    closure.global_ba = outcome.is_applied();
+    closure.timings.global_ba += t.elapsed();
     Ok(())
 }

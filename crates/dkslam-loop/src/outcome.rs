@@ -165,4 +165,12 @@ impl LoopOutcome {
             _ => None,
         }
     }
+
+    /// The closure, if one was made, taken out of the outcome.
+    pub fn into_closure(self) -> Option<Box<LoopClosure>> {
+        match self {
+            Self::Closed(c) => Some(c),
+            _ => None,
+        }
+    }
 }

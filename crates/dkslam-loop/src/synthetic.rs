@@ -299,13 +299,7 @@ fn thread_outcomes(worker: &mut LoopWorker, map: &mut Map, wait: bool) -> Result
     for o in &mut out {
         if let LoopOutcome::Closed(c) = o {
             if c.global_ba_deferred {
-                let t = Instant::now();
-                let r = map.bundle_adjust(
-                    &dkslam_map::BaSelection::global(map),
-                    &dkslam_map::map_ba_options(worker.config().global_ba_iterations),
-                )?;
-                c.global_ba = r.is_applied();
-                c.timings.global_ba = t.elapsed();
+                crate::correct::global_ba(map, worker.config(), c)?;
             }
         }
     }

@@ -29,7 +29,7 @@
 //! were started on the older map are dropped (they would close the same loop again), as is
 //! everything started on a map the tracker has given up since (the `epoch`).
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -472,38 +472,22 @@ impl LoopWorker {
         let config = *self.config();
         let mut closure = p.closure;
         closure.timings.essential_graph = graph_time;
-        // Each solved keyframe's change since the export, applied to its pose now.
+        // Each solved keyframe's change since the export, applied to its pose now; a keyframe
+        // made since the export follows its nearest solved ancestor.
         let mut delta: BTreeMap<KeyframeId, Sim3> = BTreeMap::new();
         for (k, s) in &solved {
             if let Some(e) = p.exported.get(k) {
                 delta.insert(*k, s.compose(&e.inverse()));
             }
         }
-        let mut corrected: BTreeMap<KeyframeId, Sim3> = BTreeMap::new();
-        let live: Vec<(KeyframeId, Sim3)> = map
+        map.inherit_from_ancestors(&mut delta);
+        let corrected: BTreeMap<KeyframeId, Sim3> = map
             .keyframes()
-            .map(|kf| (kf.id(), Sim3::from_se3(kf.world_from_cam())))
+            .filter_map(|kf| {
+                let d = delta.get(&kf.id())?;
+                Some((kf.id(), d.compose(&Sim3::from_se3(kf.world_from_cam()))))
+            })
             .collect();
-        for (k, now) in live {
-            // A keyframe made since the export follows its nearest solved ancestor.
-            let mut at = k;
-            let mut seen = BTreeSet::new();
-            let d = loop {
-                if let Some(d) = delta.get(&at) {
-                    break Some(*d);
-                }
-                if !seen.insert(at) {
-                    break None;
-                }
-                match map.parent(at) {
-                    Ok(Some(parent)) => at = parent,
-                    _ => break None,
-                }
-            };
-            if let Some(d) = d {
-                corrected.insert(k, d.compose(&now));
-            }
-        }
         map.apply_sim3_correction(&corrected)?;
         let applied = t.elapsed();
         // The fusion, with the corrected poses.

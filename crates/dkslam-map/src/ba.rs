@@ -407,24 +407,9 @@ impl Map {
             .copied()
             .filter(|k| !solved.contains(k))
             .collect();
+        self.inherit_from_ancestors(&mut delta);
         for &k in &others {
-            let mut chain = vec![k];
-            let mut d = Se3::identity();
-            let mut at = k;
-            while let Ok(Some(p)) = self.parent(at) {
-                if let Some(pd) = delta.get(&p) {
-                    d = *pd;
-                    break;
-                }
-                if chain.contains(&p) {
-                    break;
-                }
-                chain.push(p);
-                at = p;
-            }
-            for c in chain {
-                delta.entry(c).or_insert(d);
-            }
+            delta.entry(k).or_insert_with(Se3::identity);
         }
         let moved_points: Vec<(LandmarkId, Se3)> = self
             .landmarks

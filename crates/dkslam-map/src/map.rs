@@ -343,6 +343,40 @@ impl Map {
         Ok(self.tree.neighbors_directed(id, Direction::Incoming).next())
     }
 
+    /// Gives every keyframe of the map that has no value in `values` the value of its
+    /// nearest ancestor in the spanning tree that has one (how keyframes made while a
+    /// correction was being solved follow it); keyframes without such an ancestor stay
+    /// without a value.
+    pub fn inherit_from_ancestors<T: Clone>(&self, values: &mut BTreeMap<KeyframeId, T>) {
+        let missing: Vec<KeyframeId> = self
+            .keyframes
+            .keys()
+            .copied()
+            .filter(|k| !values.contains_key(k))
+            .collect();
+        for k in missing {
+            let mut chain = vec![k];
+            let mut at = k;
+            let mut found = None;
+            while let Ok(Some(p)) = self.parent(at) {
+                if let Some(v) = values.get(&p) {
+                    found = Some(v.clone());
+                    break;
+                }
+                if chain.contains(&p) {
+                    break;
+                }
+                chain.push(p);
+                at = p;
+            }
+            if let Some(v) = found {
+                for c in chain {
+                    values.entry(c).or_insert_with(|| v.clone());
+                }
+            }
+        }
+    }
+
     /// The children of a keyframe in the spanning tree, by id.
     ///
     /// # Errors

@@ -65,19 +65,21 @@ pub fn local_mapping(
     let t = std::time::Instant::now();
     let cull = CullParams::default();
     let mut recent = map.cull_recent_landmarks(kf, &recent, &cull).still_recent;
-    let bow_and_cull = t.elapsed();
+    let recent_culled = t.elapsed();
     recent.extend(triangulate_new(map, kf, config, camera)?);
     let triangulated = t.elapsed();
     fuse(map, kf, config)?;
     let fused = t.elapsed();
-    if run_local_ba {
+    // `None` when the local BA goes to the mapping thread.
+    let ba = if run_local_ba {
         local_ba(map, kf, config)?;
         let ba = t.elapsed();
         cull_keyframes(map, kf, config)?;
-        tracing::debug!(%kf, ?bow_and_cull, ?triangulated, ?fused, ?ba, total = ?t.elapsed(), "local mapping (cumulative times)");
+        Some(ba)
     } else {
-        tracing::debug!(%kf, ?bow_and_cull, ?triangulated, ?fused, "local mapping (cumulative times)");
-    }
+        None
+    };
+    tracing::debug!(%kf, ?recent_culled, ?triangulated, ?fused, ?ba, total = ?t.elapsed(), "local mapping (cumulative times)");
     Ok((recent, loop_result))
 }
 

@@ -211,7 +211,7 @@ impl Core {
         if let Some(w) = self.loop_worker.as_mut() {
             let t = Instant::now();
             let outcomes = w.poll(self.tracker.map_mut(), epoch, false)?;
-            for c in outcomes.into_iter().filter_map(closed) {
+            for c in outcomes.into_iter().filter_map(LoopOutcome::into_closure) {
                 loop_closure = Some(self.loop_closed(c)?);
             }
             loop_time = t.elapsed();
@@ -240,8 +240,10 @@ impl Core {
                 let epoch = self.tracker.archived_maps().len();
                 if let Some(w) = self.loop_worker.as_mut() {
                     w.submit(self.tracker.map(), epoch, kf, q)?;
-                } else if let Some(c) =
-                    closed(self.closer.process(self.tracker.map_mut(), kf, q)?)
+                } else if let Some(c) = self
+                    .closer
+                    .process(self.tracker.map_mut(), kf, q)?
+                    .into_closure()
                 {
                     outcome.loop_closure = Some(self.loop_closed(c)?);
                 }
@@ -320,7 +322,7 @@ impl Core {
         let epoch = self.tracker.archived_maps().len();
         if let Some(mut w) = self.loop_worker.take() {
             let outcomes = w.poll(self.tracker.map_mut(), epoch, true)?;
-            for c in outcomes.into_iter().filter_map(closed) {
+            for c in outcomes.into_iter().filter_map(LoopOutcome::into_closure) {
                 self.loop_closed(c)?;
             }
         }
@@ -350,14 +352,6 @@ impl std::fmt::Debug for Slam {
             .field("landmarks", &self.core.tracker.map().num_landmarks())
             .field("loops", &self.core.loops.len())
             .finish()
-    }
-}
-
-/// The closure of a closed loop.
-fn closed(o: LoopOutcome) -> Option<Box<LoopClosure>> {
-    match o {
-        LoopOutcome::Closed(c) => Some(c),
-        _ => None,
     }
 }
 
