@@ -66,6 +66,23 @@ impl Map {
         Ok(())
     }
 
+    /// Appends a frame record as it is (a frame recorded on a [`Map::snapshot`] of this map
+    /// while the map was away, on a mapping thread): its pose stays relative to its reference
+    /// keyframe, so it follows whatever the map did to that keyframe meanwhile.
+    ///
+    /// # Errors
+    /// [`MapError::UnknownKeyframe`] when the reference keyframe is not in this map (culled
+    /// meanwhile): the caller records the frame against another keyframe.
+    pub fn append_frame_record(&mut self, record: FrameRecord) -> Result<()> {
+        if let Some(p) = &record.pose {
+            if self.keyframe(p.reference).is_none() {
+                return Err(MapError::UnknownKeyframe(p.reference));
+            }
+        }
+        self.frames.push(record);
+        Ok(())
+    }
+
     /// Records a frame that was not tracked (lost); it stays in the trajectory without a pose.
     pub fn record_lost_frame(&mut self, timestamp_ns: i64) {
         self.frames.push(FrameRecord {

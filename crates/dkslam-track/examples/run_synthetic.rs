@@ -97,7 +97,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
             }
         }
-        if let (Some(kf), Some(q)) = (r.keyframe, r.loop_query.as_ref()) {
+        if let (Some(kf), Some(q)) = (r.mapped, r.loop_query.as_ref()) {
             let outcome = closer.process(tracker.map_mut(), kf, q)?;
             match &outcome {
                 dkslam_loop::LoopOutcome::Closed(c) => {

@@ -38,6 +38,7 @@ mod config;
 mod error;
 mod frame;
 mod mapping;
+mod mapping_thread;
 pub mod matching;
 mod photometric;
 pub mod pnp;

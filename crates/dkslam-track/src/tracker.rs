@@ -21,6 +21,7 @@ use crate::config::TrackerConfig;
 use crate::error::{Result, TrackError};
 use crate::frame::Frame;
 use crate::mapping;
+use crate::mapping_thread::{Mapped, MappingThread};
 use crate::matching::{search_by_projection, search_for_initialization, Projected};
 use crate::photometric;
 use crate::two_view::{self, TwoViewFailure};
@@ -162,7 +163,14 @@ pub struct FrameReport {
     pub tracked: usize,
     /// The keyframe made from this frame.
     pub keyframe: Option<KeyframeId>,
-    /// The BoW database's loop result for that keyframe (for loop closing, `dkslam-loop`).
+    /// The keyframe whose local mapping finished with this frame: [`FrameReport::keyframe`]
+    /// itself when mapping runs in [`Tracker::track`]; with the mapping thread
+    /// ([`Tracker::set_mapping_thread`]), a keyframe of an earlier frame whose map came back
+    /// during this one. Loop closing goes by this one, which has its BoW vector and its new
+    /// landmarks.
+    pub mapped: Option<KeyframeId>,
+    /// The BoW database's loop result for [`FrameReport::mapped`] (for loop closing,
+    /// `dkslam-loop`).
     pub loop_query: Option<dkslam_bow::LoopResult>,
     /// With the mapping thread ([`Tracker::set_local_ba_thread`]): the local BA of an
     /// earlier keyframe written into the map before this frame was tracked.
@@ -200,6 +208,35 @@ pub struct Tracker {
     local_ba: Option<BaWorker>,
     /// The keyframe whose local BA is in flight.
     local_ba_for: Option<KeyframeId>,
+    /// The local-mapping thread ([`Tracker::set_mapping_thread`]).
+    mapping_thread: Option<MappingThread>,
+    /// While the map is on the mapping thread: what was written into the snapshot tracked
+    /// against meanwhile, to replay on the map when it comes back.
+    away: Option<Away>,
+    /// A keyframe whose map came back outside [`Tracker::track`] (in [`Tracker::map_mut`]),
+    /// with its loop result, for the next report.
+    unreported: Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>,
+    /// A failure of the mapping thread noticed in [`Tracker::map_mut`], for the next
+    /// [`Tracker::track`].
+    mapping_error: Option<TrackError>,
+}
+
+/// What the tracker wrote into the snapshot while the map was on the mapping thread.
+struct Away {
+    /// Frames of the snapshot's trajectory before it was taken.
+    frames_before: usize,
+    /// Visibility (`false`) and found (`true`) counts, landmark by landmark.
+    counts: Vec<(LandmarkId, bool)>,
+}
+
+/// Whether a frame should become a keyframe.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum KeyframeNeed {
+    No,
+    /// By the spacing and ratio rules.
+    Due,
+    /// Tracking is fading (under [`WEAK_TRACKING_RATIO`] of the reference keyframe's).
+    Urgent,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -252,6 +289,10 @@ impl Tracker {
             relocalise_in_map: false,
             local_ba: None,
             local_ba_for: None,
+            mapping_thread: None,
+            away: None,
+            unreported: None,
+            mapping_error: None,
         })
     }
 
@@ -325,15 +366,201 @@ impl Tracker {
     pub fn camera(&self) -> &PinholeCamera {
         &self.camera
     }
-    /// The map.
+    /// The map. While the map is on the mapping thread ([`Tracker::mapping_busy`]), the
+    /// snapshot tracked against meanwhile: the map as it was when the keyframe being mapped
+    /// was inserted, without its BoW database, plus the frames tracked since.
     pub fn map(&self) -> &Map {
         &self.map
     }
     /// The map, for a loop closer (`dkslam-loop`) or another back end that corrects it in
     /// place. After changing keyframe poses call [`Tracker::map_corrected`] so that tracking
-    /// goes on from the corrected last frame.
+    /// goes on from the corrected last frame. With the mapping thread, this waits for the
+    /// map to come back (the keyframe it mapped is reported with the next frame, as is a
+    /// failure of the thread).
     pub fn map_mut(&mut self) -> &mut Map {
+        if self.mapping_busy() {
+            match self.poll_mapping(true) {
+                Ok(Some(m)) => self.unreported = Some(m),
+                Ok(None) => {}
+                Err(e) => self.mapping_error = Some(e),
+            }
+        }
         &mut self.map
+    }
+
+    /// Whether the map is on the mapping thread ([`Tracker::set_mapping_thread`]).
+    pub fn mapping_busy(&self) -> bool {
+        self.mapping_thread
+            .as_ref()
+            .is_some_and(MappingThread::busy)
+    }
+
+    /// Runs the whole of each keyframe's local mapping on a mapping thread when `on` (the
+    /// `mapping_thread` of `dkslam`'s async mode, ORB-SLAM's `LocalMapping` thread): the map
+    /// goes to the thread with the new keyframe (BoW vector, culling, triangulation, fusion,
+    /// local BA, keyframe culling), and the frames that come meanwhile are tracked against a
+    /// snapshot of the map as it was at the keyframe ([`Map::snapshot`]). When the map comes
+    /// back (checked at each frame, [`Tracker::poll_mapping`]), the frames tracked meanwhile
+    /// go into its trajectory relative to their reference keyframes, so they follow the local
+    /// BA, and the keyframe is reported as [`FrameReport::mapped`] with its loop result.
+    /// A frame that should become a keyframe while the map is away is not made one, unless
+    /// tracking is fading, when it waits for the map; a lost frame also waits for it (to
+    /// relocalise with the BoW database). Results then depend on timing. It supersedes
+    /// [`Tracker::set_local_ba_thread`]. Off (the default), local mapping runs in
+    /// [`Tracker::track`]; switching it off waits for the map.
+    ///
+    /// # Errors
+    /// [`dkslam_map::MapError::Thread`] when the thread cannot be started or has stopped;
+    /// errors of the local mapping that was in flight.
+    pub fn set_mapping_thread(&mut self, on: bool) -> Result<()> {
+        match (on, self.mapping_thread.is_some()) {
+            (true, false) => {
+                self.merge_local_ba()?;
+                self.mapping_thread = Some(MappingThread::spawn(self.config, self.camera)?);
+            }
+            (false, true) => {
+                if let Some(m) = self.poll_mapping(true)? {
+                    self.unreported = Some(m);
+                }
+                self.mapping_thread = None;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Takes the map back from the mapping thread if it is done with it (`wait`: waiting for
+    /// it), replays on it what was tracked meanwhile, and returns the keyframe it mapped with
+    /// that keyframe's loop result (also when it came back in [`Tracker::map_mut`] since the
+    /// last report). `None` without the thread or while it still works.
+    ///
+    /// # Errors
+    /// [`dkslam_map::MapError::Thread`] when the thread has stopped (its map is lost; tracking
+    /// goes on in the snapshot); an error of the local mapping itself, after the map is back.
+    pub fn poll_mapping(
+        &mut self,
+        wait: bool,
+    ) -> Result<Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>> {
+        if let Some(e) = self.mapping_error.take() {
+            return Err(e);
+        }
+        if let Some(m) = self.unreported.take() {
+            return Ok(Some(m));
+        }
+        let Some(thread) = self.mapping_thread.as_mut() else {
+            return Ok(None);
+        };
+        let polled = thread.poll(wait);
+        let m = match polled {
+            Ok(Some(m)) => m,
+            Ok(None) => return Ok(None),
+            Err(e) => {
+                self.away = None;
+                return Err(e);
+            }
+        };
+        self.map_back(m)
+    }
+
+    fn map_back(
+        &mut self,
+        m: Mapped,
+    ) -> Result<Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>> {
+        let snapshot = std::mem::replace(&mut self.map, *m.map);
+        let away = self.away.take();
+        if let Some(a) = away {
+            for record in snapshot.frames().iter().skip(a.frames_before) {
+                match self.map.append_frame_record(*record) {
+                    Ok(()) => {}
+                    Err(dkslam_map::MapError::UnknownKeyframe(_)) => {
+                        // Its reference keyframe was culled on the thread: record it against
+                        // the keyframe just mapped (or the newest), at its tracked pose.
+                        let world = record.pose.and_then(|p| {
+                            snapshot
+                                .keyframe(p.reference)
+                                .map(|k| k.world_from_cam().compose(&p.reference_from_cam))
+                        });
+                        let reference = Some(m.keyframe)
+                            .filter(|k| self.map.keyframe(*k).is_some())
+                            .or_else(|| self.map.last_keyframe().map(|k| k.id()));
+                        match (world, reference) {
+                            (Some(w), Some(r)) => {
+                                self.map.record_frame(record.timestamp_ns, &w, r)?;
+                            }
+                            _ => self.map.record_lost_frame(record.timestamp_ns),
+                        }
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
+            for (l, found) in a.counts {
+                let _ = if found {
+                    self.map.increase_found(l, 1)
+                } else {
+                    self.map.increase_visible(l, 1)
+                };
+            }
+        }
+        if let Some(e) = m.error {
+            return Err(e);
+        }
+        self.recent_landmarks = m.recent;
+        tracing::debug!(keyframe = %m.keyframe, time = ?m.time, "local mapping back from its thread");
+        // The keyframe's frame, when it is still the last one, takes its new matches (as after
+        // local mapping in place).
+        if let (Some(last), Some(k)) = (self.last.as_mut(), self.map.keyframe(m.keyframe)) {
+            if last.timestamp_ns == k.timestamp_ns() && last.landmarks.len() == k.len() {
+                last.landmarks = k.landmarks().to_vec();
+            }
+        }
+        self.reread_last_frame();
+        Ok(Some((m.keyframe, m.loop_result)))
+    }
+
+    /// A keyframe back from the mapping thread later in a frame: for this frame's report, or
+    /// for the next one when this one already has one.
+    fn back_later(
+        &mut self,
+        mapped: &mut Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>,
+        reported: bool,
+        back: Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>,
+    ) {
+        if back.is_none() {
+            return;
+        }
+        if reported || mapped.is_some() {
+            self.unreported = back;
+        } else {
+            *mapped = back;
+        }
+    }
+
+    /// Takes the map back from the mapping thread if it is done with it, without waiting;
+    /// the keyframe it mapped is reported with the next frame. Returns whether the map is here
+    /// (always, without the thread).
+    ///
+    /// # Errors
+    /// As [`Tracker::poll_mapping`].
+    pub fn take_map_back(&mut self) -> Result<bool> {
+        if self.unreported.is_none() && self.mapping_busy() {
+            self.unreported = self.poll_mapping(false)?;
+        }
+        Ok(!self.mapping_busy())
+    }
+
+    /// Counts a landmark as visible (`found` false) or found in a frame, also for the map on
+    /// the mapping thread.
+    fn count(&mut self, l: LandmarkId, found: bool) {
+        let r = if found {
+            self.map.increase_found(l, 1)
+        } else {
+            self.map.increase_visible(l, 1)
+        };
+        if r.is_ok() {
+            if let Some(a) = self.away.as_mut() {
+                a.counts.push((l, found));
+            }
+        }
     }
 
     /// Re-reads the last frame's pose from the map's trajectory (frames are stored relative to
@@ -440,9 +667,15 @@ impl Tracker {
     pub fn archived_maps(&self) -> &[Map] {
         &self.archived_maps
     }
-    /// Takes the map out (the tracker starts again from scratch).
-    pub fn into_map(self) -> Map {
-        self.map
+    /// Takes the map out (the tracker starts again from scratch), waiting for the mapping
+    /// thread to give it back (should that thread have failed, the snapshot tracked against).
+    pub fn into_map(mut self) -> Map {
+        if self.mapping_busy() {
+            if let Err(e) = self.poll_mapping(true) {
+                tracing::warn!(%e, "local mapping failed at the end");
+            }
+        }
+        std::mem::take(&mut self.map)
     }
 
     /// Extracts features from `image` and tracks it.
@@ -518,21 +751,35 @@ impl Tracker {
         // against landmarks that a local BA will move two or more frames later loses the
         // scale on the KITTI snippet (docs/benchmarks.md, "End to end").
         let local_ba_merged = self.merge_local_ba()?;
+        // The mapping thread's map, when it is back. A frame after a lost one waits for it:
+        // relocalisation needs the BoW database, which the snapshot has not.
+        let wait = self.lost_frames > 0 || self.last.is_none();
+        let mapped_before = self.poll_mapping(wait && self.mapping_busy())?;
+        // Back later during this frame (it waited for the map); should one be back already,
+        // the next report has it.
+        let mut mapped = None;
         let mut times = StageTimes::default();
         let keypoints = frame.len();
         let index = frame.index;
         let timestamp_ns = frame.timestamp_ns;
-        let report = |state, pose, tracked, keyframe, times| FrameReport {
-            index,
-            timestamp_ns,
-            state,
-            world_from_cam: pose,
-            keypoints,
-            tracked,
-            keyframe,
-            loop_query: None,
-            local_ba_merged,
-            times,
+        let report = |state, pose, tracked, keyframe, times| {
+            let (mapped, loop_query) = match mapped_before {
+                Some((k, q)) => (Some(k), q),
+                None => (None, None),
+            };
+            FrameReport {
+                index,
+                timestamp_ns,
+                state,
+                world_from_cam: pose,
+                keypoints,
+                tracked,
+                keyframe,
+                mapped,
+                loop_query,
+                local_ba_merged,
+                times,
+            }
         };
         if self.last.is_none() && (self.localization.is_some() || self.relocalise_in_map) {
             let t = Instant::now();
@@ -634,6 +881,11 @@ impl Tracker {
             // descriptor alone, the reference keyframe first, then BoW candidates.
             frame.landmarks.iter_mut().for_each(|l| *l = None);
             frame.outliers.iter_mut().for_each(|o| *o = false);
+            if self.mapping_busy() {
+                // The BoW candidates need the map itself, not the snapshot.
+                let back = self.poll_mapping(true)?;
+                self.back_later(&mut mapped, mapped_before.is_some(), back);
+            }
             if let Some(pose) = self.track_by_keyframes(&mut frame, Some(&last)) {
                 fine = match self.implausible_jump(&pose, &predicted_cam_from_world, gap) {
                     Some(reason) => Err(reason),
@@ -646,7 +898,14 @@ impl Tracker {
             Err(reason) => Err(reason),
             Ok(pose) => {
                 let t = Instant::now();
-                let r = self.track_local_map(&mut frame, &pose);
+                let mut r = self.track_local_map(&mut frame, &pose);
+                if r.is_err() && self.mapping_busy() {
+                    // Against the snapshot, without the landmarks the mapping thread is
+                    // adding: once more against the map itself.
+                    let back = self.poll_mapping(true)?;
+                    self.back_later(&mut mapped, mapped_before.is_some(), back);
+                    r = self.track_local_map(&mut frame, &pose);
+                }
                 times.local_map = t.elapsed();
                 r
             }
@@ -678,7 +937,24 @@ impl Tracker {
                 let motion = cam_from_world.compose(&last.world_from_cam);
                 self.velocity = Some(Se3::exp(&(motion.log() / gap)));
                 let t = Instant::now();
-                let keyframe = if self.localization.is_none() && self.need_keyframe(&frame) {
+                let need = if self.localization.is_none() {
+                    self.need_keyframe(&frame)
+                } else {
+                    KeyframeNeed::No
+                };
+                if need != KeyframeNeed::No && self.mapping_busy() {
+                    // The map is away: a keyframe only when tracking fades, after waiting for
+                    // it (ORB-SLAM does not insert while local mapping is busy).
+                    let back = self.poll_mapping(need == KeyframeNeed::Urgent)?;
+                    tracing::debug!(
+                        frame = index,
+                        ?need,
+                        back = back.is_some(),
+                        "keyframe due while the map is on the mapping thread"
+                    );
+                    self.back_later(&mut mapped, mapped_before.is_some(), back);
+                }
+                let keyframe = if need != KeyframeNeed::No && !self.mapping_busy() {
                     Some(self.insert_keyframe(&mut frame)?)
                 } else {
                     None
@@ -700,7 +976,11 @@ impl Tracker {
                 let tracked = frame.tracked();
                 self.last = Some(frame);
                 let mut r = report(TrackingState::Ok, Some(pose), tracked, keyframe, times);
-                if keyframe.is_some() {
+                if let Some((k, q)) = mapped {
+                    // came back from the mapping thread during this frame
+                    (r.mapped, r.loop_query) = (Some(k), q);
+                } else if keyframe.is_some() && self.mapping_thread.is_none() {
+                    r.mapped = keyframe;
                     r.loop_query = self.last_loop_result.take();
                 }
                 Ok(r)
@@ -710,6 +990,12 @@ impl Tracker {
 
     /// Gives up the map (kept in [`Tracker::archived_maps`]) and starts initialising again.
     fn reset(&mut self) -> Result<()> {
+        // The map on the mapping thread comes back first, to be archived whole; what it
+        // mapped is not reported (loop closing starts again in the new map).
+        if self.mapping_busy() {
+            self.poll_mapping(true)?;
+        }
+        self.unreported = None;
         tracing::warn!(
             frames = self.lost_frames,
             "tracking lost for too long: new map"
@@ -1090,10 +1376,10 @@ impl Tracker {
             ids.push(l);
         }
         for &l in &ids {
-            let _ = self.map.increase_visible(l, 1);
+            self.count(l, false);
         }
-        for l in &already {
-            let _ = self.map.increase_visible(*l, 1);
+        for &l in &already {
+            self.count(l, false);
         }
         let m = &self.config.matching;
         let found = search_by_projection(
@@ -1119,10 +1405,14 @@ impl Tracker {
             cam_from_world,
             &pose,
         );
-        for (l, o) in frame.landmarks.iter().zip(&frame.outliers) {
-            if let (Some(l), false) = (l, o) {
-                let _ = self.map.increase_found(*l, 1);
-            }
+        let found: Vec<LandmarkId> = frame
+            .landmarks
+            .iter()
+            .zip(&frame.outliers)
+            .filter_map(|(l, o)| l.filter(|_| !*o))
+            .collect();
+        for l in found {
+            self.count(l, true);
         }
         frame.drop_outliers();
         if inliers < self.config.min_local_map_inliers {
@@ -1134,11 +1424,11 @@ impl Tracker {
         Ok(pose)
     }
 
-    fn need_keyframe(&self, frame: &Frame) -> bool {
+    fn need_keyframe(&self, frame: &Frame) -> KeyframeNeed {
         let p = &self.config.keyframes;
         let tracked = frame.tracked();
         if tracked < p.min_tracked {
-            return false;
+            return KeyframeNeed::No;
         }
         let since = frame.index.saturating_sub(self.last_keyframe_index);
         let by_count = since >= p.max_frames;
@@ -1171,7 +1461,13 @@ impl Tracker {
             since >= p.min_frames && (tracked as f64) < p.tracked_ratio * reference_tracked as f64;
         // Tracking is fading: insert now, whatever the spacing.
         let weak = since >= 1 && (tracked as f64) < WEAK_TRACKING_RATIO * reference_tracked as f64;
-        by_count || by_time || by_ratio || weak
+        if weak {
+            KeyframeNeed::Urgent
+        } else if by_count || by_time || by_ratio {
+            KeyframeNeed::Due
+        } else {
+            KeyframeNeed::No
+        }
     }
 
     /// The reference keyframe if it is still in the map (local mapping may have culled it),
@@ -1198,6 +1494,23 @@ impl Tracker {
         self.last_keyframe_index = frame.index;
         self.last_keyframe_ns = frame.timestamp_ns;
         let recent = std::mem::take(&mut self.recent_landmarks);
+        if let Some(thread) = self.mapping_thread.as_mut() {
+            // The map goes to the thread; tracking goes on in a snapshot of it.
+            let snapshot = self.map.snapshot();
+            let frames_before = snapshot.frames().len();
+            let map = std::mem::replace(&mut self.map, snapshot);
+            if let Err(map) = thread.start(Box::new(map), kf, recent) {
+                self.map = *map;
+                return Err(crate::mapping_thread::stopped());
+            }
+            self.away = Some(Away {
+                frames_before,
+                counts: Vec::new(),
+            });
+            self.last_loop_result = None;
+            self.reference = Some(kf);
+            return Ok(kf);
+        }
         let (recent, loop_result) = mapping::local_mapping(
             &mut self.map,
             kf,

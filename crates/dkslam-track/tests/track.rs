@@ -137,6 +137,89 @@ fn room_orbit_initialises_and_tracks() {
 }
 
 #[test]
+fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
+    let mut spec = SequenceSpec::new(Preset::RoomOrbit);
+    (spec.width, spec.height, spec.frames, spec.texture_size) = (640, 480, Some(60), 256);
+    let seq = Sequence::new(&spec).expect("sequence");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let ex = ExtractorConfig {
+        levels: 8,
+        max_keypoints: 1000,
+        threads: 1,
+        ..Default::default()
+    };
+    let pyramid = dkslam_track::pyramid_of(&ex);
+    let mut extractor = OrbExtractor::new(ex).expect("orb");
+    let mut tracker = Tracker::new(TrackerConfig::default(), seq.camera).expect("tracker");
+    tracker.set_mapping_thread(true).expect("thread");
+    let (mut inserted, mut mapped) = (Vec::new(), Vec::new());
+    let mut waited = 0;
+    let mut tracked = 0;
+    for i in 0..seq.len() {
+        let image = seq.render_frame(&mut renderer, i);
+        let r = tracker
+            .track_image(&mut extractor, &image, seq.timestamps_ns[i], pyramid)
+            .expect("track");
+        tracked += usize::from(r.state.is_tracked());
+        if let Some(k) = r.keyframe {
+            // the two keyframes of the initial map are mapped in place, without loop results
+            if !matches!(r.state, TrackingState::Initialised) {
+                inserted.push(k);
+            }
+        }
+        if let Some(k) = r.mapped {
+            assert!(
+                r.loop_query.is_some(),
+                "keyframe {k} mapped without its BoW query"
+            );
+            mapped.push(k);
+        }
+        if i % 7 == 0 && tracker.mapping_busy() {
+            // `map_mut` waits for the map; the keyframe comes with the next report
+            let _ = tracker.map_mut();
+            assert!(!tracker.mapping_busy());
+            waited += 1;
+        }
+    }
+    if let Some((k, q)) = tracker.poll_mapping(true).expect("last keyframe") {
+        assert!(q.is_some());
+        mapped.push(k);
+    }
+    assert!(!tracker.mapping_busy());
+    assert!(inserted.len() >= 4, "{} keyframes", inserted.len());
+    assert_eq!(mapped, inserted, "every keyframe mapped once, in order");
+    assert!(tracked >= 50, "{tracked} of 60 frames tracked");
+    let map = tracker.map();
+    map.check().expect("map invariants after the map came back");
+    let traj = map.trajectory();
+    assert_eq!(
+        traj.iter().map(|(t, _)| *t).collect::<Vec<_>>(),
+        seq.timestamps_ns,
+        "every frame in the trajectory once, in order (waited {waited} times)"
+    );
+    // The new landmarks come from triangulation on the thread: more than the two-view map.
+    assert!(
+        map.num_landmarks() > 300,
+        "{} landmarks",
+        map.num_landmarks()
+    );
+    let est = Trajectory::from_se3(
+        traj.into_iter()
+            .enumerate()
+            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
+    );
+    let pairs = associate(&seq.ground_truth(), &est, Association::default()).expect("pairs");
+    let a = ate(&pairs, Some(AlignmentKind::Sim3)).expect("ate");
+    // In place the same frames give 0.06 m; tracking against the snapshot costs some of it.
+    assert!(a.stats.rmse < 0.2, "ATE {} m", a.stats.rmse);
+    // Switching the thread off hands the map back for good; mapping goes on in place.
+    tracker.set_mapping_thread(false).expect("off");
+    let map = tracker.into_map();
+    map.check().expect("map invariants");
+}
+
+#[test]
 fn coarse_stage_tracks_the_start_of_the_room_orbit() {
     let config = TrackerConfig {
         coarse_stage: true,

@@ -133,6 +133,15 @@ pub struct SlamConfig {
     /// On the 2-core reference machine it does not raise the frame rate (docs/benchmarks.md,
     /// "End to end"), hence off by default. Sync mode ignores it.
     pub local_ba_thread: bool,
+    /// Async mode: run each keyframe's whole local mapping (triangulation, fusion, culling,
+    /// local BA) on a mapping thread while the next frames are tracked against a snapshot of
+    /// the map, as ORB-SLAM's `LocalMapping` thread does (default false; see
+    /// `dkslam_track::Tracker::set_mapping_thread`). A frame due to become a keyframe while
+    /// the map is away is not made one unless tracking fades. Results depend on timing. It
+    /// supersedes `local_ba_thread`. Off by default: on the 2-core reference machine it does
+    /// not raise the frame rate and costs accuracy (docs/benchmarks.md, "Mapping thread").
+    /// Sync mode ignores it.
+    pub mapping_thread: bool,
     /// Async mode: verify loop candidates and solve the essential graph of a loop correction
     /// on a loop-closing thread (default true; [`dkslam_loop::LoopWorker`]), so that a loop
     /// closure does not stall tracking; the correction is written back some frames after its
@@ -154,6 +163,7 @@ impl Default for SlamConfig {
             version: SLAM_CONFIG_VERSION,
             mode: Mode::Sync,
             local_ba_thread: false,
+            mapping_thread: false,
             loop_thread: true,
             extractor: ExtractorSettings::default(),
             tracker: TrackerConfig::default(),

@@ -138,7 +138,9 @@ impl AsyncSlam {
         if core.config.loop_closing.enabled && core.config.loop_thread {
             core.run_loop_closing_on_a_thread()?;
         }
-        if core.config.local_ba_thread {
+        if core.config.mapping_thread {
+            core.run_local_mapping_on_a_thread()?;
+        } else if core.config.local_ba_thread {
             core.run_local_ba_on_a_thread()?;
         }
         let (images, image_rx) = mpsc::sync_channel::<(usize, GrayImage, i64)>(QUEUE_FRAMES);

@@ -190,15 +190,21 @@ pub(crate) struct Core {
     global_ba: Option<BaWorker>,
     /// Async mode: the loop-closing thread.
     loop_worker: Option<LoopWorker>,
+    /// Keyframes whose local mapping finished, with their loop results and the map (epoch)
+    /// they belong to, waiting for the map to be back from the mapping thread (loop closing
+    /// needs the map itself; in place, they are handled at once).
+    mapped: std::collections::VecDeque<(KeyframeId, Option<dkslam_bow::LoopResult>, usize)>,
 }
 
 impl Core {
     /// Tracks one frame and runs loop closing on its keyframe.
     pub(crate) fn process(&mut self, e: Extracted) -> crate::Result<FrameOutcome> {
         let epoch = self.tracker.archived_maps().len();
+        // With the mapping thread, what needs the map itself waits until it is back.
+        let home = self.tracker.take_map_back()?;
         let global_ba_merged = match self.global_ba.as_mut() {
-            Some(w) => merge_global_ba(w, self.tracker.map_mut(), epoch, false)?,
-            None => None,
+            Some(w) if home => merge_global_ba(w, self.tracker.map_mut(), epoch, false)?,
+            _ => None,
         };
         if global_ba_merged.is_some() {
             // Frames follow their keyframes; a local BA solved before the merge is dropped.
@@ -208,13 +214,18 @@ impl Core {
         // before this frame is tracked.
         let mut loop_closure = None;
         let mut loop_time = Duration::ZERO;
-        if let Some(w) = self.loop_worker.as_mut() {
+        if let Some(w) = self.loop_worker.as_mut().filter(|_| home) {
             let t = Instant::now();
             let outcomes = w.poll(self.tracker.map_mut(), epoch, false)?;
             for c in outcomes.into_iter().filter_map(LoopOutcome::into_closure) {
                 loop_closure = Some(self.loop_closed(c)?);
             }
             loop_time = t.elapsed();
+        }
+        if home {
+            let (c, t) = self.handle_mapped()?;
+            loop_closure = c.or(loop_closure);
+            loop_time += t;
         }
         for o in &mut self.observers {
             o.frame_input(e.index, e.timestamp_ns, &e.image, &e.features);
@@ -231,24 +242,17 @@ impl Core {
             map_keyframes: 0,
             loops_closed: 0,
         };
-        if let Some(kf) = outcome.report.keyframe {
-            for o in &mut self.observers {
-                o.keyframe_inserted(kf, self.tracker.map());
+        if let Some(kf) = outcome.report.mapped {
+            let epoch = self.tracker.archived_maps().len();
+            self.mapped
+                .push_back((kf, outcome.report.loop_query, epoch));
+        }
+        if !self.tracker.mapping_busy() {
+            let (c, t) = self.handle_mapped()?;
+            if c.is_some() {
+                outcome.loop_closure = c;
             }
-            if let Some(q) = outcome.report.loop_query.as_ref() {
-                let t = Instant::now();
-                let epoch = self.tracker.archived_maps().len();
-                if let Some(w) = self.loop_worker.as_mut() {
-                    w.submit(self.tracker.map(), epoch, kf, q)?;
-                } else if let Some(c) = self
-                    .closer
-                    .process(self.tracker.map_mut(), kf, q)?
-                    .into_closure()
-                {
-                    outcome.loop_closure = Some(self.loop_closed(c)?);
-                }
-                outcome.loop_time += t.elapsed();
-            }
+            outcome.loop_time += t;
         }
         if self
             .last_state
@@ -272,6 +276,36 @@ impl Core {
             o.frame(&outcome);
         }
         Ok(outcome)
+    }
+
+    /// Keyframes mapped (in place, or back from the mapping thread; the map must be here):
+    /// the observers hear of them, loop closing takes their loop results. Returns the loop
+    /// closed, if any, and the time loop closing took.
+    fn handle_mapped(&mut self) -> crate::Result<(Option<Box<LoopClosure>>, Duration)> {
+        let mut closed = None;
+        let mut time = Duration::ZERO;
+        let epoch = self.tracker.archived_maps().len();
+        while let Some((kf, q, e)) = self.mapped.pop_front() {
+            if e != epoch || self.tracker.map().keyframe(kf).is_none() {
+                continue;
+            }
+            for o in &mut self.observers {
+                o.keyframe_inserted(kf, self.tracker.map());
+            }
+            let Some(q) = q else { continue };
+            let t = Instant::now();
+            if let Some(w) = self.loop_worker.as_mut() {
+                w.submit(self.tracker.map(), epoch, kf, &q)?;
+            } else if let Some(c) = self
+                .closer
+                .process(self.tracker.map_mut(), kf, &q)?
+                .into_closure()
+            {
+                closed = Some(self.loop_closed(c)?);
+            }
+            time += t.elapsed();
+        }
+        Ok((closed, time))
     }
 
     /// A loop was closed (in place, or written back by the loop thread): the deferred global
@@ -315,11 +349,23 @@ impl Core {
         Ok(self.tracker.set_local_ba_thread(true)?)
     }
 
+    /// Async mode: runs each keyframe's whole local mapping on a mapping thread from now on.
+    pub(crate) fn run_local_mapping_on_a_thread(&mut self) -> crate::Result<()> {
+        Ok(self.tracker.set_mapping_thread(true)?)
+    }
+
     /// Waits for the local and global BA in flight, merges them, and stops their threads (the
     /// end of an async run). Returns what the global BA's merge changed.
     pub(crate) fn finish_threads(&mut self) -> crate::Result<Option<BaImportReport>> {
         self.tracker.set_local_ba_thread(false)?;
         let epoch = self.tracker.archived_maps().len();
+        if self.tracker.mapping_busy() {
+            if let Some((kf, q)) = self.tracker.poll_mapping(true)? {
+                self.mapped.push_back((kf, q, epoch));
+            }
+        }
+        self.tracker.set_mapping_thread(false)?;
+        self.handle_mapped()?;
         if let Some(mut w) = self.loop_worker.take() {
             let outcomes = w.poll(self.tracker.map_mut(), epoch, true)?;
             for c in outcomes.into_iter().filter_map(LoopOutcome::into_closure) {
@@ -458,6 +504,7 @@ impl Slam {
                 loops: Vec::new(),
                 global_ba: None,
                 loop_worker: None,
+                mapped: std::collections::VecDeque::new(),
             },
         })
     }

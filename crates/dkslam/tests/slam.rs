@@ -269,6 +269,55 @@ fn async_mode_solves_local_ba_on_the_mapping_thread() {
 }
 
 #[test]
+fn async_mode_runs_local_mapping_on_the_mapping_thread() {
+    let seq = sequence(60);
+    let (sync, sync_out) = run(&seq);
+    let config = SlamConfig {
+        mapping_thread: true,
+        ..SlamConfig::default()
+    };
+    let mut slam = dkslam::AsyncSlam::new(config, seq.camera).expect("async");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let mut outcomes = submit_all(&mut slam, &seq, &mut renderer);
+    let (slam, rest) = slam.finish().expect("finish");
+    outcomes.extend(rest);
+    assert_eq!(outcomes.len(), seq.len());
+    let inserted: Vec<_> = outcomes
+        .iter()
+        .filter(|o| !matches!(o.report.state, TrackingState::Initialised))
+        .filter_map(|o| o.report.keyframe)
+        .collect();
+    let mapped: Vec<_> = outcomes.iter().filter_map(|o| o.report.mapped).collect();
+    assert!(inserted.len() >= 5, "{} keyframes", inserted.len());
+    // Each keyframe comes back once, in order, at its frame or later; the last may come back
+    // at `finish`.
+    assert!(
+        mapped == inserted || mapped[..] == inserted[..inserted.len() - 1],
+        "mapped {mapped:?}, inserted {inserted:?}"
+    );
+    // In sync mode each keyframe is mapped at its own frame.
+    assert!(sync_out.iter().all(|o| o.report.mapped == o.report.keyframe
+        || matches!(o.report.state, TrackingState::Initialised)));
+    slam.map().check().expect("map invariants");
+    assert_eq!(slam.trajectory().len(), seq.len());
+    let tracked =
+        |o: &[dkslam::FrameOutcome]| o.iter().filter(|o| o.report.state.is_tracked()).count();
+    let (a, s) = (tracked(&outcomes), tracked(&sync_out));
+    assert!(a + 5 >= s && a > 50, "async tracked {a}, sync {s}");
+    let (ate_async, ate_sync) = (
+        ate_sim3(&seq, &slam.trajectory()),
+        ate_sim3(&seq, &sync.trajectory()),
+    );
+    // Tracking against the snapshot costs accuracy (docs/benchmarks.md, "Mapping thread");
+    // the bound catches a broken merge, not a target.
+    assert!(
+        ate_async < 3.0 * ate_sync + 0.05,
+        "ATE async {ate_async:.4} m, sync {ate_sync:.4} m"
+    );
+}
+
+#[test]
 fn a_loaded_map_goes_on_growing_in_its_own_frame() {
     let seq = sequence(45);
     let (whole, _) = run(&seq);

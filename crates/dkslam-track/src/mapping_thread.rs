@@ -1,0 +1,156 @@
+//! Local mapping on its own thread (ORB-SLAM's `LocalMapping` thread), for
+//! [`crate::Tracker::set_mapping_thread`]: the map itself goes to the thread with the new
+//! keyframe, the thread runs the whole of [`mapping::local_mapping`] on it (BoW vector,
+//! culling, triangulation, fusion, local BA, keyframe culling) and sends it back. Meanwhile the
+//! tracker tracks against a [`Map::snapshot`] taken when the keyframe was inserted, and keeps
+//! a journal of what it writes (frames, visibility counters) to replay on the map when it
+//! comes back.
+
+use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use dkslam_bow::LoopResult;
+use dkslam_geom::PinholeCamera;
+use dkslam_map::{KeyframeId, LandmarkId, Map, MapError};
+
+use crate::config::TrackerConfig;
+use crate::error::{Result, TrackError};
+use crate::mapping;
+
+struct Job {
+    map: Box<Map>,
+    keyframe: KeyframeId,
+    recent: Vec<LandmarkId>,
+}
+
+/// A map back from the mapping thread.
+pub(crate) struct Mapped {
+    pub(crate) map: Box<Map>,
+    pub(crate) keyframe: KeyframeId,
+    /// The landmarks still recent after this keyframe; empty when mapping failed.
+    pub(crate) recent: Vec<LandmarkId>,
+    pub(crate) loop_result: Option<LoopResult>,
+    /// How long local mapping took on the thread.
+    pub(crate) time: Duration,
+    /// A failure of local mapping (a bug); the map is still the one sent, in whatever state
+    /// the failed step left it.
+    pub(crate) error: Option<TrackError>,
+}
+
+/// The thread; one keyframe at a time (the map is either here or there).
+pub(crate) struct MappingThread {
+    jobs: Option<SyncSender<Job>>,
+    done: Receiver<Mapped>,
+    thread: Option<JoinHandle<()>>,
+    busy: bool,
+}
+
+pub(crate) fn stopped() -> TrackError {
+    TrackError::Map(MapError::Thread(
+        "the local-mapping thread stopped (it panicked); the map it held is lost".into(),
+    ))
+}
+
+impl MappingThread {
+    pub(crate) fn spawn(config: TrackerConfig, camera: PinholeCamera) -> Result<Self> {
+        let (jobs, job_rx) = mpsc::sync_channel::<Job>(1);
+        let (done_tx, done) = mpsc::channel::<Mapped>();
+        let thread = std::thread::Builder::new()
+            .name("dkslam-mapping".into())
+            .spawn(move || {
+                for mut job in job_rx {
+                    let t = Instant::now();
+                    let r = mapping::local_mapping(
+                        &mut job.map,
+                        job.keyframe,
+                        job.recent,
+                        &config,
+                        &camera,
+                        true,
+                    );
+                    let time = t.elapsed();
+                    let (recent, loop_result, error) = match r {
+                        Ok((recent, q)) => (recent, q, None),
+                        Err(e) => (Vec::new(), None, Some(e)),
+                    };
+                    let mapped = Mapped {
+                        map: job.map,
+                        keyframe: job.keyframe,
+                        recent,
+                        loop_result,
+                        time,
+                        error,
+                    };
+                    if done_tx.send(mapped).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| {
+                TrackError::Map(MapError::Thread(format!(
+                    "cannot start the local-mapping thread: {e}"
+                )))
+            })?;
+        Ok(Self {
+            jobs: Some(jobs),
+            done,
+            thread: Some(thread),
+            busy: false,
+        })
+    }
+
+    /// Whether the map is on the thread.
+    pub(crate) fn busy(&self) -> bool {
+        self.busy
+    }
+
+    /// Sends `map` to the thread to map `keyframe`; it must not be busy. Should the thread
+    /// have stopped, the map comes back as the error.
+    pub(crate) fn start(
+        &mut self,
+        map: Box<Map>,
+        keyframe: KeyframeId,
+        recent: Vec<LandmarkId>,
+    ) -> std::result::Result<(), Box<Map>> {
+        debug_assert!(!self.busy, "one keyframe at a time");
+        let job = Job {
+            map,
+            keyframe,
+            recent,
+        };
+        match self.jobs.as_ref() {
+            Some(jobs) => jobs.send(job).map_err(|e| e.0.map)?,
+            None => return Err(job.map),
+        }
+        self.busy = true;
+        Ok(())
+    }
+
+    /// The map back, when the thread is done with it; `wait` blocks until it is.
+    pub(crate) fn poll(&mut self, wait: bool) -> Result<Option<Mapped>> {
+        if !self.busy {
+            return Ok(None);
+        }
+        let m = if wait {
+            self.done.recv().map_err(|_| stopped())?
+        } else {
+            match self.done.try_recv() {
+                Ok(m) => m,
+                Err(TryRecvError::Empty) => return Ok(None),
+                Err(TryRecvError::Disconnected) => return Err(stopped()),
+            }
+        };
+        self.busy = false;
+        Ok(Some(m))
+    }
+}
+
+impl Drop for MappingThread {
+    fn drop(&mut self) {
+        self.jobs = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
