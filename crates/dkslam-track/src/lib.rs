@@ -8,8 +8,9 @@
 //! [`FrameReport`] with a typed [`TrackingState`] (why initialisation refused, why tracking was
 //! lost) and, when tracked, its `world_from_cam`. The map ([`Tracker::map`]) holds keyframes,
 //! landmarks and every frame's pose relative to its reference keyframe; mapping runs
-//! synchronously, so a run is deterministic for a given configuration (all RANSAC draws are
-//! seeded by [`TrackerConfig::seed`]).
+//! synchronously by default, so a run is deterministic for a given configuration (all RANSAC
+//! draws are seeded by [`TrackerConfig::seed`]). [`Tracker::set_mapping_thread`] runs it on a
+//! thread of its own instead, ORB-SLAM's way, with results that depend on timing.
 //!
 //! ```
 //! use dkslam_data::synth::{Preset, Sequence, SequenceSpec};

@@ -835,7 +835,10 @@ impl Tracker {
             let kf = matches!(state, TrackingState::Initialised)
                 .then(|| self.map.last_keyframe().map(|k| k.id()))
                 .flatten();
-            return Ok(report(state, pose, tracked, kf, times));
+            // The initial map is made (and bundle adjusted) in place.
+            let mut r = report(state, pose, tracked, kf, times);
+            r.mapped = r.mapped.or(kf);
+            return Ok(r);
         }
         let Some(last) = self.last.take() else {
             return Ok(report(

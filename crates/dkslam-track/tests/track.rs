@@ -168,12 +168,18 @@ fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
                 inserted.push(k);
             }
         }
-        if let Some(k) = r.mapped {
-            assert!(
-                r.loop_query.is_some(),
-                "keyframe {k} mapped without its BoW query"
-            );
-            mapped.push(k);
+        match r.mapped {
+            Some(k) if matches!(r.state, TrackingState::Initialised) => {
+                assert_eq!(r.keyframe, Some(k), "the initial map is mapped in place");
+            }
+            Some(k) => {
+                assert!(
+                    r.loop_query.is_some(),
+                    "keyframe {k} mapped without its BoW query"
+                );
+                mapped.push(k);
+            }
+            None => {}
         }
         if i % 7 == 0 && tracker.mapping_busy() {
             // `map_mut` waits for the map; the keyframe comes with the next report

@@ -138,9 +138,11 @@ pub struct SlamConfig {
     /// the map, as ORB-SLAM's `LocalMapping` thread does (default false; see
     /// `dkslam_track::Tracker::set_mapping_thread`). A frame due to become a keyframe while
     /// the map is away is not made one unless tracking fades. Results depend on timing. It
-    /// supersedes `local_ba_thread`. Off by default: on the 2-core reference machine it does
-    /// not raise the frame rate and costs accuracy (docs/benchmarks.md, "Mapping thread").
-    /// Sync mode ignores it.
+    /// supersedes `local_ba_thread`. Off by default: on the 2-core reference machine, with
+    /// the default keyframe rule, it lowers the frame rate and widens the error's spread; with
+    /// ORB-SLAM's keyframe rule it pays (KITTI snippet 13.0 frames/s, 0.090 m;
+    /// docs/configs/orb-slam-mapping-thread.toml, docs/benchmarks.md "Mapping thread"). Sync
+    /// mode ignores it.
     pub mapping_thread: bool,
     /// Async mode: verify loop candidates and solve the essential graph of a loop correction
     /// on a loop-closing thread (default true; [`dkslam_loop::LoopWorker`]), so that a loop

@@ -11,13 +11,17 @@
 //! ```
 //!
 //! Extraction and tracking of consecutive frames overlap, so the rate is set by the slower of
-//! the two instead of their sum. Local mapping (triangulation, fusion, culling) stays on the
-//! tracking thread, between frames; its local BA stays there too unless
+//! the two instead of their sum. By default local mapping (triangulation, fusion, culling)
+//! stays on the tracking thread, between frames; its local BA stays there too unless
 //! [`crate::SlamConfig::local_ba_thread`] is set, which solves it on a mapping thread
 //! ([`dkslam_track::Tracker::set_local_ba_thread`]) and writes it back before the next frame
-//! is tracked. With the two cores of the reference machine the extraction thread keeps one
-//! busy and tracking with local mapping the other, so the mapping thread does not raise the
-//! rate there (docs/benchmarks.md).
+//! is tracked. With [`crate::SlamConfig::mapping_thread`] the whole of local mapping runs on a
+//! mapping thread instead, ORB-SLAM's way ([`dkslam_track::Tracker::set_mapping_thread`]):
+//! the map goes there with each new keyframe, the next frames are tracked against a snapshot
+//! of it, and what they wrote is replayed on the map when it comes back; meanwhile the global
+//! BA merge and the loop write-back wait for it. With the two cores of the reference machine
+//! the extraction thread keeps one busy and tracking with local mapping the other, so neither
+//! mapping thread raises the rate there (docs/benchmarks.md, "Mapping thread").
 //!
 //! Loop closing ([`crate::SlamConfig::loop_thread`], on by default; [`dkslam_loop::LoopWorker`]):
 //! the tracking thread selects each keyframe's loop candidates; when there are some, it copies

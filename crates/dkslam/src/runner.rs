@@ -54,6 +54,9 @@ pub struct RunOptions {
     /// Async mode with the local BA on a mapping thread
     /// ([`crate::SlamConfig::local_ba_thread`]).
     pub local_ba_thread: bool,
+    /// Async mode with the whole of local mapping on a mapping thread
+    /// ([`crate::SlamConfig::mapping_thread`]).
+    pub mapping_thread: bool,
     /// Write a rerun recording of the run here (needs the `rerun` cargo feature).
     pub rerun: Option<PathBuf>,
     /// Stop (cleanly) when this flag is set, e.g. by a Ctrl-C handler.
@@ -78,6 +81,7 @@ impl Default for RunOptions {
             coarse: false,
             async_mode: false,
             local_ba_thread: false,
+            mapping_thread: false,
             rerun: None,
             stop: None,
         }
@@ -211,6 +215,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         coarse,
         async_mode,
         local_ba_thread,
+        mapping_thread,
         rerun,
         stop,
     } = opts;
@@ -230,14 +235,20 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     if coarse {
         cfg.tracker.coarse_stage = true;
     }
-    if async_mode || *local_ba_thread {
+    if async_mode || *local_ba_thread || *mapping_thread {
         cfg.mode = crate::Mode::Async;
     }
     if *local_ba_thread {
         cfg.local_ba_thread = true;
     }
-    // The mapping thread exists in async mode only.
-    let mapping_thread = cfg.mode == crate::Mode::Async && cfg.local_ba_thread;
+    if *mapping_thread {
+        cfg.mapping_thread = true;
+    }
+    // The mapping threads exist in async mode only; the whole local mapping supersedes the
+    // local BA alone.
+    let concurrent_mapping = cfg.mode == crate::Mode::Async && cfg.mapping_thread;
+    let local_ba_thread =
+        cfg.mode == crate::Mode::Async && cfg.local_ba_thread && !concurrent_mapping;
     let seq;
     let textures;
     let mut data = match dataset {
@@ -324,7 +335,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             "off"
         },
         cfg.mode.name(),
-        if mapping_thread {
+        if concurrent_mapping {
+            " (local mapping on a mapping thread)"
+        } else if local_ba_thread {
             " (local BA on a mapping thread)"
         } else {
             ""
@@ -522,7 +535,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "loop_closing": cfg.loop_closing.enabled,
         "coarse_stage": cfg.tracker.coarse_stage,
         "mode": cfg.mode.name(),
-        "local_ba_thread": mapping_thread,
+        "local_ba_thread": local_ba_thread,
+        "mapping_thread": concurrent_mapping,
         "frames": n,
         "tracked": tracked,
         "maps": slam.archived_maps().len() + 1,

@@ -359,10 +359,9 @@ impl Core {
     pub(crate) fn finish_threads(&mut self) -> crate::Result<Option<BaImportReport>> {
         self.tracker.set_local_ba_thread(false)?;
         let epoch = self.tracker.archived_maps().len();
-        if self.tracker.mapping_busy() {
-            if let Some((kf, q)) = self.tracker.poll_mapping(true)? {
-                self.mapped.push_back((kf, q, epoch));
-            }
+        // The keyframe on the mapping thread, and one back but not reported yet.
+        while let Some((kf, q)) = self.tracker.poll_mapping(true)? {
+            self.mapped.push_back((kf, q, epoch));
         }
         self.tracker.set_mapping_thread(false)?;
         self.handle_mapped()?;

@@ -381,9 +381,27 @@ fn the_mapping_thread_flag_runs_async_with_local_ba_on_its_thread() {
     assert_eq!(s["local_ba_thread"], true, "{s}");
     assert!(s["tracked"].as_u64().unwrap() >= 25, "{s}");
     assert!(s["keyframes"].as_u64().unwrap() >= 3, "{s}");
+    assert_eq!(s["mapping_thread"], false, "{s}");
     // Without the flag it is off.
     let s = run_ok(dir.path(), &["--frames".as_ref(), "3".as_ref()], "plain");
     assert_eq!(s["local_ba_thread"], false, "{s}");
+    assert_eq!(s["mapping_thread"], false, "{s}");
+    // --mapping-thread: the whole local mapping on its thread (it supersedes the local BA one).
+    let s = run_ok(
+        dir.path(),
+        &[
+            "--frames".as_ref(),
+            "30".as_ref(),
+            "--mapping-thread".as_ref(),
+            "--local-ba-thread".as_ref(),
+        ],
+        "lm",
+    );
+    assert_eq!(s["mode"], "async", "{s}");
+    assert_eq!(s["mapping_thread"], true, "{s}");
+    assert_eq!(s["local_ba_thread"], false, "{s}");
+    assert!(s["tracked"].as_u64().unwrap() >= 25, "{s}");
+    assert!(s["keyframes"].as_u64().unwrap() >= 3, "{s}");
 }
 
 #[test]

@@ -288,7 +288,11 @@ fn async_mode_runs_local_mapping_on_the_mapping_thread() {
         .filter(|o| !matches!(o.report.state, TrackingState::Initialised))
         .filter_map(|o| o.report.keyframe)
         .collect();
-    let mapped: Vec<_> = outcomes.iter().filter_map(|o| o.report.mapped).collect();
+    let mapped: Vec<_> = outcomes
+        .iter()
+        .filter(|o| !matches!(o.report.state, TrackingState::Initialised))
+        .filter_map(|o| o.report.mapped)
+        .collect();
     assert!(inserted.len() >= 5, "{} keyframes", inserted.len());
     // Each keyframe comes back once, in order, at its frame or later; the last may come back
     // at `finish`.
@@ -297,8 +301,9 @@ fn async_mode_runs_local_mapping_on_the_mapping_thread() {
         "mapped {mapped:?}, inserted {inserted:?}"
     );
     // In sync mode each keyframe is mapped at its own frame.
-    assert!(sync_out.iter().all(|o| o.report.mapped == o.report.keyframe
-        || matches!(o.report.state, TrackingState::Initialised)));
+    assert!(sync_out
+        .iter()
+        .all(|o| o.report.mapped == o.report.keyframe));
     slam.map().check().expect("map invariants");
     assert_eq!(slam.trajectory().len(), seq.len());
     let tracked =

@@ -105,6 +105,12 @@ enum Command {
         /// `local_ba_thread = true`; docs/benchmarks.md, "End to end").
         #[arg(long)]
         local_ba_thread: bool,
+        /// Async mode with each keyframe's whole local mapping (triangulation, fusion,
+        /// culling, local BA) on a mapping thread while the next frames are tracked against a
+        /// snapshot of the map (the configuration's `mapping_thread = true`; docs/benchmarks.md,
+        /// "Mapping thread").
+        #[arg(long)]
+        mapping_thread: bool,
         /// Write a rerun recording (.rrd: camera path, keyframes, map points, image with
         /// keypoints) to this file; needs a build with `--features rerun`.
         #[arg(long, value_name = "FILE.rrd")]
@@ -347,6 +353,7 @@ fn main() {
             coarse,
             async_mode,
             local_ba_thread,
+            mapping_thread,
             rerun,
         } => {
             // Ctrl-C stops after the current frame; everything up to it is still written.
@@ -373,6 +380,7 @@ fn main() {
                 coarse: *coarse,
                 async_mode: *async_mode,
                 local_ba_thread: *local_ba_thread,
+                mapping_thread: *mapping_thread,
                 rerun: rerun.clone(),
                 stop: Some(stop),
             };
