@@ -140,7 +140,7 @@ pub struct SlamConfig {
     /// the map is away is not made one unless tracking fades. Results depend on timing. It
     /// supersedes `local_ba_thread`. Off by default: on the 2-core reference machine, with
     /// the default keyframe rule, it lowers the frame rate and widens the error's spread; with
-    /// ORB-SLAM's keyframe rule it pays (KITTI snippet 13.0 frames/s, 0.090 m;
+    /// ORB-SLAM's keyframe rule it pays (KITTI snippet 12-16 frames/s, median 0.090 m;
     /// docs/configs/orb-slam-mapping-thread.toml, docs/benchmarks.md "Mapping thread"). Sync
     /// mode ignores it.
     pub mapping_thread: bool,
