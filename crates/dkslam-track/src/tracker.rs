@@ -245,6 +245,7 @@ impl std::fmt::Debug for Tracker {
             .field("map", &self.map)
             .field("initialised", &self.last.is_some())
             .field("reference", &self.reference)
+            .field("mapping_busy", &self.mapping_busy())
             .finish()
     }
 }
