@@ -109,11 +109,17 @@ impl Map {
     }
 
     fn frame_pose(&self, f: &FrameRecord) -> (i64, Option<Se3>) {
-        let pose = f.pose.and_then(|p| {
+        (f.timestamp_ns, self.world_from_frame(f))
+    }
+
+    /// A frame record's current `world_from_cam` in this map (its reference keyframe's pose
+    /// composed with the stored relative pose); `None` for a lost frame or an unknown
+    /// reference keyframe.
+    pub fn world_from_frame(&self, f: &FrameRecord) -> Option<Se3> {
+        f.pose.and_then(|p| {
             self.keyframe(p.reference)
                 .map(|kf| kf.world_from_cam().compose(&p.reference_from_cam))
-        });
-        (f.timestamp_ns, pose)
+        })
     }
 
     /// The keyframe trajectory: `(timestamp_ns, world_from_cam)` of every keyframe by id.

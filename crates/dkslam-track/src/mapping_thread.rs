@@ -127,22 +127,24 @@ impl MappingThread {
         Ok(())
     }
 
-    /// The map back, when the thread is done with it; `wait` blocks until it is.
+    /// The map back, when the thread is done with it; `wait` blocks until it is. Should the
+    /// thread have stopped, the error (once; the map it held is lost).
     pub(crate) fn poll(&mut self, wait: bool) -> Result<Option<Mapped>> {
         if !self.busy {
             return Ok(None);
         }
         let m = if wait {
-            self.done.recv().map_err(|_| stopped())?
+            self.done.recv().ok()
         } else {
             match self.done.try_recv() {
-                Ok(m) => m,
+                Ok(m) => Some(m),
                 Err(TryRecvError::Empty) => return Ok(None),
-                Err(TryRecvError::Disconnected) => return Err(stopped()),
+                Err(TryRecvError::Disconnected) => None,
             }
         };
+        // Back, or lost with the thread: either way nothing is in flight any more.
         self.busy = false;
-        Ok(Some(m))
+        m.map(Some).ok_or_else(stopped)
     }
 }
 

@@ -213,13 +213,16 @@ pub struct Tracker {
     /// While the map is on the mapping thread: what was written into the snapshot tracked
     /// against meanwhile, to replay on the map when it comes back.
     away: Option<Away>,
-    /// A keyframe whose map came back outside [`Tracker::track`] (in [`Tracker::map_mut`]),
-    /// with its loop result, for the next report.
-    unreported: Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>,
+    /// Keyframes whose map came back without being reported yet (in [`Tracker::map_mut`],
+    /// or later in a frame that already reports one), oldest first, for the next reports.
+    unreported: std::collections::VecDeque<MappedKeyframe>,
     /// A failure of the mapping thread noticed in [`Tracker::map_mut`], for the next
     /// [`Tracker::track`].
     mapping_error: Option<TrackError>,
 }
+
+/// A keyframe whose local mapping finished, with its BoW loop result.
+type MappedKeyframe = (KeyframeId, Option<dkslam_bow::LoopResult>);
 
 /// What the tracker wrote into the snapshot while the map was on the mapping thread.
 struct Away {
@@ -292,7 +295,7 @@ impl Tracker {
             local_ba_for: None,
             mapping_thread: None,
             away: None,
-            unreported: None,
+            unreported: std::collections::VecDeque::new(),
             mapping_error: None,
         })
     }
@@ -379,12 +382,8 @@ impl Tracker {
     /// map to come back (the keyframe it mapped is reported with the next frame, as is a
     /// failure of the thread).
     pub fn map_mut(&mut self) -> &mut Map {
-        if self.mapping_busy() {
-            match self.poll_mapping(true) {
-                Ok(Some(m)) => self.unreported = Some(m),
-                Ok(None) => {}
-                Err(e) => self.mapping_error = Some(e),
-            }
+        if let Err(e) = self.bring_map_back(true) {
+            self.mapping_error = Some(e);
         }
         &mut self.map
     }
@@ -420,9 +419,7 @@ impl Tracker {
                 self.mapping_thread = Some(MappingThread::spawn(self.config, self.camera)?);
             }
             (false, true) => {
-                if let Some(m) = self.poll_mapping(true)? {
-                    self.unreported = Some(m);
-                }
+                self.bring_map_back(true)?;
                 self.mapping_thread = None;
             }
             _ => {}
@@ -438,35 +435,62 @@ impl Tracker {
     /// # Errors
     /// [`dkslam_map::MapError::Thread`] when the thread has stopped (its map is lost; tracking
     /// goes on in the snapshot); an error of the local mapping itself, after the map is back.
-    pub fn poll_mapping(
-        &mut self,
-        wait: bool,
-    ) -> Result<Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>> {
+    pub fn poll_mapping(&mut self, wait: bool) -> Result<Option<MappedKeyframe>> {
         if let Some(e) = self.mapping_error.take() {
             return Err(e);
         }
-        if let Some(m) = self.unreported.take() {
+        if let Some(m) = self.unreported.pop_front() {
             return Ok(Some(m));
         }
+        self.collect_map(wait)
+    }
+
+    /// The map back from the thread when it is done with it (`wait`: waiting for it), with
+    /// the keyframe it mapped; `None` without the thread, or while it works and `wait` is
+    /// false.
+    fn collect_map(&mut self, wait: bool) -> Result<Option<MappedKeyframe>> {
         let Some(thread) = self.mapping_thread.as_mut() else {
             return Ok(None);
         };
-        let polled = thread.poll(wait);
-        let m = match polled {
-            Ok(Some(m)) => m,
-            Ok(None) => return Ok(None),
+        match thread.poll(wait) {
+            Ok(Some(m)) => self.map_back(m),
+            Ok(None) => Ok(None),
             Err(e) => {
                 self.away = None;
-                return Err(e);
+                Err(e)
             }
-        };
-        self.map_back(m)
+        }
     }
 
-    fn map_back(
+    /// The map back from the thread (`wait`: waiting for it), its keyframe kept for the next
+    /// report.
+    fn bring_map_back(&mut self, wait: bool) -> Result<()> {
+        if let Some(m) = self.collect_map(wait)? {
+            self.unreported.push_back(m);
+        }
+        Ok(())
+    }
+
+    /// The map back from the thread later in a frame (`wait`: waiting for it): its keyframe
+    /// goes into `mapped`, this frame's report, unless that report already has one
+    /// (`reported`, or `mapped` already set), when the next report has it.
+    fn collect_map_in_frame(
         &mut self,
-        m: Mapped,
-    ) -> Result<Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>> {
+        wait: bool,
+        mapped: &mut Option<MappedKeyframe>,
+        reported: bool,
+    ) -> Result<()> {
+        if let Some(m) = self.collect_map(wait)? {
+            if reported || mapped.is_some() {
+                self.unreported.push_back(m);
+            } else {
+                *mapped = Some(m);
+            }
+        }
+        Ok(())
+    }
+
+    fn map_back(&mut self, m: Mapped) -> Result<Option<MappedKeyframe>> {
         let snapshot = std::mem::replace(&mut self.map, *m.map);
         let away = self.away.take();
         if let Some(a) = away {
@@ -476,11 +500,7 @@ impl Tracker {
                     Err(dkslam_map::MapError::UnknownKeyframe(_)) => {
                         // Its reference keyframe was culled on the thread: record it against
                         // the keyframe just mapped (or the newest), at its tracked pose.
-                        let world = record.pose.and_then(|p| {
-                            snapshot
-                                .keyframe(p.reference)
-                                .map(|k| k.world_from_cam().compose(&p.reference_from_cam))
-                        });
+                        let world = snapshot.world_from_frame(record);
                         let reference = Some(m.keyframe)
                             .filter(|k| self.map.keyframe(*k).is_some())
                             .or_else(|| self.map.last_keyframe().map(|k| k.id()));
@@ -518,24 +538,6 @@ impl Tracker {
         Ok(Some((m.keyframe, m.loop_result)))
     }
 
-    /// A keyframe back from the mapping thread later in a frame: for this frame's report, or
-    /// for the next one when this one already has one.
-    fn back_later(
-        &mut self,
-        mapped: &mut Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>,
-        reported: bool,
-        back: Option<(KeyframeId, Option<dkslam_bow::LoopResult>)>,
-    ) {
-        if back.is_none() {
-            return;
-        }
-        if reported || mapped.is_some() {
-            self.unreported = back;
-        } else {
-            *mapped = back;
-        }
-    }
-
     /// Takes the map back from the mapping thread if it is done with it, without waiting;
     /// the keyframe it mapped is reported with the next frame. Returns whether the map is here
     /// (always, without the thread).
@@ -543,9 +545,7 @@ impl Tracker {
     /// # Errors
     /// As [`Tracker::poll_mapping`].
     pub fn take_map_back(&mut self) -> Result<bool> {
-        if self.unreported.is_none() && self.mapping_busy() {
-            self.unreported = self.poll_mapping(false)?;
-        }
+        self.bring_map_back(false)?;
         Ok(!self.mapping_busy())
     }
 
@@ -671,10 +671,8 @@ impl Tracker {
     /// Takes the map out (the tracker starts again from scratch), waiting for the mapping
     /// thread to give it back (should that thread have failed, the snapshot tracked against).
     pub fn into_map(mut self) -> Map {
-        if self.mapping_busy() {
-            if let Err(e) = self.poll_mapping(true) {
-                tracing::warn!(%e, "local mapping failed at the end");
-            }
+        if let Err(e) = self.bring_map_back(true) {
+            tracing::warn!(%e, "local mapping failed at the end");
         }
         std::mem::take(&mut self.map)
     }
@@ -754,8 +752,10 @@ impl Tracker {
         let local_ba_merged = self.merge_local_ba()?;
         // The mapping thread's map, when it is back. A frame after a lost one waits for it:
         // relocalisation needs the BoW database, which the snapshot has not.
-        let wait = self.lost_frames > 0 || self.last.is_none();
-        let mapped_before = self.poll_mapping(wait && self.mapping_busy())?;
+        if self.lost_frames > 0 || self.last.is_none() {
+            self.bring_map_back(true)?;
+        }
+        let mapped_before = self.poll_mapping(false)?;
         // Back later during this frame (it waited for the map); should one be back already,
         // the next report has it.
         let mut mapped = None;
@@ -887,8 +887,7 @@ impl Tracker {
             frame.outliers.iter_mut().for_each(|o| *o = false);
             if self.mapping_busy() {
                 // The BoW candidates need the map itself, not the snapshot.
-                let back = self.poll_mapping(true)?;
-                self.back_later(&mut mapped, mapped_before.is_some(), back);
+                self.collect_map_in_frame(true, &mut mapped, mapped_before.is_some())?;
             }
             if let Some(pose) = self.track_by_keyframes(&mut frame, Some(&last)) {
                 fine = match self.implausible_jump(&pose, &predicted_cam_from_world, gap) {
@@ -906,8 +905,7 @@ impl Tracker {
                 if r.is_err() && self.mapping_busy() {
                     // Against the snapshot, without the landmarks the mapping thread is
                     // adding: once more against the map itself.
-                    let back = self.poll_mapping(true)?;
-                    self.back_later(&mut mapped, mapped_before.is_some(), back);
+                    self.collect_map_in_frame(true, &mut mapped, mapped_before.is_some())?;
                     r = self.track_local_map(&mut frame, &pose);
                 }
                 times.local_map = t.elapsed();
@@ -949,14 +947,17 @@ impl Tracker {
                 if need != KeyframeNeed::No && self.mapping_busy() {
                     // The map is away: a keyframe only when tracking fades, after waiting for
                     // it (ORB-SLAM does not insert while local mapping is busy).
-                    let back = self.poll_mapping(need == KeyframeNeed::Urgent)?;
+                    self.collect_map_in_frame(
+                        need == KeyframeNeed::Urgent,
+                        &mut mapped,
+                        mapped_before.is_some(),
+                    )?;
                     tracing::debug!(
                         frame = index,
                         ?need,
-                        back = back.is_some(),
+                        back = !self.mapping_busy(),
                         "keyframe due while the map is on the mapping thread"
                     );
-                    self.back_later(&mut mapped, mapped_before.is_some(), back);
                 }
                 let keyframe = if need != KeyframeNeed::No && !self.mapping_busy() {
                     Some(self.insert_keyframe(&mut frame)?)
@@ -996,10 +997,8 @@ impl Tracker {
     fn reset(&mut self) -> Result<()> {
         // The map on the mapping thread comes back first, to be archived whole; what it
         // mapped is not reported (loop closing starts again in the new map).
-        if self.mapping_busy() {
-            self.poll_mapping(true)?;
-        }
-        self.unreported = None;
+        self.bring_map_back(true)?;
+        self.unreported.clear();
         tracing::warn!(
             frames = self.lost_frames,
             "tracking lost for too long: new map"

@@ -34,22 +34,10 @@ fn run_with(
     keypoints: usize,
     config: TrackerConfig,
 ) -> (Sequence, Tracker, Vec<FrameReport>) {
-    let mut spec = SequenceSpec::new(preset);
-    spec.width = width;
-    spec.height = height;
-    spec.frames = Some(frames);
-    spec.texture_size = 256;
-    let seq = Sequence::new(&spec).expect("sequence");
+    let seq = sequence(preset, width, height, frames);
     let textures = seq.textures();
     let mut renderer = seq.renderer(&textures);
-    let ex = ExtractorConfig {
-        levels: 8,
-        max_keypoints: keypoints,
-        threads: 1,
-        ..Default::default()
-    };
-    let pyramid = dkslam_track::pyramid_of(&ex);
-    let mut extractor = OrbExtractor::new(ex).expect("orb");
+    let (mut extractor, pyramid) = orb(keypoints);
     let mut tracker = Tracker::new(config, seq.camera).expect("tracker");
     let mut reports = Vec::new();
     for i in 0..seq.len() {
@@ -61,6 +49,30 @@ fn run_with(
         );
     }
     (seq, tracker, reports)
+}
+
+/// A rendered sequence (textures of 256 texels).
+fn sequence(preset: Preset, width: u32, height: u32, frames: usize) -> Sequence {
+    let mut spec = SequenceSpec::new(preset);
+    spec.width = width;
+    spec.height = height;
+    spec.frames = Some(frames);
+    spec.texture_size = 256;
+    Sequence::new(&spec).expect("sequence")
+}
+
+/// ORB with 8 levels and `keypoints` keypoints, one thread, and its pyramid.
+fn orb(keypoints: usize) -> (OrbExtractor, dkslam_map::Pyramid) {
+    let ex = ExtractorConfig {
+        levels: 8,
+        max_keypoints: keypoints,
+        threads: 1,
+        ..Default::default()
+    };
+    (
+        OrbExtractor::new(ex).expect("orb"),
+        dkslam_track::pyramid_of(&ex),
+    )
 }
 
 #[test]
@@ -138,19 +150,10 @@ fn room_orbit_initialises_and_tracks() {
 
 #[test]
 fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
-    let mut spec = SequenceSpec::new(Preset::RoomOrbit);
-    (spec.width, spec.height, spec.frames, spec.texture_size) = (640, 480, Some(60), 256);
-    let seq = Sequence::new(&spec).expect("sequence");
+    let seq = sequence(Preset::RoomOrbit, 640, 480, 60);
     let textures = seq.textures();
     let mut renderer = seq.renderer(&textures);
-    let ex = ExtractorConfig {
-        levels: 8,
-        max_keypoints: 1000,
-        threads: 1,
-        ..Default::default()
-    };
-    let pyramid = dkslam_track::pyramid_of(&ex);
-    let mut extractor = OrbExtractor::new(ex).expect("orb");
+    let (mut extractor, pyramid) = orb(1000);
     let mut tracker = Tracker::new(TrackerConfig::default(), seq.camera).expect("tracker");
     tracker.set_mapping_thread(true).expect("thread");
     let (mut inserted, mut mapped) = (Vec::new(), Vec::new());
@@ -294,21 +297,14 @@ fn kitti_06_snippet_is_tracked_end_to_end_within_the_target() {
     use dkslam_data::{Dataset, KittiOdometry};
     let Some(dir) = kitti_06() else { return };
     let ds = KittiOdometry::open(&dir).expect("KITTI 06 snippet");
-    let ex = ExtractorConfig {
-        levels: 8,
-        max_keypoints: 2000,
-        threads: 1,
-        ..Default::default()
-    };
-    let pyramid = dkslam_track::pyramid_of(&ex);
-    let mut orb = OrbExtractor::new(ex).expect("orb");
+    let (mut extractor, pyramid) = orb(2000);
     let mut tracker = Tracker::new(TrackerConfig::default(), *ds.camera()).expect("tracker");
     let mut states = Vec::new();
     for f in ds.frames() {
         let image = f.load_gray().expect("image");
         states.push(
             tracker
-                .track_image(&mut orb, &image, f.timestamp_ns, pyramid)
+                .track_image(&mut extractor, &image, f.timestamp_ns, pyramid)
                 .expect("track")
                 .state,
         );

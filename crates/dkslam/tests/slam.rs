@@ -218,6 +218,27 @@ fn ate_sim3(seq: &Sequence, traj: &[(i64, Option<dkslam_geom::Se3>)]) -> f64 {
         .rmse
 }
 
+/// Runs `seq` in async mode with `config`: the system after `finish`, and every frame's
+/// outcome.
+fn run_async(seq: &Sequence, config: SlamConfig) -> (Slam, Vec<dkslam::FrameOutcome>) {
+    let mut slam = dkslam::AsyncSlam::new(config, seq.camera).expect("async");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let mut outcomes = submit_all(&mut slam, seq, &mut renderer);
+    let (slam, rest) = slam.finish().expect("finish");
+    outcomes.extend(rest);
+    assert_eq!(outcomes.len(), seq.len());
+    (slam, outcomes)
+}
+
+/// Frames tracked.
+fn tracked(outcomes: &[dkslam::FrameOutcome]) -> usize {
+    outcomes
+        .iter()
+        .filter(|o| o.report.state.is_tracked())
+        .count()
+}
+
 #[test]
 fn async_mode_solves_local_ba_on_the_mapping_thread() {
     let seq = sequence(60);
@@ -226,13 +247,7 @@ fn async_mode_solves_local_ba_on_the_mapping_thread() {
         local_ba_thread: true,
         ..SlamConfig::default()
     };
-    let mut slam = dkslam::AsyncSlam::new(config, seq.camera).expect("async");
-    let textures = seq.textures();
-    let mut renderer = seq.renderer(&textures);
-    let mut outcomes = submit_all(&mut slam, &seq, &mut renderer);
-    let (slam, rest) = slam.finish().expect("finish");
-    outcomes.extend(rest);
-    assert_eq!(outcomes.len(), seq.len());
+    let (slam, outcomes) = run_async(&seq, config);
     let keyframes = outcomes
         .iter()
         .filter(|o| o.report.keyframe.is_some())
@@ -254,8 +269,6 @@ fn async_mode_solves_local_ba_on_the_mapping_thread() {
         .all(|r| r.keyframes > 0 && r.landmarks > 0));
     assert!(sync_out.iter().all(|o| o.report.local_ba_merged.is_none()));
     // As good as sync mode on this sequence.
-    let tracked =
-        |o: &[dkslam::FrameOutcome]| o.iter().filter(|o| o.report.state.is_tracked()).count();
     let (a, s) = (tracked(&outcomes), tracked(&sync_out));
     assert!(a + 3 >= s && a > 50, "async tracked {a}, sync {s}");
     let (ate_async, ate_sync) = (
@@ -276,13 +289,7 @@ fn async_mode_runs_local_mapping_on_the_mapping_thread() {
         mapping_thread: true,
         ..SlamConfig::default()
     };
-    let mut slam = dkslam::AsyncSlam::new(config, seq.camera).expect("async");
-    let textures = seq.textures();
-    let mut renderer = seq.renderer(&textures);
-    let mut outcomes = submit_all(&mut slam, &seq, &mut renderer);
-    let (slam, rest) = slam.finish().expect("finish");
-    outcomes.extend(rest);
-    assert_eq!(outcomes.len(), seq.len());
+    let (slam, outcomes) = run_async(&seq, config);
     let inserted: Vec<_> = outcomes
         .iter()
         .filter(|o| !matches!(o.report.state, TrackingState::Initialised))
@@ -306,8 +313,6 @@ fn async_mode_runs_local_mapping_on_the_mapping_thread() {
         .all(|o| o.report.mapped == o.report.keyframe));
     slam.map().check().expect("map invariants");
     assert_eq!(slam.trajectory().len(), seq.len());
-    let tracked =
-        |o: &[dkslam::FrameOutcome]| o.iter().filter(|o| o.report.state.is_tracked()).count();
     let (a, s) = (tracked(&outcomes), tracked(&sync_out));
     assert!(a + 5 >= s && a > 50, "async tracked {a}, sync {s}");
     let (ate_async, ate_sync) = (
