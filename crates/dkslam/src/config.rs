@@ -140,7 +140,7 @@ pub struct SlamConfig {
     /// the map is away is not made one unless tracking fades. Results depend on timing. It
     /// supersedes `local_ba_thread`. Off by default: on the 2-core reference machine, with
     /// the default keyframe rule, it lowers the frame rate and widens the error's spread; with
-    /// ORB-SLAM's keyframe rule it restores the rate (KITTI snippet 12-16 frames/s against 5.6)
+    /// ORB-SLAM's keyframe rule it restores the rate (KITTI snippet 9-16 frames/s against 5.6)
     /// but is less accurate than the defaults over its start frames
     /// (docs/configs/orb-slam-mapping-thread.toml, docs/benchmarks.md "Mapping thread"). Sync
     /// mode ignores it.
