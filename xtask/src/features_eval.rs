@@ -6,15 +6,13 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use dkslam_data::augment::{sample_homography, HomographyParams, Map, Rng};
 use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 use dkslam_features::model::{random_model, Architecture};
 use dkslam_features::{
     match_brute_force, ExtractorConfig, FeatureExtractor, Features, MatchOptions, ModelSource,
     NetworkExtractor, OrbExtractor,
 };
-use dkslam_maml::adaptation::Map;
-use dkslam_maml::homography::{sample_homography, HomographyParams};
-use dkslam_maml::rng::Rng;
 use image::GrayImage;
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
@@ -33,7 +31,45 @@ const WARP_SEED: u64 = 77;
 struct PairScore {
     repeatability: f64,
     matching_score: f64,
+    /// The matching score of the float descriptors (mutual nearest neighbours in L2), for the
+    /// extractors that have them: what binarisation to 256 bits costs.
+    matching_score_float: Option<f64>,
     keypoints: f64,
+}
+
+/// Mutual nearest neighbours of unit float descriptors (`dim` values each) by dot product.
+fn mutual_float_matches(a: &[f32], b: &[f32], dim: usize) -> Vec<(usize, usize)> {
+    let (na, nb) = (a.len() / dim, b.len() / dim);
+    if na == 0 || nb == 0 {
+        return Vec::new();
+    }
+    let dot = |i: usize, j: usize| -> f32 {
+        a[i * dim..(i + 1) * dim]
+            .iter()
+            .zip(&b[j * dim..(j + 1) * dim])
+            .map(|(x, y)| x * y)
+            .sum()
+    };
+    let mut best_b = vec![(f32::NEG_INFINITY, 0usize); nb];
+    let mut best_a = Vec::with_capacity(na);
+    for i in 0..na {
+        let mut best = (f32::NEG_INFINITY, 0usize);
+        for (j, bb) in best_b.iter_mut().enumerate() {
+            let d = dot(i, j);
+            if d > best.0 {
+                best = (d, j);
+            }
+            if d > bb.0 {
+                *bb = (d, i);
+            }
+        }
+        best_a.push(best.1);
+    }
+    best_a
+        .into_iter()
+        .enumerate()
+        .filter(|&(i, j)| best_b[j].1 == i)
+        .collect()
 }
 
 #[derive(Serialize)]
@@ -113,9 +149,22 @@ fn score_pair(
         })
         .count();
     let matching_score = 2.0 * correct as f64 / (vis1.len() + vis2.len()) as f64;
+    let dim = dkslam_features::DESCRIPTOR_DIM;
+    let matching_score_float =
+        (!f1.descriptors.is_empty() && !f2.descriptors.is_empty()).then(|| {
+            let correct = mutual_float_matches(&f1.descriptors, &f2.descriptors, dim)
+                .into_iter()
+                .filter(|&(i, j)| {
+                    warp_point(h, p1[i].0, p1[i].1)
+                        .is_some_and(|q| (q.0 - p2[j].0).hypot(q.1 - p2[j].1) <= CORRECT_PX)
+                })
+                .count();
+            2.0 * correct as f64 / (vis1.len() + vis2.len()) as f64
+        });
     Some(PairScore {
         repeatability,
         matching_score,
+        matching_score_float,
         keypoints: (p1.len() + p2.len()) as f64 / 2.0,
     })
 }
@@ -125,6 +174,11 @@ fn mean(scores: &[PairScore]) -> PairScore {
     PairScore {
         repeatability: scores.iter().map(|s| s.repeatability).sum::<f64>() / n,
         matching_score: scores.iter().map(|s| s.matching_score).sum::<f64>() / n,
+        matching_score_float: scores
+            .iter()
+            .map(|s| s.matching_score_float)
+            .sum::<Option<f64>>()
+            .map(|v| v / n),
         keypoints: scores.iter().map(|s| s.keypoints).sum::<f64>() / n,
     }
 }
@@ -313,6 +367,7 @@ pub fn run(root: &Path, which: &str, out_dir: &Path) -> Result<()> {
         "weights",
         "Churchill rep.",
         "Churchill MS",
+        "Churchill MS float",
         "synthetic rep.",
         "synthetic MS",
         "KITTI 06 matches",
@@ -325,6 +380,7 @@ pub fn run(root: &Path, which: &str, out_dir: &Path) -> Result<()> {
                 r.weights.clone(),
                 fmt(r.churchill.as_ref().map(|s| s.repeatability)),
                 fmt(r.churchill.as_ref().map(|s| s.matching_score)),
+                fmt(r.churchill.as_ref().and_then(|s| s.matching_score_float)),
                 format!("{:.3}", r.synthetic_warps.repeatability),
                 format!("{:.3}", r.synthetic_warps.matching_score),
                 r.kitti06_consecutive_matches

@@ -329,9 +329,17 @@ fn run(cli: Cli) -> Result<()> {
             device,
             features,
         } => {
-            // The configuration is read relative to the caller's folder; check it here so a
-            // typo fails before the release build.
-            dkslam_maml::config::TrainConfig::load(&config)?;
+            // The configuration is read relative to the caller's folder. xtask does not link the
+            // trainer (so that `cargo xtask demo` builds without it): dkslam-train validates the
+            // file; here a missing file or broken TOML fails before the release build.
+            let text = std::fs::read_to_string(&config).with_context(|| {
+                format!(
+                    "{}: cannot read the training configuration",
+                    config.display()
+                )
+            })?;
+            toml::from_str::<toml::Table>(&text)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
             let config = config.canonicalize().unwrap_or(config);
             let mut cmd = cargo();
             cmd.current_dir(workspace_root()).args([

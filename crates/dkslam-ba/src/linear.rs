@@ -39,7 +39,8 @@ pub(crate) struct BlockSystem {
 }
 
 /// The factorisation and solves run on one thread: on problem-49-7776 (441 unknowns) faer's
-/// parallel supernodal factorisation was slower than the sequential one on this 2-core machine.
+/// parallel supernodal factorisation was slower than the sequential one (measured in
+/// docs/benchmarks.md, section "Bundle adjustment (`cargo xtask bench ba`)").
 const PAR: Par = Par::Seq;
 
 impl std::fmt::Debug for BlockSystem {

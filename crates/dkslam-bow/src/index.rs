@@ -57,15 +57,16 @@ pub(crate) struct Tree<const W: usize> {
 }
 
 /// The swap of a background rebuild comes `1 + live words / WORDS_PER_IMAGE_OF_DELAY` images
-/// after its snapshot. The worker takes about 1.1 us per word on the 2-core development machine
-/// (450-640 ms at 500k words) while an image takes about 9 ms at that size, so it is done
-/// before the swap (127 images later); when it is not, the swap waits for it (slower, never
-/// different).
+/// after its snapshot (127 images at 500k words). At the measured build time per word and add +
+/// query time per image (docs/benchmarks.md, section "Online bag of words: background rebuilds
+/// and late insertion") the worker is done before the swap; when it is not, the swap waits for
+/// it (slower, never different).
 pub(crate) const WORDS_PER_IMAGE_OF_DELAY: usize = 4000;
 
 /// Words created during a background build are inserted into the new tree this many per image
-/// after the swap (a few us each: all 40-50k at once cost 40-175 ms at 500k words); until then
-/// the other trees find them.
+/// after the swap, because inserting all of them at once stalled the swap image (measured in
+/// docs/benchmarks.md, section "Online bag of words: background rebuilds and late insertion");
+/// until then the other trees find them.
 pub(crate) const LATE_INSERTS_PER_IMAGE: usize = 500;
 
 pub(crate) enum BuildState<const W: usize> {

@@ -26,6 +26,7 @@
 //! assert!(ate.stats.rmse < 1e-9); // the estimate is the ground truth at twice the scale
 //! ```
 
+pub mod augment;
 pub mod dataset;
 mod error;
 pub mod metrics;

@@ -96,6 +96,13 @@ pub enum DataSource {
         /// The pool folder (holding `index.tsv`).
         path: PathBuf,
     },
+    /// Several pools (joint stage), each one environment: one image source or one synthetic
+    /// scene family. Images are drawn uniformly over all of them; with
+    /// `[maml] task_by = "environment"` each MAML task draws its images from one pool.
+    Pools {
+        /// The pool folders.
+        paths: Vec<PathBuf>,
+    },
 }
 
 fn default_blur() -> f32 {
@@ -166,6 +173,28 @@ pub struct LossConfig {
     /// At most this many keypoint pairs per image (`N`), drawn at random.
     #[serde(default = "default_max_pairs")]
     pub max_pairs: usize,
+    /// Weight of the hardest-negative term added to the paper's sparse loss (0: off, the
+    /// paper's loss alone). For each anchor, the nearest positive of another keypoint (in its
+    /// own warped image, and with `hard_across_images` in the other warped images of the batch)
+    /// is the negative: `max(0, hard_margin + |d - d+|² - min_j |d - d_j|²)`. The paper's
+    /// negatives lie 8-32 px from the match; matching searches the whole image, so this term
+    /// shows the descriptor the negatives that matching meets.
+    #[serde(default)]
+    pub hard_negative_weight: f64,
+    /// The margin of the hardest-negative term (squared distances of unit descriptors).
+    #[serde(default = "default_margin")]
+    pub hard_margin: f64,
+    /// Keypoints closer than this to the anchor's match (pixels, same warped image) are not
+    /// negatives.
+    #[serde(default = "default_hard_min_distance")]
+    pub hard_min_distance: f64,
+    /// Negatives also come from the other images of the batch.
+    #[serde(default = "yes")]
+    pub hard_across_images: bool,
+}
+
+fn default_hard_min_distance() -> f64 {
+    8.0
 }
 
 fn default_lambda() -> f64 {
@@ -192,6 +221,10 @@ impl Default for LossConfig {
             negatives: default_negatives(),
             negative_distance: default_negative_distance(),
             max_pairs: default_max_pairs(),
+            hard_negative_weight: 0.0,
+            hard_margin: default_margin(),
+            hard_min_distance: default_hard_min_distance(),
+            hard_across_images: true,
         }
     }
 }
@@ -217,6 +250,18 @@ pub enum OuterOptimizer {
     Adam,
 }
 
+/// How the images of a MAML task are drawn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskBy {
+    /// Any images of the pool (the batch is drawn at random and split into tasks).
+    #[default]
+    Image,
+    /// One environment per task: its support and query images come from one pool of a
+    /// `pools` source.
+    Environment,
+}
+
 /// First-order MAML (Algorithm 1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -239,6 +284,9 @@ pub struct MamlConfig {
     /// The outer optimiser.
     #[serde(default = "default_outer")]
     pub outer_optimizer: OuterOptimizer,
+    /// How a task's images are drawn.
+    #[serde(default)]
+    pub task_by: TaskBy,
 }
 
 fn default_tasks() -> usize {
@@ -415,6 +463,7 @@ impl TrainConfig {
         }
         match &mut self.data.source {
             DataSource::Folder { path } | DataSource::Pool { path } => fix(path),
+            DataSource::Pools { paths } => paths.iter_mut().for_each(fix),
             DataSource::Shapes { .. } | DataSource::Synth { .. } => {}
         }
         if let Some(l) = &mut self.label {
@@ -483,15 +532,23 @@ impl TrainConfig {
                     Stage::Label,
                     DataSource::Synth { .. } | DataSource::Folder { .. }
                 )
-                | (Stage::Joint, DataSource::Pool { .. })
+                | (
+                    Stage::Joint,
+                    DataSource::Pool { .. } | DataSource::Pools { .. }
+                )
         );
         if !source_ok {
             return Err(bad(
                 "data.source.kind",
                 "the detector stage trains on \"shapes\", the label stage reads \"synth\" or \
-                 \"folder\", the joint stage reads a \"pool\""
+                 \"folder\", the joint stage reads a \"pool\" or \"pools\""
                     .into(),
             ));
+        }
+        if let DataSource::Pools { paths } = &d.source {
+            if paths.is_empty() {
+                return Err(bad("data.source.paths", "give at least one pool".into()));
+            }
         }
         if let DataSource::Synth { presets, seeds } = &d.source {
             if presets.is_empty() || seeds.is_empty() {
@@ -547,6 +604,16 @@ impl TrainConfig {
                                 ),
                             ));
                         }
+                        if m.task_by == TaskBy::Environment
+                            && !matches!(d.source, DataSource::Pools { .. })
+                        {
+                            return Err(bad(
+                                "maml.task_by",
+                                "\"environment\" needs a \"pools\" source (one pool per \
+                                 environment)"
+                                    .into(),
+                            ));
+                        }
                         if m.inner_steps == 0 || !(m.inner_lr > 0.0 && m.inner_lr.is_finite()) {
                             return Err(bad(
                                 "maml.inner_steps",
@@ -574,6 +641,17 @@ impl TrainConfig {
                 return Err(bad(
                     "loss.lambda",
                     "lambda and margin must be non-negative, negatives and max_pairs positive"
+                        .into(),
+                ));
+            }
+            if !(l.hard_negative_weight >= 0.0
+                && l.hard_margin >= 0.0
+                && l.hard_min_distance >= 0.0)
+            {
+                return Err(bad(
+                    "loss.hard_negative_weight",
+                    "hard_negative_weight, hard_margin and hard_min_distance must be \
+                     non-negative"
                         .into(),
                 ));
             }
@@ -661,6 +739,65 @@ log_every = 1
             .unwrap_err()
             .to_string();
         assert!(e.contains("data.source.kind"), "{e}");
+    }
+
+    const JOINT: &str = r#"
+version = 1
+name = "j"
+stage = "joint"
+architecture = "lite"
+seed = 3
+output = "runs/j"
+[data]
+width = 64
+height = 48
+source = { kind = "pools", paths = ["a", "b"] }
+[schedule]
+steps = 10
+batch = 8
+lr = 0.001
+checkpoint_every = 5
+log_every = 1
+[loss]
+hard_negative_weight = 0.5
+[maml]
+enabled = true
+task_by = "environment"
+"#;
+
+    #[test]
+    fn pools_and_environment_tasks_parse_and_need_each_other() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("j.toml");
+        std::fs::write(&p, JOINT).unwrap();
+        let c = TrainConfig::load(&p).unwrap();
+        assert_eq!(
+            c.data.source,
+            DataSource::Pools {
+                paths: vec![dir.path().join("a"), dir.path().join("b")]
+            }
+        );
+        assert_eq!(c.maml.as_ref().unwrap().task_by, TaskBy::Environment);
+        assert_eq!(c.loss.hard_negative_weight, 0.5);
+        assert!(c.loss.hard_across_images);
+        let one = JOINT.replace(
+            r#"{ kind = "pools", paths = ["a", "b"] }"#,
+            r#"{ kind = "pool", path = "a" }"#,
+        );
+        let e = TrainConfig::parse(&one, Path::new("j.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("maml.task_by"), "{e}");
+        let none = JOINT.replace(r#"["a", "b"]"#, "[]");
+        let e = TrainConfig::parse(&none, Path::new("j.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("data.source.paths"), "{e}");
+        let neg = JOINT.replace("hard_negative_weight = 0.5", "hard_negative_weight = -1.0");
+        let e = TrainConfig::parse(&neg, Path::new("j.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("hard_negative_weight"), "{e}");
     }
 
     #[test]

@@ -22,15 +22,23 @@
 //! ```
 
 pub mod adaptation;
+/// SuperPoint's homography sampler (in `dkslam-data`, shared with the keypoint evaluation).
+pub mod homography {
+    pub use dkslam_data::augment::{
+        sample_homography, warp_points, HomographyParams, SampledHomography,
+    };
+}
+/// The seeded generator of the training data (in `dkslam-data`).
+pub mod rng {
+    pub use dkslam_data::augment::Rng;
+}
 pub mod config;
 pub mod data;
 pub mod export;
-pub mod homography;
 pub mod loss;
 pub mod maml;
 pub mod model;
 pub mod plot;
-pub mod rng;
 pub mod shapes;
 pub mod train;
 

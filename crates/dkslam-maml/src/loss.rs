@@ -261,6 +261,101 @@ pub fn descriptor_loss(
         .div_scalar(count)
 }
 
+/// Settings of [`hardest_negative_loss`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HardNegativeParams {
+    /// The hinge margin on squared distances of unit descriptors.
+    pub margin: f64,
+    /// At most this many pairs per image (the first ones, as in [`descriptor_loss`]).
+    pub max_pairs: usize,
+    /// Another keypoint's match closer than this (pixels, same warped image) to the anchor's
+    /// match is not a negative.
+    pub min_distance: f64,
+    /// Negatives also come from the other warped images of the batch.
+    pub across_images: bool,
+}
+
+/// The hardest-negative term (HardNet's, on the paper's sampled descriptors): for anchor `i`
+/// with match `û_i`, the negative is the nearest (in descriptor space) match `û_j` of another
+/// pair, in the same warped image at least `min_distance` px from `û_i`, or, with
+/// `across_images`, in any other warped image of the batch:
+/// `1/N Σ_i max(0, z + |d_i - d+_i|² - min_j |d_i - d+_j|²)`. Returns 0 when no anchor has a
+/// negative.
+pub fn hardest_negative_loss(
+    desc: Tensor<4>,
+    warped_desc: Tensor<4>,
+    pairs: &[DescriptorPairs],
+    params: &HardNegativeParams,
+) -> Tensor<1> {
+    let [b, d, _, _] = desc.dims();
+    assert_eq!(pairs.len(), b, "one pair set per image");
+    let n = pairs
+        .iter()
+        .map(|p| p.len().min(params.max_pairs))
+        .max()
+        .unwrap_or(0);
+    if n == 0 {
+        return desc.sum().mul_scalar(0.0);
+    }
+    let device = desc.device();
+    let anchors: Vec<_> = pairs.iter().map(|p| p.anchors.clone()).collect();
+    let positives: Vec<_> = pairs.iter().map(|p| p.positives.clone()).collect();
+    // [B, D, n] -> [D, B n]: column i * n + k is pair k of image i.
+    let flat = |t: Tensor<3>| t.swap_dims(0, 1).reshape([d, b * n]);
+    let a = flat(sample_descriptors(desc, &anchors, n));
+    let p = flat(sample_descriptors(warped_desc, &positives, n));
+    let total = b * n;
+    // Which (anchor, candidate) entries are negatives; rows without any do not count.
+    const EXCLUDED: f32 = 1e4;
+    let mut exclude = vec![EXCLUDED; total * total];
+    let mut row_mask = vec![0.0f32; total];
+    let valid = |i: usize, k: usize| k < pairs[i].len().min(n);
+    let min2 = params.min_distance * params.min_distance;
+    for i in 0..b {
+        for k in 0..n {
+            if !valid(i, k) {
+                continue;
+            }
+            let row = i * n + k;
+            let mut any = false;
+            for j in 0..b {
+                if j != i && !params.across_images {
+                    continue;
+                }
+                for l in 0..n {
+                    if !valid(j, l) || (j == i && l == k) {
+                        continue;
+                    }
+                    if j == i && (positives[i][k] - positives[i][l]).norm_squared() < min2 {
+                        continue;
+                    }
+                    exclude[row * total + j * n + l] = 0.0;
+                    any = true;
+                }
+            }
+            if any {
+                row_mask[row] = 1.0;
+            }
+        }
+    }
+    let count: f32 = row_mask.iter().sum();
+    if count == 0.0 {
+        return a.sum().mul_scalar(0.0);
+    }
+    // Squared distances of unit vectors: |a|² + |p|² - 2 a·p.
+    let a2 = a.clone().powf_scalar(2.0).sum_dim(0); // [1, Bn]
+    let p2 = p.clone().powf_scalar(2.0).sum_dim(0); // [1, Bn]
+    let dist =
+        a2.clone().transpose() + p2 - a.clone().transpose().matmul(p.clone()).mul_scalar(2.0);
+    let exclude = Tensor::<2>::from_data(TensorData::new(exclude, [total, total]), &device);
+    let hardest = (dist + exclude).min_dim(1).reshape([total]); // [Bn]
+    let dm = (a - p).powf_scalar(2.0).sum_dim(0).reshape([total]);
+    let row_mask = Tensor::<1>::from_data(TensorData::new(row_mask, [total]), &device);
+    ((dm - hardest).add_scalar(params.margin).clamp_min(0.0) * row_mask)
+        .sum()
+        .div_scalar(count)
+}
+
 /// The loss terms of one evaluation, for logs.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LossTerms {
@@ -270,7 +365,9 @@ pub struct LossTerms {
     pub lwp: f32,
     /// Descriptor loss (0 in detector-only training).
     pub ld: f32,
-    /// `(lp + lwp) + lambda * ld`.
+    /// The hardest-negative term before its weight (0 when off).
+    pub ldh: f32,
+    /// `(lp + lwp) + lambda * (ld + hard_negative_weight * ldh)`.
     pub total: f32,
 }
 
@@ -283,6 +380,7 @@ impl LossTerms {
             lp: sum(|t| t.lp),
             lwp: sum(|t| t.lwp),
             ld: sum(|t| t.ld),
+            ldh: sum(|t| t.ldh),
             total: sum(|t| t.total),
         }
     }
@@ -416,6 +514,87 @@ mod tests {
             },
         );
         assert!((scalar(loss) - 2.5).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_hardest_negative_is_the_nearest_other_match() {
+        let device = Device::flex();
+        let desc = basis_map(2, 2, &device);
+        // Warped map: cell (1,0) holds e0 too, so the match of the second pair (at cell (1,0))
+        // has the first anchor's descriptor: distance 0, the hardest negative of pair 0.
+        let mut v = vec![0.0f32; 16];
+        for c in 0..4 {
+            v[c * 4 + c] = 1.0;
+        }
+        v[1] = 1.0; // channel 0, cell 1
+        v[5] = 0.0; // channel 1, cell 1
+        let warped = Tensor::<4>::from_data(TensorData::new(v, [1, 4, 2, 2]), &device);
+        let pairs = DescriptorPairs {
+            anchors: vec![centre(0, 0), centre(1, 1)],
+            positives: vec![centre(0, 0), centre(1, 0)],
+            negatives: vec![vec![centre(0, 1)], vec![centre(0, 1)]],
+        };
+        let params = HardNegativeParams {
+            margin: 1.0,
+            max_pairs: 8,
+            min_distance: 2.0,
+            across_images: true,
+        };
+        let got = scalar(hardest_negative_loss(
+            desc.clone(),
+            warped.clone(),
+            std::slice::from_ref(&pairs),
+            &params,
+        ));
+        // Pair 0: dm 0, hardest 0 (match of pair 1 is e0): 1 + 0 - 0 = 1.
+        // Pair 1: anchor e3, match e0: dm 2, the other match e0: distance 2: 1 + 2 - 2 = 1.
+        assert!((got - 1.0).abs() < 1e-5, "{got}");
+        // Matches closer than min_distance are not negatives: no row has one, the loss is 0.
+        let near = HardNegativeParams {
+            min_distance: 100.0,
+            ..params
+        };
+        let got = scalar(hardest_negative_loss(
+            desc,
+            warped,
+            std::slice::from_ref(&pairs),
+            &near,
+        ));
+        assert!(got.abs() < 1e-6, "{got}");
+    }
+
+    #[test]
+    fn hardest_negatives_come_from_other_images_when_asked() {
+        let device = Device::flex();
+        let one = basis_map(2, 2, &device);
+        let desc = Tensor::cat(vec![one.clone(), one], 0);
+        // One pair per image, both e0 -> e0: within an image there is no negative; across
+        // images the other image's match is e0 (distance 0): 0.5 + 0 - 0 per anchor.
+        let p = DescriptorPairs {
+            anchors: vec![centre(0, 0)],
+            positives: vec![centre(0, 0)],
+            negatives: vec![vec![centre(1, 1)]],
+        };
+        let params = HardNegativeParams {
+            margin: 0.5,
+            max_pairs: 4,
+            min_distance: 8.0,
+            across_images: false,
+        };
+        let pairs = [p.clone(), p];
+        let within = scalar(hardest_negative_loss(
+            desc.clone(),
+            desc.clone(),
+            &pairs,
+            &params,
+        ));
+        assert!(within.abs() < 1e-6, "{within}");
+        let across = HardNegativeParams {
+            across_images: true,
+            ..params
+        };
+        let got = scalar(hardest_negative_loss(desc.clone(), desc, &pairs, &across));
+        assert!((got - 0.5).abs() < 1e-5, "{got}");
     }
 
     #[test]

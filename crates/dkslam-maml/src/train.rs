@@ -22,9 +22,12 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::adaptation::{homographic_adaptation, Map};
-use crate::config::{DataSource, InnerStart, OuterOptimizer, Stage, TrainConfig};
+use crate::config::{DataSource, InnerStart, OuterOptimizer, Stage, TaskBy, TrainConfig};
 use crate::data::{self, make_pair, shapes_sample, ImageSource, Labelled, Pair, PairParams, Pool};
-use crate::loss::{cell_labels, descriptor_loss, detector_loss, DescriptorLossParams, LossTerms};
+use crate::loss::{
+    cell_labels, descriptor_loss, detector_loss, hardest_negative_loss, DescriptorLossParams,
+    HardNegativeParams, LossTerms,
+};
 use crate::maml::{fomaml_iteration, plain_step, InnerLoop};
 use crate::model::KeypointNet;
 use crate::rng::Rng;
@@ -61,11 +64,55 @@ pub struct LogRow {
 /// pseudo-labelled images at 160x120).
 pub const DUSTBIN_PRIOR: f64 = 0.92;
 
-const LOG_HEADER: &str = "step,lp,lwp,ld,total,seconds_per_step";
+const LOG_HEADER: &str = "step,lp,lwp,ld,total,seconds_per_step,ldh";
 
 enum StageData {
     Shapes(ShapesParams),
-    Pool(Pool, PairParams),
+    /// One pool per environment (a `pool` source is one environment).
+    Pool(Vec<Pool>, PairParams),
+}
+
+/// An image drawn uniformly over all items of pools of `sizes` items: `(pool, item)`.
+fn draw_item(sizes: &[usize], rng: &mut Rng) -> (usize, usize) {
+    let total: usize = sizes.iter().sum();
+    let mut k = rng.below(total);
+    for (i, &n) in sizes.iter().enumerate() {
+        if k < n {
+            return (i, k);
+        }
+        k -= n;
+    }
+    (sizes.len() - 1, 0)
+}
+
+/// The `(pool, item)` images of one step's batch over pools of `sizes` items. With MAML tasks
+/// by environment: the support images of every task, then their query images (the order in
+/// which the batch is split into tasks), each task from one pool, chosen with probability
+/// proportional to its size. Otherwise images uniformly over all items; with one pool this is
+/// the original draw, so that runs from before environments resume identically.
+fn draw_batch(
+    sizes: &[usize],
+    batch: usize,
+    maml: Option<&crate::config::MamlConfig>,
+    rng: &mut Rng,
+) -> Vec<(usize, usize)> {
+    match maml {
+        Some(mc) if mc.task_by == TaskBy::Environment => {
+            let per = (batch / 2 / mc.tasks).max(1);
+            let envs: Vec<usize> = (0..mc.tasks).map(|_| draw_item(sizes, rng).0).collect();
+            let mut picks = Vec::with_capacity(batch);
+            for _half in 0..2 {
+                for &e in &envs {
+                    for _ in 0..per {
+                        picks.push((e, rng.below(sizes[e])));
+                    }
+                }
+            }
+            picks
+        }
+        _ if sizes.len() == 1 => (0..batch).map(|_| (0, rng.below(sizes[0]))).collect(),
+        _ => (0..batch).map(|_| draw_item(sizes, rng)).collect(),
+    }
 }
 
 /// A detector or joint training run.
@@ -190,38 +237,48 @@ impl Trainer {
             ));
         };
         let _ = schedule;
-        let data =
-            match (&cfg.stage, &cfg.data.source) {
-                (
-                    Stage::Detector,
-                    DataSource::Shapes {
-                        blur_sigma,
-                        noise_sigma,
-                    },
-                ) => StageData::Shapes(ShapesParams {
-                    width: cfg.data.width as u32,
-                    height: cfg.data.height as u32,
-                    blur_sigma: *blur_sigma,
-                    noise_sigma: *noise_sigma,
-                }),
-                (Stage::Joint, DataSource::Pool { path }) => StageData::Pool(
-                    Pool::load(path, cfg.data.width, cfg.data.height)?,
-                    PairParams {
-                        homography: cfg.homography.params(),
-                        negatives: cfg.loss.negatives,
-                        negative_distance: (
-                            cfg.loss.negative_distance[0],
-                            cfg.loss.negative_distance[1],
-                        ),
-                        max_pairs: cfg.loss.max_pairs,
-                        augment: cfg.data.augment,
-                    },
-                ),
-                _ => return Err(TrainError::Data(
+        let data = match (&cfg.stage, &cfg.data.source) {
+            (
+                Stage::Detector,
+                DataSource::Shapes {
+                    blur_sigma,
+                    noise_sigma,
+                },
+            ) => StageData::Shapes(ShapesParams {
+                width: cfg.data.width as u32,
+                height: cfg.data.height as u32,
+                blur_sigma: *blur_sigma,
+                noise_sigma: *noise_sigma,
+            }),
+            (Stage::Joint, DataSource::Pool { .. } | DataSource::Pools { .. }) => StageData::Pool(
+                match &cfg.data.source {
+                    DataSource::Pools { paths } => paths
+                        .iter()
+                        .map(|p| Pool::load(p, cfg.data.width, cfg.data.height))
+                        .collect::<Result<Vec<_>, _>>()?,
+                    DataSource::Pool { path } => {
+                        vec![Pool::load(path, cfg.data.width, cfg.data.height)?]
+                    }
+                    _ => Vec::new(),
+                },
+                PairParams {
+                    homography: cfg.homography.params(),
+                    negatives: cfg.loss.negatives,
+                    negative_distance: (
+                        cfg.loss.negative_distance[0],
+                        cfg.loss.negative_distance[1],
+                    ),
+                    max_pairs: cfg.loss.max_pairs,
+                    augment: cfg.data.augment,
+                },
+            ),
+            _ => {
+                return Err(TrainError::Data(
                     "only the detector and joint stages train (see `label` for the label stage)"
                         .into(),
-                )),
-            };
+                ))
+            }
+        };
         let arch = cfg.arch();
         device.seed(cfg.seed);
         // A fresh network starts from the prior of typical labels (see `DUSTBIN_PRIOR`).
@@ -434,6 +491,15 @@ impl Trainer {
             max_pairs: loss_cfg.max_pairs,
         };
         let lambda = loss_cfg.lambda;
+        let hard = (loss_cfg.hard_negative_weight > 0.0).then_some((
+            loss_cfg.hard_negative_weight,
+            HardNegativeParams {
+                margin: loss_cfg.hard_margin,
+                max_pairs: loss_cfg.max_pairs,
+                min_distance: loss_cfg.hard_min_distance,
+                across_images: loss_cfg.hard_across_images,
+            },
+        ));
         match &self.data {
             StageData::Shapes(params) => {
                 let batch: Vec<Labelled> = (0..s.batch)
@@ -457,9 +523,8 @@ impl Trainer {
                             l,
                             LossTerms {
                                 lp,
-                                lwp: 0.0,
-                                ld: 0.0,
                                 total: lp,
+                                ..LossTerms::default()
                             },
                         )
                     }
@@ -467,10 +532,14 @@ impl Trainer {
                 self.model = model;
                 terms
             }
-            StageData::Pool(pool, pp) => {
-                let pairs: Vec<(Pair, Vec<u32>, Vec<u32>)> = (0..s.batch)
-                    .map(|_| {
-                        let item = &pool.items[self.rng.below(pool.items.len())];
+            StageData::Pool(pools, pp) => {
+                let maml = self.cfg.maml.clone().filter(|m| m.enabled);
+                let sizes: Vec<usize> = pools.iter().map(|p| p.items.len()).collect();
+                let picks = draw_batch(&sizes, s.batch, maml.as_ref(), &mut self.rng);
+                let pairs: Vec<(Pair, Vec<u32>, Vec<u32>)> = picks
+                    .into_iter()
+                    .map(|(e, i)| {
+                        let item = &pools[e].items[i];
                         let p = make_pair(item, pp, &mut self.rng);
                         let (w, h) = (p.image.width, p.image.height);
                         let l = cell_labels(&p.keypoints, w, h, &mut self.rng);
@@ -480,9 +549,9 @@ impl Trainer {
                     .collect();
                 let device = self.device.clone();
                 let loss = move |m: &KeypointNet, batch: &[(Pair, Vec<u32>, Vec<u32>)]| {
-                    joint_loss(m, batch, lambda, &dparams, &device)
+                    joint_loss(m, batch, lambda, &dparams, hard.as_ref(), &device)
                 };
-                match self.cfg.maml.clone().filter(|m| m.enabled) {
+                match maml {
                     None => {
                         let model = self.model.clone();
                         let (model, terms) =
@@ -595,12 +664,14 @@ fn scalar(t: &Tensor<1>) -> f32 {
         .unwrap_or(f32::NAN)
 }
 
-/// `L_all` of a batch of pairs: one forward of the images and their warps together.
+/// `L_all` of a batch of pairs: one forward of the images and their warps together; with
+/// `hard = Some((weight, params))` the hardest-negative term is added to `L_d` with `weight`.
 pub fn joint_loss(
     m: &KeypointNet,
     batch: &[(Pair, Vec<u32>, Vec<u32>)],
     lambda: f64,
     dparams: &DescriptorLossParams,
+    hard: Option<&(f64, HardNegativeParams)>,
     device: &Device,
 ) -> (Tensor<1>, LossTerms) {
     let k = batch.len();
@@ -617,15 +688,28 @@ pub fn joint_loss(
     let pairs: Vec<_> = batch.iter().map(|b| b.0.pairs.clone()).collect();
     let ld = descriptor_loss(
         desc.clone().narrow(0, 0, k),
-        desc.narrow(0, k, k),
+        desc.clone().narrow(0, k, k),
         &pairs,
         dparams,
     );
+    let ldh = hard.map(|(_, hp)| {
+        hardest_negative_loss(
+            desc.clone().narrow(0, 0, k),
+            desc.narrow(0, k, k),
+            &pairs,
+            hp,
+        )
+    });
     let terms = LossTerms {
         lp: scalar(&lp),
         lwp: scalar(&lwp),
         ld: scalar(&ld),
+        ldh: ldh.as_ref().map_or(0.0, scalar),
         total: 0.0,
+    };
+    let ld = match (ldh, hard) {
+        (Some(h), Some((w, _))) => ld + h.mul_scalar(*w),
+        _ => ld,
     };
     let total = lp + lwp + ld.mul_scalar(lambda);
     let terms = LossTerms {
@@ -653,8 +737,8 @@ fn write_log(path: &Path, rows: &[LogRow]) -> Result<(), TrainError> {
 
 fn row_line(r: &LogRow) -> String {
     format!(
-        "{},{:.6},{:.6},{:.6},{:.6},{:.4}\n",
-        r.step, r.terms.lp, r.terms.lwp, r.terms.ld, r.terms.total, r.seconds_per_step
+        "{},{:.6},{:.6},{:.6},{:.6},{:.4},{:.6}\n",
+        r.step, r.terms.lp, r.terms.lwp, r.terms.ld, r.terms.total, r.seconds_per_step, r.terms.ldh
     )
 }
 
@@ -687,7 +771,8 @@ pub fn read_log(path: &Path) -> Result<Vec<LogRow>, TrainError> {
             line: n + 1,
             message: format!("expected {LOG_HEADER}"),
         };
-        if v.len() != 6 {
+        // Logs from before the hardest-negative term have six columns.
+        if v.len() != 6 && v.len() != 7 {
             return Err(bad());
         }
         let f = |i: usize| v[i].parse::<f64>().map_err(|_| bad());
@@ -698,6 +783,7 @@ pub fn read_log(path: &Path) -> Result<Vec<LogRow>, TrainError> {
                 lwp: f(2)? as f32,
                 ld: f(3)? as f32,
                 total: f(4)? as f32,
+                ldh: if v.len() == 7 { f(6)? as f32 } else { 0.0 },
             },
             seconds_per_step: f(5)?,
         });
@@ -873,4 +959,56 @@ pub fn label_on(cfg: &TrainConfig, device: &Device) -> Result<LabelSummary, Trai
         mean_keypoints: total as f64 / lc.images.max(1) as f64,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{InnerStart, MamlConfig, OuterOptimizer};
+
+    fn maml(task_by: TaskBy) -> MamlConfig {
+        MamlConfig {
+            enabled: true,
+            tasks: 4,
+            inner_steps: 1,
+            inner_lr: 0.01,
+            inner_start: InnerStart::Task,
+            outer_optimizer: OuterOptimizer::Adam,
+            task_by,
+        }
+    }
+
+    #[test]
+    fn environment_tasks_draw_support_and_query_from_one_pool() {
+        let sizes = [5, 300, 40];
+        let mc = maml(TaskBy::Environment);
+        let mut rng = Rng::new(11);
+        let mut seen = [0usize; 3];
+        for _ in 0..200 {
+            let picks = draw_batch(&sizes, 16, Some(&mc), &mut rng);
+            assert_eq!(picks.len(), 16);
+            // 4 tasks of 2 support images, then the same 4 tasks' 2 query images.
+            let (support, query) = picks.split_at(8);
+            for (s, q) in support.chunks(2).zip(query.chunks(2)) {
+                let e = s[0].0;
+                assert!(s.iter().chain(q).all(|&(p, i)| p == e && i < sizes[e]));
+                seen[e] += 1;
+            }
+        }
+        // Environments are drawn in proportion to their size.
+        assert!(seen[1] > seen[2] && seen[2] > seen[0], "{seen:?}");
+    }
+
+    #[test]
+    fn image_tasks_mix_pools_and_one_pool_keeps_the_original_draw() {
+        let mut rng = Rng::new(3);
+        let picks = draw_batch(&[50, 50], 400, Some(&maml(TaskBy::Image)), &mut rng);
+        let first = picks.iter().filter(|p| p.0 == 0).count();
+        assert!((150..250).contains(&first), "{first}");
+        // One pool: the same items as drawing `below(n)` in turn.
+        let (mut a, mut b) = (Rng::new(9), Rng::new(9));
+        let picks = draw_batch(&[37], 8, None, &mut a);
+        let want: Vec<_> = (0..8).map(|_| (0, b.below(37))).collect();
+        assert_eq!(picks, want);
+    }
 }

@@ -10,8 +10,9 @@
 //!   1/8 resolution (no max-pools), one more 3x3 conv 64->64, then the heads 3x3 conv 48 + 1x1
 //!   conv 65 and 3x3 conv 64 + 1x1 conv 256, BatchNorm after every convolution: about 1.1 G
 //!   multiply-adds for a 1226x370 image against 32 G for `superpoint-bn`. Measured before the
-//!   choice (`docs/benchmarks.md`): a first design with full-width blocks at 1/2 and 1/4
-//!   resolution (5.5 G) ran at 174 ms per KITTI pyramid on 2 threads.
+//!   choice: a first design with full-width blocks at 1/2 and 1/4 resolution (5.5 G) was far
+//!   over the 40 ms target per KITTI pyramid on 2 threads (docs/benchmarks.md, section
+//!   "Keypoints: how `lite` was chosen").
 //!
 //! Both take `image` `[1, 1, H, W]` (H, W multiples of 8) and return `semi` `[1, 65, H/8, W/8]`
 //! (logits) and `desc` `[1, 256, H/8, W/8]` (raw, normalised downstream).

@@ -9,7 +9,7 @@
 use dkslam_geom::homography::{homography_from_points, map_point};
 use dkslam_geom::{Matrix3, Vector2};
 
-use crate::rng::Rng;
+use super::rng::Rng;
 
 /// Bounds of the sampled warps (SuperPoint's defaults in its homographic adaptation).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -169,7 +169,6 @@ pub fn warp_points(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng;
     use proptest::prelude::{any, prop_assert, proptest, ProptestConfig};
 
     proptest! {
