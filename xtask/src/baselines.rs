@@ -122,7 +122,7 @@ pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result
             None => None,
         };
         println!("== {}", c.name);
-        let summary = dkslam::runner::run(&dkslam::runner::RunOptions {
+        let summary = dkslam_cli::runner::run(&dkslam_cli::runner::RunOptions {
             dataset,
             synthetic: c.synthetic.clone().unwrap_or_else(|| "room-orbit".into()),
             out: out.join(&c.name),

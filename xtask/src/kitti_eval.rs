@@ -70,7 +70,7 @@ pub(crate) fn fmt(v: Option<f64>, digits: usize) -> String {
     v.map_or("-".into(), |x| format!("{x:.digits$}"))
 }
 
-/// Runs `cargo run --release -p dkslam -- run --dataset KIND DIR --out OUT FLAGS` and returns
+/// Runs `cargo run --release -p dkslam-cli -- run --dataset KIND DIR --out OUT FLAGS` and returns
 /// its `summary.json`.
 pub(crate) fn run_dkslam(
     workspace: &Path,
@@ -87,7 +87,7 @@ pub(crate) fn run_dkslam(
             "--quiet",
             "--release",
             "-p",
-            "dkslam",
+            "dkslam-cli",
             "--bin",
             "dkslam",
             "--",
@@ -98,7 +98,7 @@ pub(crate) fn run_dkslam(
         .arg(out)
         .args(flags)
         .status()
-        .context("running `cargo run --release -p dkslam -- run`")?;
+        .context("running `cargo run --release -p dkslam-cli -- run`")?;
     if !status.success() {
         bail!("`dkslam run` failed on {} ({status})", dir.display());
     }

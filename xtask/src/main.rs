@@ -256,7 +256,7 @@ fn run(cli: Cli) -> Result<()> {
             println!(
                 "dkslam demo: the SLAM on the built-in synthetic sequence (two orbits of the rendered room, 640x480), as `dkslam run`\n"
             );
-            let summary = dkslam::runner::run(&dkslam::runner::RunOptions {
+            let summary = dkslam_cli::runner::run(&dkslam_cli::runner::RunOptions {
                 out: out.join("slam"),
                 frames: slam_frames,
                 ..Default::default()
@@ -440,7 +440,7 @@ fn demo_keypoints(seq_dir: &Path) -> Result<()> {
     );
     println!(
         "(network:lite is the embedded default model, training run {}; docs/training.md has its \
-         quality against ORB; `cargo run --release -p dkslam -- run --learned` runs the SLAM with it)",
+         quality against ORB; `cargo run --release -p dkslam-cli -- run --learned` runs the SLAM with it)",
         dkslam_features::model::DEFAULT_MODEL_RUN
     );
     Ok(())

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use dkslam::runner::{self, RunOptions};
 use dkslam::SlamConfig;
+use dkslam_cli::runner::{self, RunOptions};
 use dkslam_map::Map;
 
 /// Writes a line to stdout; a closed pipe (`dkslam eval ... | head`) ends the program quietly
@@ -157,6 +157,17 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Installs ONNX Runtime (the shared library of PyPI's `onnxruntime` wheel, through
+    /// `python3 -m pip`) for the learned extractor (`--learned`), into the per-user cache that
+    /// `dkslam` searches from any folder, or into `--dest`.
+    SetupOrt {
+        /// Install here instead (a folder beside the `dkslam` executable is also searched).
+        #[arg(long)]
+        dest: Option<PathBuf>,
+        /// Install even when a runtime is found already.
+        #[arg(long)]
+        force: bool,
+    },
 }
 
 #[derive(Subcommand, Debug)]
@@ -177,6 +188,34 @@ enum MapCommand {
         /// The file.
         file: PathBuf,
     },
+}
+
+fn setup_ort(dest: Option<&Path>, force: bool) -> Result<()> {
+    use dkslam_features::runtime::{find_onnxruntime, install, user_cache_dir, ORT_VERSION};
+    if !force && dest.is_none() {
+        if let Ok(p) = find_onnxruntime() {
+            out!(
+                "ONNX Runtime found: {} (--force installs anyway)",
+                p.display()
+            );
+            return Ok(());
+        }
+    }
+    let dest = match dest {
+        Some(d) => d.to_path_buf(),
+        None => user_cache_dir().ok_or_else(|| {
+            anyhow::anyhow!(
+                "no per-user cache folder (HOME and XDG_CACHE_HOME are unset): pass --dest DIR"
+            )
+        })?,
+    };
+    eprintln!(
+        "installing ONNX Runtime {ORT_VERSION} into {} (python3 -m pip)",
+        dest.display()
+    );
+    let lib = install(&dest)?;
+    out!("installed {}", lib.display());
+    Ok(())
 }
 
 fn map_info(path: &Path) -> Result<()> {
@@ -426,6 +465,7 @@ fn main() {
             lengths,
             json: *json,
         }),
+        Command::SetupOrt { dest, force } => setup_ort(dest.as_deref(), *force),
     };
     if let Err(e) = result {
         eprintln!("dkslam: error: {}", describe(&e));

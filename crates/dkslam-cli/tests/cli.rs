@@ -418,3 +418,47 @@ fn the_configurations_in_docs_are_valid() {
     }
     assert!(n >= 1, "no configuration in {}", dir.display());
 }
+
+/// An installed `dkslam` (a copy outside the checkout, run from another folder, with no cargo
+/// target folder and no python3 around) finds ONNX Runtime in the per-user cache that
+/// `dkslam setup-ort` installs into, and says where it looked when it is not there.
+#[cfg(unix)]
+#[test]
+fn an_installed_dkslam_finds_onnxruntime_in_the_user_cache() {
+    let lib = dkslam_features::runtime::find_onnxruntime()
+        .expect("ONNX Runtime for the tests: run `cargo xtask setup-ort` (cargo xtask test does)");
+    // .../onnxruntime/capi/libonnxruntime.so.X: the package folder is two levels up.
+    let package = lib.parent().and_then(|p| p.parent()).unwrap().to_path_buf();
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = tmp.path().join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let exe = bin.join("dkslam");
+    std::fs::copy(env!("CARGO_BIN_EXE_dkslam"), &exe).unwrap();
+    let home = tmp.path().join("home");
+    let empty_path = tmp.path().join("no-tools");
+    std::fs::create_dir_all(&empty_path).unwrap();
+    let run = |out: &str| {
+        Command::new(&exe)
+            .args(["run", "--learned", "--frames", "2", "--out", out])
+            .current_dir(tmp.path())
+            .env_clear()
+            .env("HOME", &home)
+            .env("PATH", &empty_path)
+            .output()
+            .unwrap()
+    };
+    let o = run("out1");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "ran without any ONNX Runtime: {err}");
+    let cache = home.join(".cache/dkslam/onnxruntime");
+    assert!(
+        err.contains("per-user cache") && err.contains(&cache.display().to_string()),
+        "{err}"
+    );
+    assert!(err.contains("dkslam setup-ort"), "{err}");
+    std::fs::create_dir_all(&cache).unwrap();
+    std::os::unix::fs::symlink(&package, cache.join("onnxruntime")).unwrap();
+    let o = run("out2");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(tmp.path().join("out2/summary.json").is_file());
+}

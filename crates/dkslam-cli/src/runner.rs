@@ -1,5 +1,5 @@
 //! The engine of `dkslam run` (also used by `cargo xtask demo` and `cargo xtask eval kitti`):
-//! reads a dataset or renders a synthetic sequence, runs [`crate::Slam`] frame by frame, and
+//! reads a dataset or renders a synthetic sequence, runs [`dkslam::Slam`] frame by frame, and
 //! writes the trajectories, the map, per-frame timings and a summary.
 
 use std::collections::BTreeMap;
@@ -17,7 +17,7 @@ use dkslam_data::trajectory::{write_trajectory, Trajectory, TrajectoryFormat};
 use dkslam_geom::{AlignmentKind, PinholeCamera, Se3};
 use image::GrayImage;
 
-use crate::{ExtractorKind, Slam, SlamConfig};
+use dkslam::{ExtractorKind, Slam, SlamConfig};
 
 /// What `dkslam run` was asked to do.
 #[derive(Clone, Debug)]
@@ -32,9 +32,9 @@ pub struct RunOptions {
     pub config: Option<PathBuf>,
     /// Camera from an ORB-SLAM3 settings file instead of the dataset's calibration.
     pub camera: Option<PathBuf>,
-    /// Localisation only, in the map saved at this path ([`crate::Slam::localize_in`]).
+    /// Localisation only, in the map saved at this path ([`dkslam::Slam::localize_in`]).
     pub localize_in: Option<PathBuf>,
-    /// Go on mapping in the map saved at this path ([`crate::Slam::load_map`]).
+    /// Go on mapping in the map saved at this path ([`dkslam::Slam::load_map`]).
     pub load_map: Option<PathBuf>,
     /// Output folder.
     pub out: PathBuf,
@@ -49,13 +49,13 @@ pub struct RunOptions {
     pub no_loop: bool,
     /// Coarse stage on.
     pub coarse: bool,
-    /// Async mode ([`crate::AsyncSlam`]) whatever the configuration says.
+    /// Async mode ([`dkslam::AsyncSlam`]) whatever the configuration says.
     pub async_mode: bool,
     /// Async mode with the local BA on a mapping thread
-    /// ([`crate::SlamConfig::local_ba_thread`]).
+    /// ([`dkslam::SlamConfig::local_ba_thread`]).
     pub local_ba_thread: bool,
     /// Async mode with the whole of local mapping on a mapping thread
-    /// ([`crate::SlamConfig::mapping_thread`]).
+    /// ([`dkslam::SlamConfig::mapping_thread`]).
     pub mapping_thread: bool,
     /// Write a rerun recording of the run here (needs the `rerun` cargo feature).
     pub rerun: Option<PathBuf>,
@@ -236,7 +236,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         cfg.tracker.coarse_stage = true;
     }
     if async_mode || *local_ba_thread || *mapping_thread {
-        cfg.mode = crate::Mode::Async;
+        cfg.mode = dkslam::Mode::Async;
     }
     if *local_ba_thread {
         cfg.local_ba_thread = true;
@@ -246,9 +246,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     }
     // The mapping threads exist in async mode only; the whole local mapping supersedes the
     // local BA alone.
-    let concurrent_mapping = cfg.mode == crate::Mode::Async && cfg.mapping_thread;
+    let concurrent_mapping = cfg.mode == dkslam::Mode::Async && cfg.mapping_thread;
     let local_ba_thread =
-        cfg.mode == crate::Mode::Async && cfg.local_ba_thread && !concurrent_mapping;
+        cfg.mode == dkslam::Mode::Async && cfg.local_ba_thread && !concurrent_mapping;
     let seq;
     let textures;
     let mut data = match dataset {
@@ -359,7 +359,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     let mut interrupted = false;
     let mut done = 0usize;
     let mut last_reason = String::new();
-    let mut record = |o: &crate::FrameOutcome| -> Result<()> {
+    let mut record = |o: &dkslam::FrameOutcome| -> Result<()> {
         tracked += usize::from(o.report.state.is_tracked());
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         let state = format!("{:?}", o.report.state);
@@ -422,10 +422,10 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     // hands it over and records the outcomes as they come back.
     enum Driver {
         Sync(Box<Slam>),
-        Async(crate::AsyncSlam),
+        Async(dkslam::AsyncSlam),
     }
-    let mut driver = if cfg.mode == crate::Mode::Async {
-        Driver::Async(crate::AsyncSlam::from_slam(slam)?)
+    let mut driver = if cfg.mode == dkslam::Mode::Async {
+        Driver::Async(dkslam::AsyncSlam::from_slam(slam)?)
     } else {
         Driver::Sync(Box::new(slam))
     };
@@ -622,7 +622,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
 #[cfg(feature = "rerun")]
 fn add_rerun_observer(slam: &mut Slam, path: &std::path::Path) -> Result<()> {
     let camera = *slam.camera();
-    let observer = crate::RerunObserver::create(path, &camera, 1)?;
+    let observer = dkslam::RerunObserver::create(path, &camera, 1)?;
     slam.add_observer(Box::new(observer));
     Ok(())
 }
@@ -630,7 +630,7 @@ fn add_rerun_observer(slam: &mut Slam, path: &std::path::Path) -> Result<()> {
 #[cfg(not(feature = "rerun"))]
 fn add_rerun_observer(_slam: &mut Slam, path: &std::path::Path) -> Result<()> {
     bail!(
-        "--rerun {}: this dkslam was built without the `rerun` feature (cargo run --release -p dkslam --features rerun -- run ...)",
+        "--rerun {}: this dkslam was built without the `rerun` feature (cargo run --release -p dkslam-cli --features rerun -- run ...)",
         path.display()
     )
 }
