@@ -74,6 +74,9 @@ pub use landmark::{
     hamming, representative_descriptor, Landmark, DISTANCE_RANGE_HIGH, DISTANCE_RANGE_LOW,
 };
 pub use map::{EssentialEdge, EssentialGraph, LocalMap, Map, MapBow, MemoryUsage, ReplaceOutcome};
+/// The BoW types of the map's database ([`MapBow`]): its parameters and what a loop query
+/// returns, so that the crates above the map need no direct dependency on `dkslam-bow`.
+pub use dkslam_bow::{BowParams, LoopResult};
 pub use trajectory::{FrameRecord, RelativePose};
 pub use worker::{BaWorker, Solved};
 

@@ -171,7 +171,7 @@ pub struct FrameReport {
     pub mapped: Option<KeyframeId>,
     /// The BoW database's loop result for [`FrameReport::mapped`] (for loop closing,
     /// `dkslam-loop`).
-    pub loop_query: Option<dkslam_bow::LoopResult>,
+    pub loop_query: Option<dkslam_map::LoopResult>,
     /// With the mapping thread ([`Tracker::set_local_ba_thread`]): the local BA of an
     /// earlier keyframe written into the map before this frame was tracked.
     pub local_ba_merged: Option<BaImportReport>,
@@ -198,7 +198,7 @@ pub struct Tracker {
     frames_seen: usize,
     pending_untracked: Vec<i64>,
     archived_maps: Vec<Map>,
-    last_loop_result: Option<dkslam_bow::LoopResult>,
+    last_loop_result: Option<dkslam_map::LoopResult>,
     /// Localisation mode: the map is fixed, and the poses go here instead of into it.
     localization: Option<Vec<(i64, Option<Se3>)>>,
     /// Mapping in a loaded map ([`Tracker::continue_in`]) until the first frame is placed in it.
@@ -222,7 +222,7 @@ pub struct Tracker {
 }
 
 /// A keyframe whose local mapping finished, with its BoW loop result.
-type MappedKeyframe = (KeyframeId, Option<dkslam_bow::LoopResult>);
+type MappedKeyframe = (KeyframeId, Option<dkslam_map::LoopResult>);
 
 /// What the tracker wrote into the snapshot while the map was on the mapping thread.
 struct Away {
@@ -357,7 +357,7 @@ impl Tracker {
     fn fresh_map() -> Result<Map> {
         let mut map = Map::new();
         map.set_bow(Some(
-            MapBow::new(dkslam_bow::BowParams::default()).map_err(dkslam_map::MapError::from)?,
+            MapBow::new(dkslam_map::BowParams::default()).map_err(dkslam_map::MapError::from)?,
         ));
         Ok(map)
     }

@@ -193,7 +193,7 @@ pub(crate) struct Core {
     /// Keyframes whose local mapping finished, with their loop results and the map (epoch)
     /// they belong to, waiting for the map to be back from the mapping thread (loop closing
     /// needs the map itself; in place, they are handled at once).
-    mapped: std::collections::VecDeque<(KeyframeId, Option<dkslam_bow::LoopResult>, usize)>,
+    mapped: std::collections::VecDeque<(KeyframeId, Option<dkslam_map::LoopResult>, usize)>,
 }
 
 impl Core {
