@@ -29,20 +29,12 @@ const DEMO_YAW_DRIFT: f64 = 8.0e-5;
 /// Standard deviation of the per-frame position noise, metres (before scaling).
 const DEMO_NOISE_M: f64 = 0.05;
 
-/// SplitMix64: a tiny deterministic generator, so fixtures do not depend on a crate's algorithm.
-struct SplitMix(u64);
+/// SplitMix64 with the normal draw the bundled fixtures were made with.
+struct SplitMix(dkslam_geom::rng::SplitMix64);
 
 impl SplitMix {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
     fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.uniform()
     }
 
     /// Standard normal by Box-Muller.
@@ -68,7 +60,7 @@ fn yaw_rate(i: usize) -> f64 {
 
 /// The demo ground truth and estimate.
 pub fn demo_trajectories() -> (Trajectory, Trajectory) {
-    let mut rng = SplitMix(DEMO_SEED);
+    let mut rng = SplitMix(dkslam_geom::rng::SplitMix64::new(DEMO_SEED));
     let (mut yaw, mut pos) = (0.0f64, Vector3::zeros());
     let (mut est_yaw, mut est_pos) = (0.0f64, Vector3::zeros());
     let mut gt = Vec::with_capacity(DEMO_FRAMES);

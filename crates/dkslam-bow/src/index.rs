@@ -298,7 +298,7 @@ impl<const W: usize> BinaryIndex<W> {
             word_leaf: Vec::new(),
             live: 0,
             built_at: 0,
-            rng: Rng(params.seed),
+            rng: Rng::new(params.seed),
             rebuilds: 0,
             pending: std::collections::VecDeque::new(),
             rebuild_queue: Vec::new(),
@@ -529,7 +529,7 @@ impl<const W: usize> BinaryIndex<W> {
     /// The seed of a tree's rebuild: fixed by the cycle and the tree, not by the thread.
     fn build_rng(&self, t: usize) -> Rng {
         let mix = (u64::from(self.rebuilds) << 16 | t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        Rng(self.params.seed ^ mix)
+        Rng::new(self.params.seed ^ mix)
     }
 
     /// Starts rebuilding tree `t` on a worker thread (or here, when no thread can be started).

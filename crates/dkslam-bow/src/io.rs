@@ -274,7 +274,7 @@ impl<const W: usize> BowDatabase<W> {
         }
         w.len(ix.live);
         w.len(ix.built_at);
-        w.u64(ix.rng.0);
+        w.u64(ix.rng.state());
         w.u32(ix.rebuilds);
         w.len(ix.pending.len());
         for &(due, word) in &ix.pending {
@@ -432,7 +432,7 @@ impl<const W: usize> BowDatabase<W> {
         }
         let live = r.u64()? as usize;
         let built_at = r.u64()? as usize;
-        let rng = Rng(r.u64()?);
+        let rng = Rng::new(r.u64()?);
         let rebuilds = r.u32()?;
         let n_pending = r.len(8)?;
         let mut pending = VecDeque::with_capacity(n_pending);
@@ -566,23 +566,12 @@ impl<const W: usize> BowDatabase<W> {
         })
     }
 
-    /// Saves to `path` (temporary file and rename: a failed save leaves the old file).
+    /// Saves to `path` atomically ([`dkslam_base::fs::write_atomic`]: a failed save leaves the
+    /// old file).
     pub fn save(&self, path: &Path) -> Result<()> {
-        let io = |source| BowError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let name = path
-            .file_name()
-            .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
-        let mut tmp_name = std::ffi::OsString::from(".");
-        tmp_name.push(name);
-        tmp_name.push(".tmp");
-        let tmp = path.with_file_name(tmp_name);
-        std::fs::write(&tmp, self.to_bytes()).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
+        dkslam_base::fs::write_atomic(path, &self.to_bytes()).map_err(|e| BowError::Io {
+            path: e.path,
+            source: e.source,
         })
     }
 

@@ -62,7 +62,7 @@ impl Stream {
     pub fn new(spec: StreamSpec) -> Self {
         Self {
             spec,
-            rng: Rng(spec.seed),
+            rng: Rng::new(spec.seed),
             history: Vec::new(),
             lineage: Vec::new(),
             sorted_lineage: Vec::new(),

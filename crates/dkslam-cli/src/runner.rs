@@ -274,7 +274,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     };
     let mut camera = data.camera();
     if let Some(p) = camera_file {
-        let c = PinholeCamera::from_orbslam3_yaml(p)?;
+        let c = dkslam_data::calib::read_orbslam3_settings(p)?;
         if (c.width, c.height) != (camera.width, camera.height) {
             bail!(
                 "{}: the camera is {}x{}, the images of {} are {}x{}",

@@ -11,6 +11,14 @@ pub enum DataError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// A calibration file could not be read (the readers of [`calib`](crate::calib)).
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
     /// A line of a text file is malformed.
     #[error("{path}:{line}: {message}")]
     Parse {

@@ -1,5 +1,6 @@
-//! Data for dkslam: dataset readers (KITTI odometry, EuRoC MAV, TUM RGB-D), trajectory files
-//! (TUM, KITTI, EuRoC CSV) and evaluation metrics (ATE, RPE, KITTI t_rel/r_rel).
+//! Data for dkslam: dataset readers (KITTI odometry, EuRoC MAV, TUM RGB-D), camera calibration
+//! files ([`calib`]: KITTI `calib.txt`, EuRoC `sensor.yaml`, ORB-SLAM3 settings), trajectory
+//! files (TUM, KITTI, EuRoC CSV) and evaluation metrics (ATE, RPE, KITTI t_rel/r_rel).
 //!
 //! The metrics follow the reference tools exactly, and the crate's integration tests check them
 //! against published outputs of `kitti-odom-eval` and `evo`:
@@ -27,10 +28,12 @@
 //! ```
 
 pub mod augment;
+pub mod calib;
 pub mod dataset;
 mod error;
 pub mod metrics;
 pub mod synth;
+pub mod testdata;
 pub mod trajectory;
 
 pub use dataset::{Dataset, EurocMav, Frame, KittiOdometry, TumRgbd};
@@ -42,8 +45,9 @@ pub use trajectory::{
 
 use std::path::Path;
 
-/// Writes `bytes` to `path` through a temporary file in the same directory and a rename, creating
-/// the parent directories; an existing file is replaced only once the new one is complete.
+/// Writes `bytes` to `path` atomically ([`dkslam_base::fs::write_atomic`]: a synced temporary
+/// sibling renamed over the target), creating the parent directories first; an existing file is
+/// replaced only once the new one is complete.
 ///
 /// # Errors
 /// [`DataError::Io`] naming the file.
@@ -51,9 +55,5 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     }
-    let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
-    tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
-    std::fs::write(&tmp, bytes).map_err(|e| DataError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| DataError::io(path, e))
+    dkslam_base::fs::write_atomic(path, bytes).map_err(|e| DataError::io(&e.path, e.source))
 }

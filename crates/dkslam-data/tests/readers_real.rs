@@ -1,47 +1,118 @@
-//! The dataset readers on the real snippets under `../shared/data` (KITTI 06, EuRoC V1_01).
+//! The calibration and dataset readers on the real snippets under `../shared/data` (KITTI 06,
+//! EuRoC V1_01).
 //!
 //! When the folder is absent the tests print why and pass, except when the `CI` environment
-//! variable is set: there the data must be present and its absence fails the test.
+//! variable is set: there the data must be present and its absence fails the test (see
+//! [`dkslam_data::testdata`]).
 
 #![allow(clippy::unwrap_used)] // Test code: a failed unwrap is a failed test.
 
-use std::path::{Path, PathBuf};
+use dkslam_data::{calib, testdata, Dataset, EurocMav, KittiOdometry};
+use dkslam_geom::{Distortion, PinholeCamera, Se3, Vector2, Vector3};
 
-use dkslam_data::{Dataset, EurocMav, KittiOdometry};
-use dkslam_geom::Distortion;
-
-/// `../shared/data` relative to the project root, or `None` (with a message) when absent.
-fn shared_data() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!(
-            "shared test data not found at {} (required when CI is set)",
-            dir.display()
-        );
-    }
-    eprintln!(
-        "skipping: shared test data not found at {} (set CI=1 to make this an error)",
-        dir.display()
-    );
-    None
-}
-
-#[test]
-fn kitti_06_first51() {
-    let Some(data) = shared_data() else { return };
-    let seq = KittiOdometry::open(data.join("kitti/06-first51")).unwrap();
-    assert_eq!(seq.name(), "kitti/06-first51");
-    assert_eq!(seq.len(), 51);
-    let cam = seq.camera();
+/// The `P0:` camera of KITTI 06 (`kitti/06-first51/calib.txt`, 1226x370 images).
+fn assert_kitti_06_camera(cam: &PinholeCamera) {
     assert_eq!(
         (cam.fx, cam.fy, cam.cx, cam.cy),
         (707.0912, 707.0912, 601.8873, 183.1104)
     );
     assert_eq!((cam.width, cam.height), (1226, 370));
     assert_eq!(cam.distortion, Distortion::None);
+}
+
+/// `cam0` of EuRoC V1_01 (`mav0/cam0/sensor.yaml`).
+fn assert_euroc_v101_camera(cam: &PinholeCamera) {
+    assert_eq!(
+        (cam.fx, cam.fy, cam.cx, cam.cy),
+        (458.654, 457.296, 367.215, 248.375)
+    );
+    assert_eq!((cam.width, cam.height), (752, 480));
+    assert!(matches!(cam.distortion, Distortion::RadTan { .. }));
+    let radtan = [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0];
+    assert_eq!(cam.distortion.coefficients(), radtan);
+}
+
+/// `T_BS` of EuRoC V1_01 `cam0` as written in `sensor.yaml`. The rotation block is
+/// re-orthonormalised when read, so it is compared to 1e-8; the translation is kept exactly.
+fn assert_euroc_v101_t_bs(body_from_cam: &Se3) {
+    let m = body_from_cam.to_matrix();
+    let want = [
+        [
+            0.0148655429818,
+            -0.999880929698,
+            0.00414029679422,
+            -0.0216401454975,
+        ],
+        [
+            0.999557249008,
+            0.0149672133247,
+            0.025715529948,
+            -0.064676986768,
+        ],
+        [
+            -0.0257744366974,
+            0.00375618835797,
+            0.999660727178,
+            0.00981073058949,
+        ],
+        [0.0, 0.0, 0.0, 1.0],
+    ];
+    for (r, row) in want.iter().enumerate() {
+        for (c, v) in row.iter().enumerate() {
+            let tolerance = if c == 3 { 1e-12 } else { 1e-8 };
+            assert!(
+                (m[(r, c)] - v).abs() < tolerance,
+                "T_BS[{r}][{c}] = {} vs {v}",
+                m[(r, c)]
+            );
+        }
+    }
+}
+
+#[test]
+fn kitti_06_calib_txt() {
+    let Some(data) = testdata::shared_data() else {
+        return;
+    };
+    let path = data.join("kitti/06-first51/calib.txt");
+    let cam = calib::read_kitti_calib(&path, 1226, 370).unwrap();
+    assert_kitti_06_camera(&cam);
+    let k = cam.k_matrix();
+    assert_eq!(k[(0, 2)], 601.8873);
+    assert_eq!(k[(2, 2)], 1.0);
+}
+
+#[test]
+fn euroc_v101_sensor_yaml() {
+    let Some(data) = testdata::shared_data() else {
+        return;
+    };
+    let path = data.join("euroc/V1_01-micro-static/mav0/cam0/sensor.yaml");
+    let info = calib::read_euroc_sensor_yaml(&path).unwrap();
+    let cam = info.camera;
+    assert_euroc_v101_camera(&cam);
+    assert_eq!(info.rate_hz, Some(20.0));
+    assert_euroc_v101_t_bs(&info.body_from_cam);
+
+    // The distorted camera round-trips every image corner.
+    for (u, v) in [(0.0, 0.0), (751.0, 0.0), (0.0, 479.0), (751.0, 479.0)] {
+        let px = Vector2::new(u, v);
+        let back = cam.project(&(cam.unproject(&px) * 2.0)).unwrap();
+        assert!((back - px).norm() < 1e-9, "{px:?} -> {back:?}");
+    }
+    assert!(cam.project(&Vector3::new(0.0, 0.0, -1.0)).is_none());
+}
+
+#[test]
+fn kitti_06_first51() {
+    let Some(data) = testdata::shared_data() else {
+        return;
+    };
+    let seq = KittiOdometry::open(data.join("kitti/06-first51")).unwrap();
+    assert_eq!(seq.name(), "kitti/06-first51");
+    assert_eq!(seq.len(), 51);
+    // The image size comes from the first image, the rest from calib.txt.
+    assert_kitti_06_camera(seq.camera());
 
     let first = seq.frame(0).unwrap();
     assert_eq!(first.timestamp_ns, 0);
@@ -68,30 +139,15 @@ fn kitti_06_first51() {
 
 #[test]
 fn euroc_v101_micro_static() {
-    let Some(data) = shared_data() else { return };
+    let Some(data) = testdata::shared_data() else {
+        return;
+    };
     let root = data.join("euroc/V1_01-micro-static");
     let seq = EurocMav::open(&root).unwrap();
     assert_eq!(seq.name(), "euroc/V1_01-micro-static");
     assert_eq!(seq.len(), 95);
-    let cam = seq.camera();
-    assert_eq!(
-        (cam.fx, cam.fy, cam.cx, cam.cy),
-        (458.654, 457.296, 367.215, 248.375)
-    );
-    assert_eq!((cam.width, cam.height), (752, 480));
-    assert_eq!(
-        cam.distortion,
-        Distortion::RadTan {
-            k1: -0.28340811,
-            k2: 0.07395907,
-            p1: 0.00019359,
-            p2: 1.76187114e-05,
-            k3: 0.0,
-        }
-    );
-    let t_bs = seq.body_from_cam().to_matrix();
-    assert!((t_bs[(0, 3)] + 0.0216401454975).abs() < 1e-12);
-    assert!((t_bs[(1, 0)] - 0.999557249008).abs() < 1e-8);
+    assert_euroc_v101_camera(seq.camera());
+    assert_euroc_v101_t_bs(&seq.body_from_cam());
     assert_eq!(seq.rate_hz(), Some(20.0));
     assert_eq!(
         seq.frame(0).unwrap().timestamp_ns,

@@ -7,24 +7,11 @@
 use std::path::{Path, PathBuf};
 
 use dkslam_data::metrics::{self, Association, Delta};
-use dkslam_data::{read_trajectory, TrajectoryFormat};
+use dkslam_data::{read_trajectory, testdata, TrajectoryFormat};
 use dkslam_geom::AlignmentKind;
 
 fn reference_dir() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/eval-reference");
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "CI is set but the shared evaluation references are missing at {}",
-        dir.display()
-    );
-    eprintln!(
-        "SKIPPED: shared data not found at {} (outside CI this is allowed)",
-        dir.display()
-    );
-    None
+    testdata::shared_data_at("eval-reference")
 }
 
 fn assert_rel(name: &str, got: f64, want: f64, rel: f64) {

@@ -32,11 +32,7 @@ impl<const W: usize> BinaryDescriptor<W> {
     /// The Hamming distance (number of differing bits).
     #[inline]
     pub fn hamming(&self, other: &Self) -> u32 {
-        let mut d = 0;
-        for i in 0..W {
-            d += (self.0[i] ^ other.0[i]).count_ones();
-        }
-        d
+        dkslam_base::hamming(&self.0, &other.0)
     }
 
     /// Bit `i` (0-based, bit `i % 64` of word `i / 64`).

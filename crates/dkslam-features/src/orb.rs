@@ -65,14 +65,8 @@ impl OrbExtractor {
 /// 256 point pairs inside the patch, Gaussian (sigma = patch / 5, BRIEF's G II), clamped to the
 /// circle of radius `HALF_PATCH - 2` so that every rotation stays inside the patch.
 fn brief_pattern(seed: u64) -> Vec<[(f32, f32); 2]> {
-    let mut s = seed;
-    let mut next = move || {
-        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = s;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = dkslam_base::rng::SplitMix64::new(seed);
+    let mut next = move || rng.uniform();
     let sigma = (2 * HALF_PATCH + 1) as f64 / 5.0;
     let r_max = (HALF_PATCH - 2) as f64;
     let mut gauss = move || {

@@ -1,5 +1,3 @@
-use std::path::PathBuf;
-
 /// Errors of the geometry crate.
 #[derive(Debug, thiserror::Error)]
 pub enum GeomError {
@@ -24,24 +22,6 @@ pub enum GeomError {
     /// The input is degenerate (all points equal, collinear for a rotation, ...).
     #[error("degenerate input: {0}")]
     Degenerate(String),
-    /// A camera description could not be parsed.
-    #[error("{path}:{line}: {message}")]
-    Parse {
-        /// File the description came from (or a name such as `<string>`).
-        path: PathBuf,
-        /// 1-based line number (0 when not applicable).
-        line: usize,
-        /// What was wrong and what was expected.
-        message: String,
-    },
-    /// Reading a file failed.
-    #[error("cannot read {path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
     /// A camera parameter is out of range.
     #[error("invalid camera: {0}")]
     InvalidCamera(String),

@@ -28,7 +28,8 @@ pub mod align;
 pub mod camera;
 mod error;
 pub mod homography;
-pub mod rng;
+/// The seeded generator and hashes (in `dkslam-base`, shared by every crate).
+pub use dkslam_base::rng;
 pub mod se3;
 pub mod sim3;
 pub mod so3;

@@ -1,7 +1,6 @@
 //! Training data: image sources, the pseudo-labelled pool, homographic pairs and batches.
 
 use std::fs;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::{Device, Tensor, TensorData};
@@ -215,11 +214,8 @@ impl Pool {
                 .collect();
             index.push_str(&format!("images/{name}\t{}\n", pts.join(" ")));
         }
-        let tmp = dir.join(format!("{POOL_INDEX}.tmp"));
-        let mut f = fs::File::create(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
-        f.write_all(index.as_bytes())
-            .map_err(|e| TrainError::io(&tmp, e))?;
-        fs::rename(&tmp, dir.join(POOL_INDEX)).map_err(|e| TrainError::io(&tmp, e))
+        dkslam_data::write_atomic(&dir.join(POOL_INDEX), index.as_bytes())
+            .map_err(|e| TrainError::Data(e.to_string()))
     }
 
     /// Reads a pool written by [`Pool::write`]; every image must be `width x height`.

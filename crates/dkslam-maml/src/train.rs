@@ -617,11 +617,10 @@ impl Trainer {
             theta_a: self.theta_a.is_some(),
         };
         let json = with_ext(&stem, ".json");
-        let tmp = with_ext(&stem, ".json.tmp");
         let text =
             serde_json::to_string_pretty(&state).map_err(|e| TrainError::Data(e.to_string()))?;
-        fs::write(&tmp, text).map_err(|e| TrainError::io(&tmp, e))?;
-        fs::rename(&tmp, &json).map_err(|e| TrainError::io(&json, e))?;
+        dkslam_data::write_atomic(&json, text.as_bytes())
+            .map_err(|e| TrainError::Data(e.to_string()))?;
         let keep = self.schedule().keep_checkpoints;
         let all = checkpoints(&out);
         for (_, old) in all.iter().take(all.len().saturating_sub(keep)) {

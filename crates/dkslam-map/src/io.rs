@@ -15,8 +15,7 @@
 //! a temporary sibling, syncs it, and renames it over the target, so a crash leaves either the
 //! old map or the new one.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use dkslam_geom::{Distortion, PinholeCamera, Se3};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -445,37 +444,10 @@ fn wrap_payload(payload: &[u8], has_bow: bool) -> Vec<u8> {
 /// Writes `bytes` to a temporary sibling of `path`, syncs it, renames it over `path` and syncs
 /// the directory.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |p: &Path, source| MapError::Io {
-        path: p.to_path_buf(),
-        source,
-    };
-    let name = path
-        .file_name()
-        .ok_or_else(|| io(path, std::io::Error::other("not a file path")))?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(".tmp");
-    let tmp: PathBuf = path.with_file_name(tmp_name);
-    let written = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()
-    })();
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(&tmp, e));
-    }
-    if let Err(e) = std::fs::rename(&tmp, path) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(path, e));
-    }
-    // Make the rename itself durable; not every platform can open a directory.
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
+    dkslam_base::fs::write_atomic(path, bytes).map_err(|e| MapError::Io {
+        path: e.path,
+        source: e.source,
+    })
 }
 
 fn parse_payload(payload: &[u8], has_bow: bool, path: &Path) -> Result<Map> {

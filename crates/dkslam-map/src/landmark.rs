@@ -123,10 +123,7 @@ pub const DISTANCE_RANGE_HIGH: f64 = 1.2;
 /// Hamming distance of two 256-bit descriptors.
 #[inline]
 pub fn hamming(a: &BinaryDescriptor, b: &BinaryDescriptor) -> u32 {
-    (a[0] ^ b[0]).count_ones()
-        + (a[1] ^ b[1]).count_ones()
-        + (a[2] ^ b[2]).count_ones()
-        + (a[3] ^ b[3]).count_ones()
+    dkslam_base::hamming(a, b)
 }
 
 /// The descriptor with the least median Hamming distance to the others (`None` when empty).

@@ -66,6 +66,9 @@ pub use ba::{
 pub use check::InvariantViolation;
 pub use correction::CorrectionReport;
 pub use cull::{CullParams, LandmarkCull};
+/// The BoW types of the map's database ([`MapBow`]): its parameters and what a loop query
+/// returns, so that the crates above the map need no direct dependency on `dkslam-bow`.
+pub use dkslam_bow::{BowParams, LoopResult};
 pub use error::{MapError, Result};
 pub use ids::{KeyframeId, LandmarkId};
 pub use io::{fuzzing, MAP_FORMAT_VERSION};
@@ -74,9 +77,6 @@ pub use landmark::{
     hamming, representative_descriptor, Landmark, DISTANCE_RANGE_HIGH, DISTANCE_RANGE_LOW,
 };
 pub use map::{EssentialEdge, EssentialGraph, LocalMap, Map, MapBow, MemoryUsage, ReplaceOutcome};
-/// The BoW types of the map's database ([`MapBow`]): its parameters and what a loop query
-/// returns, so that the crates above the map need no direct dependency on `dkslam-bow`.
-pub use dkslam_bow::{BowParams, LoopResult};
 pub use trajectory::{FrameRecord, RelativePose};
 pub use worker::{BaWorker, Solved};
 

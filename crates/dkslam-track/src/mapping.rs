@@ -3,9 +3,9 @@
 //! covisible keyframes, fusion of duplicates, local BA, keyframe culling.
 
 use dkslam_ba::CHI2_2DOF_95;
-use dkslam_map::LoopResult;
 use dkslam_features::matcher::GridIndex;
 use dkslam_geom::{PinholeCamera, Se3};
+use dkslam_map::LoopResult;
 use dkslam_map::{
     hamming, map_ba_options, BaExport, BaExportOptions, BaSelection, CullParams, KeyframeId,
     LandmarkId, Map,

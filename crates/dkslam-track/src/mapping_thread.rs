@@ -10,8 +10,8 @@ use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use dkslam_map::LoopResult;
 use dkslam_geom::PinholeCamera;
+use dkslam_map::LoopResult;
 use dkslam_map::{KeyframeId, LandmarkId, Map, MapError};
 
 use crate::config::TrackerConfig;

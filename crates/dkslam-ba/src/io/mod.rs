@@ -11,7 +11,7 @@ mod g2o;
 pub use bal::{parse_bal, read_bal, write_bal};
 pub use g2o::{parse_pose_graph, read_pose_graph, LoadedPoseGraph};
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::error::{BaError, Result};
 
@@ -99,22 +99,10 @@ pub(crate) fn read_text(path: &Path) -> Result<String> {
     })
 }
 
-/// Writes `contents` to `path` through a temporary sibling and a rename.
+/// Writes `contents` to `path` atomically ([`dkslam_base::fs::write_atomic`]).
 pub(crate) fn write_atomically(path: &Path, contents: &[u8]) -> Result<()> {
-    let io = |source| BaError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(file_name);
-    tmp_name.push(".tmp");
-    let tmp: PathBuf = path.with_file_name(tmp_name);
-    std::fs::write(&tmp, contents).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e)
+    dkslam_base::fs::write_atomic(path, contents).map_err(|e| BaError::Io {
+        path: e.path,
+        source: e.source,
     })
 }

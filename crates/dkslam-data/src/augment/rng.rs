@@ -1,37 +1,34 @@
 //! A small seeded generator (SplitMix64) so that training data is reproducible.
 
-/// SplitMix64.
+/// SplitMix64 ([`dkslam_geom::rng::SplitMix64`]) with the integer and normal draws that the
+/// committed training runs were made with (so that they resume bit for bit).
 #[derive(Clone, Debug)]
-pub struct Rng(u64);
+pub struct Rng(dkslam_geom::rng::SplitMix64);
 
 impl Rng {
     /// A generator from a seed.
     pub fn new(seed: u64) -> Self {
-        Self(seed)
+        Self(dkslam_geom::rng::SplitMix64::new(seed))
     }
 
     /// The internal state: `Rng::new(r.state())` continues exactly where `r` is.
     pub fn state(&self) -> u64 {
-        self.0
+        self.0.state()
     }
 
     /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// Uniform in `[0, 1)`.
     pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.uniform()
     }
 
     /// Uniform in `[lo, hi)`.
     pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
+        self.0.range(lo, hi)
     }
 
     /// Uniform integer in `[0, n)` (0 for n = 0).

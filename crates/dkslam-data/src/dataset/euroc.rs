@@ -2,12 +2,12 @@
 
 use std::path::{Path, PathBuf};
 
-use dkslam_geom::camera::EurocCameraInfo;
 use dkslam_geom::{PinholeCamera, Se3};
 
 use super::{
     check_image_size, folder_name, read_text, require_dir, require_file, Dataset, Frame, FrameList,
 };
+use crate::calib::{read_euroc_sensor_yaml, EurocCameraInfo};
 use crate::{read_trajectory, DataError, Result, Trajectory, TrajectoryFormat};
 
 /// The folder that holds the sensors.
@@ -65,7 +65,7 @@ impl EurocMav {
             &yaml,
             "EuRoC camera description (intrinsics, distortion, T_BS)",
         )?;
-        let info = PinholeCamera::from_euroc_sensor_yaml(&yaml)?;
+        let info = read_euroc_sensor_yaml(&yaml)?;
 
         let csv = cam_dir.join(DATA_CSV);
         require_file(&csv, "EuRoC image index '#timestamp [ns],filename'")?;

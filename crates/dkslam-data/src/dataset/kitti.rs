@@ -58,7 +58,7 @@ impl KittiOdometry {
         let (width, height) = image_size(&images[0])?;
         let calib = dir.join(CALIB_FILE);
         require_file(&calib, "KITTI calibration with a 'P0:' row")?;
-        let camera = PinholeCamera::from_kitti_calib(&calib, width, height)?;
+        let camera = crate::calib::read_kitti_calib(&calib, width, height)?;
 
         let times_path = dir.join(TIMES_FILE);
         require_file(&times_path, "timestamps in seconds, one line per image")?;

@@ -81,16 +81,12 @@ impl Architecture {
     }
 }
 
-/// SplitMix64 for reproducible weights.
-struct Rng(u64);
+/// SplitMix64 for reproducible weights, with the normal draw the weights were made with.
+struct Rng(dkslam_base::rng::SplitMix64);
 
 impl Rng {
     fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     fn normal(&mut self) -> f32 {
@@ -253,7 +249,9 @@ pub fn build_model(
 ) -> (Vec<u8>, usize) {
     let mut b = Builder {
         g: Graph::default(),
-        weights: Weights::Random(Rng(seed ^ 0x005E_ED0F_D0C5)),
+        weights: Weights::Random(Rng(dkslam_base::rng::SplitMix64::new(
+            seed ^ 0x005E_ED0F_D0C5,
+        ))),
         error: None,
     };
     build_inner(&mut b, arch, metadata)

@@ -52,6 +52,12 @@ impl SplitMix64 {
         Self(seed)
     }
 
+    /// The internal state: `SplitMix64::new(r.state())` continues exactly where `r` is.
+    #[inline]
+    pub fn state(&self) -> u64 {
+        self.0
+    }
+
     /// The next 64 random bits.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {

@@ -1,0 +1,44 @@
+//! Basics that every dkslam crate shares, with no dependency of their own, so that each is
+//! written once:
+//!
+//! - [`rng`]: the seeded SplitMix64 generator ([`rng::SplitMix64`]) and stateless hashes of
+//!   integers, bit-reproducible on every platform and thread count;
+//! - [`fs::write_atomic`]: a file written to a hidden temporary sibling, synced and renamed over
+//!   the target, so that a crash leaves the old file or the new one, never half of one;
+//! - [`hamming`]: the Hamming distance of two binary descriptors of `W` 64-bit words.
+//!
+//! ```
+//! use dkslam_base::{hamming, rng::SplitMix64};
+//! let mut rng = SplitMix64::new(7);
+//! let a = [rng.next_u64(), rng.next_u64(), rng.next_u64(), rng.next_u64()];
+//! assert_eq!(hamming(&a, &a), 0);
+//! assert_eq!(hamming(&a, &[!a[0], a[1], a[2], a[3]]), 64);
+//! ```
+
+pub mod fs;
+pub mod rng;
+
+/// The Hamming distance of two binary descriptors of `W` 64-bit words (bits that differ).
+#[inline]
+pub fn hamming<const W: usize>(a: &[u64; W], b: &[u64; W]) -> u32 {
+    let mut d = 0;
+    for i in 0..W {
+        d += (a[i] ^ b[i]).count_ones();
+    }
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hamming_counts_differing_bits() {
+        let a = [0u64, u64::MAX, 0b1011, 0];
+        let b = [1u64, u64::MAX, 0b0001, 1 << 63];
+        // 1 bit in the first word, none in the second, 2 in the third, 1 in the fourth.
+        assert_eq!(hamming(&a, &b), 4);
+        assert_eq!(hamming(&a, &a), 0);
+        assert_eq!(hamming(&[u64::MAX; 8], &[0; 8]), 512);
+    }
+}
