@@ -1,4 +1,13 @@
-//! Sparse bundle adjustment for dkslam, usable on its own.
+//! Sparse bundle adjustment for dkslam, usable on its own: the solver behind local and global
+//! BA, the tracker's pose refinement, the loop closer's two-view Sim(3) and the essential-graph
+//! optimisation. It knows nothing of keyframes; `dkslam-map` turns a part of the map into a
+//! [`BaProblem`] and writes the solution back.
+//!
+//! Depends on `dkslam-base` and `dkslam-geom` in the workspace; externally on `nalgebra`,
+//! `faer` (the sparse Cholesky), `rayon` and `thiserror`. The crate's
+//! [README](https://github.com/dkslam/dkslam/blob/main/crates/dkslam-ba/README.md)
+//! (`crates/dkslam-ba/README.md`) gives an overview, a BAL example and the comparison with
+//! Ceres.
 //!
 //! - [`solve`]: Levenberg-Marquardt over a [`BaProblem`] (cameras with `cam_from_world` poses,
 //!   points in the world frame, pixel observations) with the Schur complement on the points and

@@ -7,12 +7,21 @@
 //!   the target, so that a crash leaves the old file or the new one, never half of one;
 //! - [`hamming`]: the Hamming distance of two binary descriptors of `W` 64-bit words.
 //!
+//! Depends on nothing: no workspace crate and no external crate (only `tempfile`, for its own
+//! tests). Every other dkslam crate that needs these basics depends on it.
+//!
 //! ```
 //! use dkslam_base::{hamming, rng::SplitMix64};
 //! let mut rng = SplitMix64::new(7);
 //! let a = [rng.next_u64(), rng.next_u64(), rng.next_u64(), rng.next_u64()];
 //! assert_eq!(hamming(&a, &a), 0);
 //! assert_eq!(hamming(&a, &[!a[0], a[1], a[2], a[3]]), 64);
+//!
+//! // An atomic write: the file is complete, or absent.
+//! let path = std::env::temp_dir().join(format!("dkslam-base-doc-{}.txt", std::process::id()));
+//! dkslam_base::fs::write_atomic(&path, b"hello").unwrap();
+//! assert_eq!(std::fs::read(&path).unwrap(), b"hello");
+//! std::fs::remove_file(&path).unwrap();
 //! ```
 
 pub mod fs;

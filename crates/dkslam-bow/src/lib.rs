@@ -12,6 +12,15 @@
 //! - Save/load of the whole database ([`BowDatabase::save`], versioned and checksummed).
 //! - All parameters with their defaults in one [`BowParams`].
 //!
+//! In dkslam, the map's database (`dkslam_map::MapBow`, which is `BowDatabase<4>`) gets each
+//! new keyframe's descriptors; the [`LoopResult`] it returns feeds loop closing
+//! (`dkslam-loop`), and [`BowDatabase::query`] gives the tracker's relocalisation candidates.
+//!
+//! Depends on `dkslam-base` in the workspace (the Hamming distance, the seeded generator, the
+//! atomic file write); externally on `thiserror`, and on `serde` with the `serde` feature. The
+//! crate's [README](https://github.com/dkslam/dkslam/blob/main/crates/dkslam-bow/README.md)
+//! (`crates/dkslam-bow/README.md`) describes the index and the database and gives the timings.
+//!
 //! ```
 //! use dkslam_bow::{BowDatabase, BowParams, LoopResult};
 //!

@@ -1,6 +1,13 @@
-//! Data for dkslam: dataset readers (KITTI odometry, EuRoC MAV, TUM RGB-D), camera calibration
-//! files ([`calib`]: KITTI `calib.txt`, EuRoC `sensor.yaml`, ORB-SLAM3 settings), trajectory
-//! files (TUM, KITTI, EuRoC CSV) and evaluation metrics (ATE, RPE, KITTI t_rel/r_rel).
+//! Data for dkslam: dataset readers behind the [`Dataset`] trait (KITTI odometry, EuRoC MAV, TUM
+//! RGB-D), camera calibration files ([`calib`]: KITTI `calib.txt`, EuRoC `sensor.yaml`,
+//! ORB-SLAM3 settings), trajectory files (TUM, KITTI, EuRoC CSV) and evaluation metrics (ATE,
+//! RPE, KITTI t_rel/r_rel). It also holds the synthetic sequence renderer ([`synth`]), the
+//! homographic augmentation shared by the trainer and the keypoint evaluation ([`augment`]),
+//! and the locator of the shared test data ([`testdata`]).
+//!
+//! Depends on `dkslam-base` and `dkslam-geom` in the workspace; externally on `nalgebra`,
+//! `image` (decoding the dataset images), `rayon` (the renderer), `serde`, `thiserror` and
+//! `tracing`.
 //!
 //! The metrics follow the reference tools exactly, and the crate's integration tests check them
 //! against published outputs of `kitti-odom-eval` and `evo`:
@@ -25,6 +32,20 @@
 //! let pairs = metrics::associate(&gt, &est, metrics::Association::default()).unwrap();
 //! let ate = metrics::ate(&pairs, Some(AlignmentKind::Sim3)).unwrap();
 //! assert!(ate.stats.rmse < 1e-9); // the estimate is the ground truth at twice the scale
+//! ```
+//!
+//! A tiny synthetic sequence, rendered in memory, with its exact ground truth:
+//!
+//! ```
+//! use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
+//!
+//! let spec = SequenceSpec { frames: Some(3), width: 80, height: 60, texture_size: 64, ..SequenceSpec::new(Preset::CityLoop) };
+//! let seq = Sequence::new(&spec).unwrap();
+//! let textures = seq.textures();
+//! let mut renderer = seq.renderer(&textures);
+//! let img = seq.render_frame(&mut renderer, 0);
+//! assert_eq!(img.dimensions(), (80, 60));
+//! assert_eq!(seq.ground_truth().len(), 3);
 //! ```
 
 pub mod augment;

@@ -1,5 +1,11 @@
-//! Geometry for dkslam: SO(3)/SE(3)/Sim(3) Lie groups, the pinhole camera with radial-tangential
-//! distortion, and Umeyama alignment.
+//! Geometry for dkslam: SO(3)/SE(3)/Sim(3) Lie groups ([`Se3`], [`Sim3`]), the pinhole camera
+//! with radial-tangential distortion ([`PinholeCamera`]), Umeyama alignment ([`umeyama`]) and
+//! the homography DLT ([`homography`]). Every crate above it takes its poses, cameras and
+//! `nalgebra` types from here (they are re-exported at the crate root).
+//!
+//! Depends on `dkslam-base` in the workspace (its seeded generator is re-exported as [`rng`]);
+//! externally on `nalgebra` and `thiserror`. The readers of calibration files are in
+//! `dkslam-data` (`dkslam_data::calib`).
 //!
 //! # Conventions
 //!
@@ -13,7 +19,7 @@
 //! # Example
 //!
 //! ```
-//! use dkslam_geom::{Se3, Vector3, Vector6};
+//! use dkslam_geom::{Distortion, PinholeCamera, Se3, Vector3, Vector6};
 //!
 //! let world_from_cam = Se3::exp(&Vector6::new(1.0, 0.0, 0.5, 0.0, 0.3, 0.0));
 //! let cam_from_world = world_from_cam.inverse();
@@ -22,6 +28,13 @@
 //! let back = world_from_cam.transform_point(&point_in_cam);
 //! assert!((back - point_in_world).norm() < 1e-12);
 //! assert!((world_from_cam.log() - Vector6::new(1.0, 0.0, 0.5, 0.0, 0.3, 0.0)).norm() < 1e-12);
+//!
+//! // A 640x480 camera without distortion: project the point, then unproject the pixel.
+//! let camera = PinholeCamera::new(500.0, 500.0, 319.5, 239.5, 640, 480, Distortion::None).unwrap();
+//! let pixel = camera.project(&point_in_cam).unwrap(); // `None` behind the camera
+//! assert!(camera.is_in_image(&pixel, 0.0));
+//! let ray = camera.unproject(&pixel); // z = 1
+//! assert!((ray * point_in_cam.z - point_in_cam).norm() < 1e-9);
 //! ```
 
 pub mod align;

@@ -27,6 +27,38 @@
 //! [`LoopWorker::poll`] (the async mode of the `dkslam` facade; see its module docs for what
 //! differs).
 //!
+//! Depends on `dkslam-geom`, `dkslam-features` (the Hamming and GMS matchers), `dkslam-ba`
+//! (Sim(3) optimisation, the Sim(3) pose graph, global BA), `dkslam-map` and `dkslam-bow` in the
+//! workspace; externally on `nalgebra`, `serde` with `toml` (the configuration), `thiserror` and
+//! `tracing`. The crate's
+//! [README](https://github.com/dkslam/dkslam/blob/main/crates/dkslam-loop/README.md)
+//! (`crates/dkslam-loop/README.md`) shows it with the tracker and on its own thread.
+//!
+//! # Examples
+//!
+//! The configuration, and a keyframe for which the BoW database found no candidate:
+//!
+//! ```
+//! use dkslam_bow::{LoopResult, NoLoopReason};
+//! use dkslam_loop::{LoopCloser, LoopConfig, LoopOutcome};
+//! use dkslam_map::{KeyframeId, Map};
+//!
+//! // TOML with every field optional; unknown fields are refused.
+//! let config = LoopConfig::from_toml("min_gms_inliers = 30\n", "loop.toml").unwrap();
+//! assert_eq!(config.min_gms_inliers, 30);
+//! assert!(LoopConfig::from_toml("min_gms_inlier = 30\n", "loop.toml").is_err());
+//!
+//! let mut closer = LoopCloser::new(config).unwrap();
+//! let mut map = Map::new();
+//! let bow = LoopResult::NoLoop(NoLoopReason::NoCandidate);
+//! let outcome = closer.process(&mut map, KeyframeId(0), &bow).unwrap();
+//! assert!(matches!(outcome, LoopOutcome::NoCandidate(NoLoopReason::NoCandidate)));
+//! assert!(closer.closures().is_empty());
+//! ```
+//!
+//! Every outcome, for a keyframe of a map that the tracker built (`no_run`: it needs such a
+//! map; `synthetic::run_loop` builds one with a drifted loop in memory, which takes seconds):
+//!
 //! ```no_run
 //! use dkslam_loop::{LoopCloser, LoopConfig, LoopOutcome};
 //! # fn run(map: &mut dkslam_map::Map, kf: dkslam_map::KeyframeId, bow: dkslam_bow::LoopResult) -> dkslam_loop::Result<()> {

@@ -10,7 +10,38 @@
 //!   configured by one TOML file ([`config`]). The `dkslam-train` binary (and
 //!   `cargo xtask train --config FILE`) runs a configuration.
 //!
-//! # Example
+//! Its output is the `model.onnx` that `dkslam_features::NetworkExtractor` runs; the SLAM
+//! itself does not link this crate.
+//!
+//! Depends on `dkslam-geom`, `dkslam-data` (the homography sampler, the seeded generator, the
+//! synthetic sequences as an image source, atomic writes) and `dkslam-features` (the ONNX model
+//! contract) in the workspace; externally on
+//! `burn` (CPU backend; `cuda` and `wgpu` features for GPUs), `image`, `serde` with
+//! `serde_json` and `toml`, `plotters` with `dejavu` (the loss plot), `clap` (the binary) and
+//! `thiserror`.
+//!
+//! # Examples
+//!
+//! Synthetic shapes with exact corner labels, the detector's first training data:
+//!
+//! ```
+//! use dkslam_maml::rng::Rng;
+//! use dkslam_maml::shapes::{render, ShapeKind, ShapesParams};
+//!
+//! let params = ShapesParams::default(); // 160x120
+//! let mut rng = Rng::new(7);
+//! for kind in ShapeKind::ALL {
+//!     let shape = render(kind, &params, &mut rng);
+//!     assert_eq!((shape.image.width(), shape.image.height()), (160, 120));
+//!     // Labels lie inside the image; ellipses have none (negative examples).
+//!     assert!(shape.corners.iter().all(|c| c.x >= 0.0 && c.y >= 0.0 && c.x <= 159.0 && c.y <= 119.0));
+//!     if kind == ShapeKind::Ellipses {
+//!         assert!(shape.corners.is_empty());
+//!     }
+//! }
+//! ```
+//!
+//! A homography for homographic adaptation and the descriptor pairs:
 //!
 //! ```
 //! use dkslam_maml::homography::{sample_homography, HomographyParams};

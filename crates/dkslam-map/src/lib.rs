@@ -15,6 +15,17 @@
 //! - A per-frame trajectory stored relative to reference keyframes ([`Map::trajectory`]).
 //! - Versioned, checksummed save/load with atomic replacement ([`Map::save`], [`Map::load`]).
 //!
+//! Tracking (`dkslam-track`) and loop closing (`dkslam-loop`) both work on one [`Map`]; a
+//! [`BaWorker`] solves exported BA problems on a thread of its own for the async modes.
+//!
+//! Depends on `dkslam-base`, `dkslam-geom`, `dkslam-ba` (the BA problems it exports and imports)
+//! and `dkslam-bow` (its BoW database, [`MapBow`]; [`BowParams`] and [`LoopResult`] are
+//! re-exported) in the workspace; externally on `nalgebra`, `petgraph` (the graphs),
+//! `thiserror` and `tracing`, and on `serde` with the `serde` feature. The crate's
+//! [README](https://github.com/dkslam/dkslam/blob/main/crates/dkslam-map/README.md)
+//! (`crates/dkslam-map/README.md`, whose example also runs as a doctest) describes the
+//! structures, the invariants and the file format, and how to fuzz the loader.
+//!
 //! Frames and units: poses are `world_from_cam` (camera to world, camera looking down `+z`),
 //! positions in map units (metres up to the monocular scale), keypoints in undistorted pixels at
 //! pyramid level 0, timestamps in nanoseconds.

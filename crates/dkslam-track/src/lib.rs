@@ -12,6 +12,14 @@
 //! draws are seeded by [`TrackerConfig::seed`]). [`Tracker::set_mapping_thread`] runs it on a
 //! thread of its own instead, ORB-SLAM's way, with results that depend on timing.
 //!
+//! Depends on `dkslam-geom`, `dkslam-features` (the extractor trait and the matchers),
+//! `dkslam-ba` (pose refinement, the two-view and local BA) and `dkslam-map` (the map, and the
+//! BoW types through its re-exports) in the workspace; externally on `nalgebra`, `rayon`,
+//! `image`, `serde` with `toml` (the configuration), `thiserror` and `tracing`. It does not
+//! depend on `dkslam-loop`: the `dkslam` facade runs loop closing on the keyframes it reports.
+//!
+//! A static camera, rendered in memory (the renderer of `dkslam-data`, a dev-dependency):
+//!
 //! ```
 //! use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 //! use dkslam_features::{ExtractorConfig, OrbExtractor};

@@ -1,7 +1,43 @@
 //! DK-SLAM monocular visual SLAM: the facade that ties extraction ([`dkslam_features`]),
 //! tracking and local mapping ([`dkslam_track`]) and loop closing ([`dkslam_loop`]) into one
 //! [`Slam`] that takes images and gives poses. The `dkslam` command line is the `dkslam-cli`
-//! crate.
+//! crate. The facade re-exports the types of its signatures ([`PinholeCamera`], [`Se3`],
+//! [`GrayImage`], [`Map`], ...), so that a program needs no other dkslam crate to drive it.
+//!
+//! Depends on `dkslam-geom`, `dkslam-features`, `dkslam-map`, `dkslam-track` and `dkslam-loop` in
+//! the workspace (not on `dkslam-maml`, the trainer); externally on `image`, `serde` with `toml`
+//! ([`SlamConfig`] files), `thiserror` and `tracing`, and on `rerun` with the `rerun` feature.
+//!
+//! # Examples
+//!
+//! A static camera on a small image rendered in memory (the renderer of `dkslam-data`, a
+//! dev-dependency): without parallax the monocular map cannot start, and each report says why.
+//!
+//! ```
+//! use dkslam::{Slam, SlamConfig, SlamError, TrackingState};
+//! use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
+//!
+//! let mut spec = SequenceSpec::new(Preset::Static);
+//! (spec.width, spec.height, spec.frames, spec.texture_size) = (160, 120, Some(3), 64);
+//! let seq = Sequence::new(&spec).unwrap();
+//! let textures = seq.textures();
+//! let mut renderer = seq.renderer(&textures);
+//! let mut slam = Slam::new(SlamConfig::default(), seq.camera).unwrap();
+//! for i in 0..seq.len() {
+//!     let image = seq.render_frame(&mut renderer, i);
+//!     let out = slam.process(&image, seq.timestamps_ns[i]).unwrap();
+//!     assert_eq!(out.report.index, i);
+//!     assert!(matches!(out.report.state, TrackingState::NotInitialised(_)), "{:?}", out.report.state);
+//! }
+//! assert_eq!(slam.frames(), 3);
+//! assert!(slam.map().is_empty());
+//! // An image of another size is refused.
+//! let wrong = dkslam::GrayImage::new(80, 60);
+//! assert!(matches!(slam.process(&wrong, i64::MAX), Err(SlamError::ImageSize { .. })));
+//! ```
+//!
+//! The usual loop over a camera's images (`no_run`: a sketch over images and a camera of your
+//! own, and it writes `map.dkmap` into the working directory):
 //!
 //! ```no_run
 //! use dkslam::{Slam, SlamConfig};
