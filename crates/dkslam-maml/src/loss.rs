@@ -311,7 +311,7 @@ pub fn hardest_negative_loss(
     let mut row_mask = vec![0.0f32; total];
     let valid = |i: usize, k: usize| k < pairs[i].len().min(n);
     let min2 = params.min_distance * params.min_distance;
-    for i in 0..b {
+    for (i, pos_i) in positives.iter().enumerate() {
         for k in 0..n {
             if !valid(i, k) {
                 continue;
@@ -326,7 +326,7 @@ pub fn hardest_negative_loss(
                     if !valid(j, l) || (j == i && l == k) {
                         continue;
                     }
-                    if j == i && (positives[i][k] - positives[i][l]).norm_squared() < min2 {
+                    if j == i && (pos_i[k] - pos_i[l]).norm_squared() < min2 {
                         continue;
                     }
                     exclude[row * total + j * n + l] = 0.0;

@@ -69,11 +69,10 @@ pub struct ExtractorSettings {
     pub threshold: f32,
     /// `learned`: the fallback threshold for pyramid levels where fewer keypoints than their
     /// quota pass `threshold` (`dkslam_features::ExtractorConfig::min_threshold`; default
-    /// 0.005; equal to `threshold`: no fallback). With it the built-in room orbit keeps at
-    /// least 468 keypoints per frame instead of 113 in its low-texture views, and is tracked on
-    /// 598 of 600 frames in one map (0.34 m ATE, loops closed) instead of 541 in two maps; the
-    /// KITTI snippet meets every level's quota at the threshold and is unchanged. 0.0015
-    /// tracked the room orbit too but lost its scale (docs/benchmarks.md, "End to end").
+    /// 0.005; equal to `threshold`: no fallback), like ORB's per-cell FAST fallback: it keeps
+    /// low-texture views of the built-in room orbit tracked in one map, while the KITTI snippet
+    /// meets every level's quota at the threshold and is unchanged; lower values lost the
+    /// scale (measured in docs/benchmarks.md, "End to end").
     pub min_threshold: f32,
 }
 
@@ -140,8 +139,8 @@ pub struct SlamConfig {
     /// the map is away is not made one unless tracking fades. Results depend on timing. It
     /// supersedes `local_ba_thread`. Off by default: on the 2-core reference machine, with
     /// the default keyframe rule, it lowers the frame rate and widens the error's spread; with
-    /// ORB-SLAM's keyframe rule it restores the rate (KITTI snippet 9-16 frames/s against 5.6)
-    /// but is less accurate than the defaults over its start frames
+    /// ORB-SLAM's keyframe rule it restores the rate lost to local mapping in place, but is
+    /// less accurate than the defaults over its start frames
     /// (docs/configs/orb-slam-mapping-thread.toml, docs/benchmarks.md "Mapping thread"). Sync
     /// mode ignores it.
     pub mapping_thread: bool,
