@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
-use crate::kitti_eval::{fmt, number, run_dkslam, ABLATION, DEFAULT};
+use crate::kitti_eval::{fmt, number, run_counts, run_variant, variants};
 
 /// The `mav0` folders: of the named sequences, else of every sub-folder that has one, else of
 /// `root` itself.
@@ -62,32 +62,22 @@ fn sequences(root: &Path, names: &[String]) -> Result<Vec<(String, PathBuf)>> {
 pub fn run(root: &Path, names: &[String], ablation: bool, out: &Path) -> Result<()> {
     let workspace = crate::workspace_root();
     let seqs = sequences(root, names)?;
-    let mut variants = vec![&DEFAULT];
-    if ablation {
-        variants.extend(ABLATION.iter());
-    }
+    let variants = variants(ablation);
     let mut table = String::from(
         "| sequence | variant | frames | tracked | maps | loops | ATE Sim(3) (m) | frames/s |\n|---|---|---|---|---|---|---|---|\n",
     );
     let mut ates: Vec<Vec<f64>> = vec![Vec::new(); variants.len()];
     for (label, dir) in &seqs {
         for (vi, v) in variants.iter().enumerate() {
-            let run_out = out
-                .join(label)
-                .join(v.name.replace([' ', '(', ')', ','], "_"));
-            eprintln!("== {label}: {}", v.name);
-            let s = run_dkslam(&workspace, "euroc", dir, &run_out, v.flags)?;
+            let (_, s) = run_variant(&workspace, "euroc", (label, dir), out, v)?;
             let ate = number(&s, "ate_sim3_m");
             if let Some(a) = ate {
                 ates[vi].push(a);
             }
             table.push_str(&format!(
-                "| {label} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {label} | {} | {} | {} | {} |\n",
                 v.name,
-                fmt(number(&s, "frames"), 0),
-                fmt(number(&s, "tracked"), 0),
-                fmt(number(&s, "maps"), 0),
-                fmt(number(&s, "loops"), 0),
+                run_counts(&s),
                 fmt(ate, 3),
                 fmt(number(&s, "frames_per_s"), 1),
             ));

@@ -70,6 +70,40 @@ pub(crate) fn fmt(v: Option<f64>, digits: usize) -> String {
     v.map_or("-".into(), |x| format!("{x:.digits$}"))
 }
 
+/// The default variant, and the ablation ones when asked.
+pub(crate) fn variants(ablation: bool) -> Vec<&'static Variant> {
+    let mut variants = vec![&DEFAULT];
+    if ablation {
+        variants.extend(ABLATION.iter());
+    }
+    variants
+}
+
+/// The `frames | tracked | maps | loops` cells of a table row, from a run's `summary.json`.
+pub(crate) fn run_counts(s: &serde_json::Value) -> String {
+    ["frames", "tracked", "maps", "loops"]
+        .map(|key| fmt(number(s, key), 0))
+        .join(" | ")
+}
+
+/// Runs the variant `v` on the sequence `label` in `dir` into `OUT/LABEL/VARIANT` (the name with
+/// ` (),` replaced by `_`), saying so on stderr; returns that folder and the run's
+/// `summary.json`.
+pub(crate) fn run_variant(
+    workspace: &Path,
+    kind: &str,
+    (label, dir): (&str, &Path),
+    out: &Path,
+    v: &Variant,
+) -> Result<(PathBuf, serde_json::Value)> {
+    let run_out = out
+        .join(label)
+        .join(v.name.replace([' ', '(', ')', ','], "_"));
+    eprintln!("== {label}: {}", v.name);
+    let s = run_dkslam(workspace, kind, dir, &run_out, v.flags)?;
+    Ok((run_out, s))
+}
+
 /// Runs `cargo run --release -p dkslam-cli -- run --dataset KIND DIR --out OUT FLAGS` and returns
 /// its `summary.json`.
 pub(crate) fn run_dkslam(
@@ -129,10 +163,7 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
     } else {
         seqs.to_vec()
     };
-    let mut variants = vec![&DEFAULT];
-    if ablation {
-        variants.extend(ABLATION.iter());
-    }
+    let variants = variants(ablation);
     let mut table = String::from(
         "| sequence | variant | frames | tracked | maps | loops | t_rel (%) | r_rel (deg/100 m) | ATE Sim(3) (m) | frames/s |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
@@ -149,11 +180,7 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
             seq.clone()
         };
         for (vi, v) in variants.iter().enumerate() {
-            let run_out = out
-                .join(&label)
-                .join(v.name.replace([' ', '(', ')', ','], "_"));
-            eprintln!("== {label}: {}", v.name);
-            let s = run_dkslam(&workspace, "kitti", &dir, &run_out, v.flags)?;
+            let (run_out, s) = run_variant(&workspace, "kitti", (&label, &dir), out, v)?;
             let t_rel = number(&s, "t_rel_percent");
             let r_rel = number(&s, "r_rel_deg_per_100m");
             if let (Some(t), Some(r)) = (t_rel, r_rel) {
@@ -161,12 +188,9 @@ pub fn run(root: &Path, seqs: &[String], ablation: bool, out: &Path) -> Result<(
                 averages[vi].2.push(r);
             }
             table.push_str(&format!(
-                "| {label} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                "| {label} | {} | {} | {} | {} | {} | {} |\n",
                 v.name,
-                fmt(number(&s, "frames"), 0),
-                fmt(number(&s, "tracked"), 0),
-                fmt(number(&s, "maps"), 0),
-                fmt(number(&s, "loops"), 0),
+                run_counts(&s),
                 t_rel.map_or_else(
                     || short(&s, "short_segments_t_rel_percent"),
                     |t| fmt(Some(t), 2)

@@ -96,23 +96,11 @@ fn run_one(
         }
     });
     let map = tracker.map();
-    let est = Trajectory::from_se3(
-        map.trajectory()
-            .into_iter()
-            .enumerate()
-            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
-    );
+    let est = Trajectory::from_frame_poses(map.trajectory());
     let ate = match gt {
         Some(gt) => {
-            let pairs = associate(
-                gt,
-                &est,
-                Association::Timestamp {
-                    max_diff_ns: 1_000_000,
-                    offset_ns: 0,
-                },
-            )
-            .unwrap_or_default();
+            let pairs =
+                associate(gt, &est, Association::by_timestamp(1_000_000)).unwrap_or_default();
             if pairs.len() >= 3 {
                 Some((
                     ate(&pairs, Some(AlignmentKind::Sim3))?.stats.rmse,

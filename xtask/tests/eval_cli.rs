@@ -20,21 +20,29 @@ fn text(o: &Output) -> (String, String) {
     )
 }
 
+/// `xtask ARGS`, which must succeed; returns its stdout.
+fn xtask_ok(args: &[&str]) -> String {
+    let o = xtask(args);
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    stdout
+}
+
+/// `xtask eval --gt GT --est EST --out OUT`, which must succeed; returns its stdout.
+fn eval_ok(gt: &Path, est: &Path, out: &Path) -> String {
+    xtask_ok(&[
+        "eval",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--est",
+        est.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 fn shared_evo() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/eval-reference/evo");
-    if dir.is_dir() {
-        return Some(dir);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "CI is set but {} is missing",
-        dir.display()
-    );
-    eprintln!(
-        "SKIPPED: {} not found (outside CI this is allowed)",
-        dir.display()
-    );
-    None
+    dkslam_data::testdata::shared_data_at("eval-reference/evo")
 }
 
 #[test]
@@ -43,17 +51,7 @@ fn eval_prints_evo_reference_ate_and_writes_reports() {
     let out = tempfile::tempdir().unwrap();
     let gt = dir.join("KITTI_00_gt.txt");
     let est = dir.join("KITTI_00_ORB.txt");
-    let o = xtask(&[
-        "eval",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--est",
-        est.to_str().unwrap(),
-        "--out",
-        out.path().to_str().unwrap(),
-    ]);
-    let (stdout, stderr) = text(&o);
-    assert!(o.status.success(), "{stdout}\n{stderr}");
+    let stdout = eval_ok(&gt, &est, out.path());
     assert!(
         stdout.contains("ATE rmse, SE(3) aligned [m]") && stdout.contains("1.303450"),
         "{stdout}"
@@ -77,15 +75,13 @@ fn eval_prints_evo_reference_ate_and_writes_reports() {
 fn demo_runs_on_the_bundled_fixtures() {
     let out = tempfile::tempdir().unwrap();
     // 150 frames of the SLAM (the README's demo runs all 600) keep the test short.
-    let o = xtask(&[
+    let stdout = xtask_ok(&[
         "demo",
         "--out",
         out.path().to_str().unwrap(),
         "--slam-frames",
         "150",
     ]);
-    let (stdout, stderr) = text(&o);
-    assert!(o.status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("sequence synthetic/room-orbit"), "{stdout}");
     assert!(stdout.contains("ATE Sim(3) rmse"), "{stdout}");
     assert!(out.path().join("slam/trajectory_tum.txt").is_file());
@@ -187,7 +183,7 @@ fn synth_city_loop_loads_and_its_ground_truth_evaluates_to_zero() {
     let d = tempfile::tempdir().unwrap();
     let seq = d.path().join("city");
     let seq_s = seq.to_str().unwrap();
-    let o = xtask(&[
+    let stdout = xtask_ok(&[
         "synth",
         "--preset",
         "city-loop",
@@ -200,8 +196,6 @@ fn synth_city_loop_loads_and_its_ground_truth_evaluates_to_zero() {
         "--texture-size",
         "64",
     ]);
-    let (stdout, stderr) = text(&o);
-    assert!(o.status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("wrote 30 frames"), "{stdout}");
     for f in [
         "calib.txt",
@@ -215,17 +209,7 @@ fn synth_city_loop_loads_and_its_ground_truth_evaluates_to_zero() {
     }
     let gt = seq.join("poses.txt");
     let out = d.path().join("eval");
-    let o = xtask(&[
-        "eval",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--est",
-        gt.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let (stdout, stderr) = text(&o);
-    assert!(o.status.success(), "{stdout}\n{stderr}");
+    eval_ok(&gt, &gt, &out);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     for kind in ["se3", "sim3", "none"] {
@@ -248,19 +232,11 @@ fn synth_city_loop_loads_and_its_ground_truth_evaluates_to_zero() {
 #[test]
 fn the_shipped_model_beats_random_weights_on_churchill() {
     // The held-out real homography set (never used in training).
-    let churchill =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/homography/churchill");
-    if !churchill.is_dir() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI is set but {} is missing",
-            churchill.display()
-        );
-        eprintln!("SKIPPED: {} not found", churchill.display());
+    if dkslam_data::testdata::shared_data_at("homography/churchill").is_none() {
         return;
     }
     let out = tempfile::tempdir().unwrap();
-    let o = xtask(&[
+    xtask_ok(&[
         "eval",
         "features",
         "--extractor",
@@ -268,8 +244,6 @@ fn the_shipped_model_beats_random_weights_on_churchill() {
         "--out",
         out.path().to_str().unwrap(),
     ]);
-    let (stdout, stderr) = text(&o);
-    assert!(o.status.success(), "{stdout}\n{stderr}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.path().join("features.json")).unwrap())
             .unwrap();

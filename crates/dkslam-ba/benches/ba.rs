@@ -31,30 +31,22 @@ fn local_ba(c: &mut Criterion) {
         ..Default::default()
     };
     let obs = s.problem.observations.len();
-    c.bench_function(
-        &format!("local BA 10 kf / 2000 pts / {obs} obs, 2 threads"),
-        |b| {
-            b.iter_batched(
-                || s.problem.clone(),
-                |mut p| solve(&mut p, &options).map(|r| r.final_cost),
-                BatchSize::LargeInput,
-            )
-        },
-    );
     let one = BaOptions {
         threads: 1,
         ..options
     };
-    c.bench_function(
-        &format!("local BA 10 kf / 2000 pts / {obs} obs, 1 thread"),
-        |b| {
-            b.iter_batched(
-                || s.problem.clone(),
-                |mut p| solve(&mut p, &one).map(|r| r.final_cost),
-                BatchSize::LargeInput,
-            )
-        },
-    );
+    for (options, threads) in [(options, "2 threads"), (one, "1 thread")] {
+        c.bench_function(
+            &format!("local BA 10 kf / 2000 pts / {obs} obs, {threads}"),
+            |b| {
+                b.iter_batched(
+                    || s.problem.clone(),
+                    |mut p| solve(&mut p, &options).map(|r| r.final_cost),
+                    BatchSize::LargeInput,
+                )
+            },
+        );
+    }
 }
 
 fn pose_only(c: &mut Criterion) {

@@ -500,9 +500,9 @@ mod tests {
         numeric_check(camera, point);
     }
 
-    #[test]
-    fn points_behind_a_pinhole_camera_are_not_projected() {
-        let camera = Camera::new(
+    /// A pinhole camera at the origin, f = 500, principal point (0, 0).
+    fn centred_camera() -> Camera {
+        Camera::new(
             Se3::identity(),
             Intrinsics::Pinhole {
                 fx: 500.0,
@@ -510,7 +510,12 @@ mod tests {
                 cx: 0.0,
                 cy: 0.0,
             },
-        );
+        )
+    }
+
+    #[test]
+    fn points_behind_a_pinhole_camera_are_not_projected() {
+        let camera = centred_camera();
         assert!(
             reprojection_jacobians(&camera, &Vector3::new(0.0, 0.0, -1.0), &Vector2::zeros())
                 .is_none()
@@ -520,15 +525,7 @@ mod tests {
     #[test]
     fn validate_names_the_offending_element() {
         let mut p = BaProblem::new();
-        let c = p.add_camera(Camera::new(
-            Se3::identity(),
-            Intrinsics::Pinhole {
-                fx: 500.0,
-                fy: 500.0,
-                cx: 0.0,
-                cy: 0.0,
-            },
-        ));
+        let c = p.add_camera(centred_camera());
         let x = p.add_point(Vector3::new(0.0, 0.0, 1.0));
         p.add_observation(c, x, Vector2::new(0.0, 0.0));
         p.add_observation(c, PointIndex(7), Vector2::new(0.0, 0.0));

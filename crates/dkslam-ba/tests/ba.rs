@@ -20,11 +20,7 @@ fn rotation_error(a: &Se3, b: &Se3) -> f64 {
 
 #[test]
 fn a_synthetic_problem_recovers_the_true_cameras_and_points_to_noise_level() {
-    let spec = SyntheticSpec {
-        cameras: 12,
-        points: 1500,
-        ..Default::default()
-    };
+    let spec = sized(12, 1500);
     let mut s = generate(&spec);
     let truth_cost = s.truth.squared_cost();
     let options = BaOptions {
@@ -91,10 +87,8 @@ fn a_synthetic_problem_recovers_the_true_cameras_and_points_to_noise_level() {
 #[test]
 fn bal_model_with_intrinsics_converges_to_the_noise_floor() {
     let spec = SyntheticSpec {
-        cameras: 8,
-        points: 800,
         model: SyntheticModel::Bal,
-        ..Default::default()
+        ..sized(8, 800)
     };
     let mut s = generate(&spec);
     let truth_cost = s.truth.squared_cost();
@@ -109,11 +103,7 @@ fn bal_model_with_intrinsics_converges_to_the_noise_floor() {
 
 #[test]
 fn fixed_cameras_and_points_stay_bit_identical() {
-    let mut s = generate(&SyntheticSpec {
-        cameras: 8,
-        points: 500,
-        ..Default::default()
-    });
+    let mut s = generate(&sized(8, 500));
     for c in [0, 3, 5] {
         s.problem.cameras[c].pose_fixed = true;
     }
@@ -136,10 +126,8 @@ fn fixed_cameras_and_points_stay_bit_identical() {
 #[test]
 fn outliers_are_down_weighted_by_the_kernel_and_marked() {
     let spec = SyntheticSpec {
-        cameras: 10,
-        points: 1000,
         outlier_fraction: 0.05,
-        ..Default::default()
+        ..sized(10, 1000)
     };
     let clean = {
         let mut s = generate(&SyntheticSpec {
@@ -191,32 +179,32 @@ fn outliers_are_down_weighted_by_the_kernel_and_marked() {
 #[test]
 fn results_are_identical_with_one_and_two_threads() {
     let spec = SyntheticSpec {
-        cameras: 10,
-        points: 2000,
         model: SyntheticModel::Bal,
-        ..Default::default()
+        ..sized(10, 2000)
     };
     let mut a = generate(&spec).problem;
     let mut b = a.clone();
-    let ra = solve(
-        &mut a,
-        &BaOptions {
-            threads: 1,
+    let solve_on = |problem: &mut BaProblem, threads: usize| {
+        let options = BaOptions {
+            threads,
             ..Default::default()
-        },
-    )
-    .expect("solves");
-    let rb = solve(
-        &mut b,
-        &BaOptions {
-            threads: 2,
-            ..Default::default()
-        },
-    )
-    .expect("solves");
+        };
+        solve(problem, &options).expect("solves")
+    };
+    let ra = solve_on(&mut a, 1);
+    let rb = solve_on(&mut b, 2);
     assert_eq!(ra.final_cost.to_bits(), rb.final_cost.to_bits());
     assert_eq!(ra.iterations, rb.iterations);
     assert_eq!(a, b);
+}
+
+/// The default synthetic problem with `cameras` cameras and `points` points.
+fn sized(cameras: usize, points: usize) -> SyntheticSpec {
+    SyntheticSpec {
+        cameras,
+        points,
+        ..Default::default()
+    }
 }
 
 fn pinhole() -> Intrinsics {
@@ -273,12 +261,7 @@ fn degenerate_input_gives_a_report_or_an_error_never_a_panic() {
     assert!(e.contains("camera 4"), "{e}");
 
     // Invalid options and impossible gauges are errors too.
-    let mut p = generate(&SyntheticSpec {
-        cameras: 3,
-        points: 50,
-        ..Default::default()
-    })
-    .problem;
+    let mut p = generate(&sized(3, 50)).problem;
     let bad = BaOptions {
         function_tolerance: -1.0,
         ..Default::default()
@@ -297,11 +280,7 @@ fn degenerate_input_gives_a_report_or_an_error_never_a_panic() {
 
 #[test]
 fn the_scale_gauge_holds_the_first_baseline() {
-    let mut s = generate(&SyntheticSpec {
-        cameras: 6,
-        points: 400,
-        ..Default::default()
-    });
+    let mut s = generate(&sized(6, 400));
     let d0 =
         (s.problem.cameras[1].center_in_world() - s.problem.cameras[0].center_in_world()).norm();
     let c0 = s.problem.cameras[0];
@@ -328,11 +307,7 @@ fn the_hold_scale_gauge_holds_it_only_where_the_marks_leave_it_free() {
         ..Default::default()
     };
     // Only camera 0 fixed: the scale is free, so its baseline to camera 1 is held.
-    let mut s = generate(&SyntheticSpec {
-        cameras: 6,
-        points: 400,
-        ..Default::default()
-    });
+    let mut s = generate(&sized(6, 400));
     s.problem.cameras[0].pose_fixed = true;
     let c0 = s.problem.cameras[0];
     let d0 = baseline(&s.problem, 0, 1);
@@ -342,11 +317,7 @@ fn the_hold_scale_gauge_holds_it_only_where_the_marks_leave_it_free() {
     assert!((d1 - d0).abs() < 1e-9 * d0, "{d0} -> {d1}");
     assert_eq!(s.problem.cameras[0], c0);
     // Two cameras fixed fix the scale already: the same as AsMarked, no rescaling.
-    let mut a = generate(&SyntheticSpec {
-        cameras: 6,
-        points: 400,
-        ..Default::default()
-    });
+    let mut a = generate(&sized(6, 400));
     a.problem.cameras[0].pose_fixed = true;
     a.problem.cameras[3].pose_fixed = true;
     let mut b = a.problem.clone();

@@ -6,13 +6,14 @@ use dkslam_bow::{
     hamming, BinaryIndex, BowDatabase, BowParams, LoopResult, MergePolicy, NoLoopReason,
 };
 
+/// A 64-bit linear congruential generator (Knuth's MMIX constants) with an xorshift output.
 struct Lcg(u64);
 impl Lcg {
+    const MUL: u64 = 6364136223846793005;
+    const INC: u64 = 1442695040888963407;
+
     fn next(&mut self) -> u64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        self.0 = self.0.wrapping_mul(Self::MUL).wrapping_add(Self::INC);
         self.0 ^ (self.0 >> 29)
     }
     fn desc(&mut self) -> [u64; 4] {
@@ -37,6 +38,29 @@ fn brute_force(words: &[[u64; 4]], q: &[u64; 4]) -> (u32, u32) {
         }
     }
     (best.1, best.0)
+}
+
+/// The default parameters with a recent window of `recent_window` images.
+fn with_window(recent_window: usize) -> BowParams {
+    BowParams {
+        recent_window,
+        ..Default::default()
+    }
+}
+
+/// A stream of `descriptors` per image with `revisits` (see [`StreamSpec`]), and the default
+/// parameters with a recent window of `recent_window` images.
+fn revisiting(
+    descriptors: usize,
+    revisits: (usize, usize),
+    recent_window: usize,
+) -> (StreamSpec, BowParams) {
+    let spec = StreamSpec {
+        descriptors,
+        revisits: Some(revisits),
+        ..Default::default()
+    };
+    (spec, with_window(recent_window))
 }
 
 #[test]
@@ -79,10 +103,7 @@ fn exhaustive_search_equals_brute_force_and_default_search_finds_near_copies() {
 
 #[test]
 fn majority_merge_takes_the_bitwise_majority() {
-    let params = BowParams {
-        recent_window: 0,
-        ..Default::default()
-    };
+    let params = with_window(0);
     let mut db = BowDatabase::<4>::new(params).expect("valid");
     let base = [0u64; 4];
     db.add_image(&[base]);
@@ -109,8 +130,7 @@ fn rarely_seen_words_are_purged_once_old() {
     let params = BowParams {
         min_word_images: 2,
         purge_age: 3,
-        recent_window: 1,
-        ..Default::default()
+        ..with_window(1)
     };
     let mut db = BowDatabase::<4>::new(params).expect("valid");
     let mut rng = Lcg(9);
@@ -132,15 +152,7 @@ fn rarely_seen_words_are_purged_once_old() {
 
 #[test]
 fn loops_are_found_on_revisits_and_never_inside_the_recent_window() {
-    let spec = StreamSpec {
-        descriptors: 300,
-        revisits: Some((120, 30)),
-        ..Default::default()
-    };
-    let params = BowParams {
-        recent_window: 30,
-        ..Default::default()
-    };
+    let (spec, params) = revisiting(300, (120, 30), 30);
     let mut db = BowDatabase::<4>::new(params).expect("valid");
     let mut true_loops = 0;
     let mut detected = 0;
@@ -182,15 +194,7 @@ fn loops_are_found_on_revisits_and_never_inside_the_recent_window() {
 
 #[test]
 fn the_same_input_gives_the_same_output() {
-    let spec = StreamSpec {
-        descriptors: 200,
-        revisits: Some((80, 20)),
-        ..Default::default()
-    };
-    let params = BowParams {
-        recent_window: 20,
-        ..Default::default()
-    };
+    let (spec, params) = revisiting(200, (80, 20), 20);
     let run = || {
         let mut db = BowDatabase::<4>::new(params).expect("valid");
         let outs: Vec<_> = Stream::new(spec)
@@ -207,15 +211,7 @@ fn the_same_input_gives_the_same_output() {
 
 #[test]
 fn a_saved_database_loads_and_answers_identically() {
-    let spec = StreamSpec {
-        descriptors: 200,
-        revisits: Some((80, 20)),
-        ..Default::default()
-    };
-    let params = BowParams {
-        recent_window: 20,
-        ..Default::default()
-    };
+    let (spec, params) = revisiting(200, (80, 20), 20);
     let images: Vec<Vec<[u64; 4]>> = Stream::new(spec).take(260).collect();
     let mut db = BowDatabase::<4>::new(params).expect("valid");
     for img in &images[..150] {
@@ -271,17 +267,12 @@ fn a_saved_database_loads_and_answers_identically() {
 
 #[test]
 fn a_database_saved_during_a_background_rebuild_goes_on_identically() {
+    let (spec, params) = revisiting(150, (60, 10), 20);
     let params = BowParams {
         leaf_size: 8,
         branching: 4,
         rebuild_factor: 1.3,
-        recent_window: 20,
-        ..Default::default()
-    };
-    let spec = StreamSpec {
-        descriptors: 150,
-        revisits: Some((60, 10)),
-        ..Default::default()
+        ..params
     };
     let images: Vec<Vec<[u64; 4]>> = Stream::new(spec).take(200).collect();
     let mut db = BowDatabase::<4>::new(params).expect("valid");

@@ -1,7 +1,7 @@
 //! The `dkslam` binary: outputs of a short run, and clear errors with a non-zero status.
 
-use std::path::PathBuf;
-use std::process::Command;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 fn dkslam() -> Command {
     Command::new(env!("CARGO_BIN_EXE_dkslam"))
@@ -11,18 +11,49 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// `dkslam run ARGS --out DIR/OUT`, which must succeed; returns its `summary.json`.
-fn run_ok(dir: &std::path::Path, args: &[&std::ffi::OsStr], out: &str) -> serde_json::Value {
-    let o = dkslam()
+/// `dkslam run ARGS --out DIR/OUT`.
+fn run_in(dir: &Path, args: &[&str], out: &str) -> Output {
+    dkslam()
         .arg("run")
         .args(args)
         .arg("--out")
         .arg(dir.join(out))
         .output()
-        .expect("dkslam runs");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        .expect("dkslam runs")
+}
+
+/// `dkslam run ARGS --out DIR/OUT`, which must succeed; returns its `summary.json`.
+fn run_ok(dir: &Path, args: &[&str], out: &str) -> serde_json::Value {
+    assert_success(&run_in(dir, args, out));
     let summary = std::fs::read_to_string(dir.join(out).join("summary.json")).expect("summary");
     serde_json::from_str(&summary).expect("summary.json is JSON")
+}
+
+/// A run of the first `frames` frames into DIR/first, then `dkslam run FLAG MAP ARGS` into
+/// DIR/second with the map the first run saved: both `summary.json`s.
+fn saved_map_runs(
+    dir: &Path,
+    frames: &str,
+    flag: &str,
+    args: &[&str],
+) -> (serde_json::Value, serde_json::Value) {
+    let first = run_ok(dir, &["--frames", frames], "first");
+    let map = dir.join("first/map.dkmap");
+    let mut second_args = vec![flag, map.to_str().expect("a UTF-8 temporary path")];
+    second_args.extend_from_slice(args);
+    (first, run_ok(dir, &second_args, "second"))
+}
+
+/// Asserts that `o` succeeded, showing its stderr when not.
+fn assert_success(o: &Output) {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Asserts that `o` ended with status 1 and that its stderr contains every one of `expect`.
+fn assert_refused(o: &Output, expect: &[&str]) {
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(expect.iter().all(|e| err.contains(e)), "{err}");
 }
 
 #[test]
@@ -35,11 +66,7 @@ fn a_short_run_writes_every_output() {
         .arg(out.path())
         .output()
         .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    assert_success(&status);
     for f in [
         "trajectory_tum.txt",
         "keyframes_tum.txt",
@@ -113,19 +140,21 @@ fn the_printed_defaults_are_a_valid_configuration() {
 #[test]
 fn eval_reports_ate_rpe_and_kitti_errors_and_names_bad_files() {
     let demo = root().join("fixtures/demo");
-    let run = |est: &str| {
-        let out = dkslam()
-            .args(["eval", "--json", "--gt"])
+    // `dkslam eval FLAGS --gt gt_kitti.txt --est EST` on the demo files.
+    let eval = |flags: &[&str], est: &str| {
+        dkslam()
+            .arg("eval")
+            .args(flags)
+            .arg("--gt")
             .arg(demo.join("gt_kitti.txt"))
             .arg("--est")
             .arg(demo.join(est))
             .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+            .unwrap()
+    };
+    let run = |est: &str| {
+        let out = eval(&["--json"], est);
+        assert_success(&out);
         serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
     };
     let v = run("est_kitti.txt");
@@ -138,27 +167,13 @@ fn eval_reports_ate_rpe_and_kitti_errors_and_names_bad_files() {
     assert!(v["ate_m"]["rmse"].as_f64().unwrap() < 1e-9);
     assert!(v["kitti_t_rel_percent"].as_f64().unwrap() < 1e-9);
     // The text report names every metric.
-    let text = dkslam()
-        .args(["eval", "--gt"])
-        .arg(demo.join("gt_kitti.txt"))
-        .arg("--est")
-        .arg(demo.join("est_kitti.txt"))
-        .output()
-        .unwrap();
+    let text = eval(&[], "est_kitti.txt");
     let text = String::from_utf8_lossy(&text.stdout);
     for what in ["ATE m:", "RPE (1 frame)", "KITTI: t_rel"] {
         assert!(text.contains(what), "{what} missing in\n{text}");
     }
     // Shorter segments than the devkit's (drives under 100 m), and a bad length named.
-    let short = |lengths: &str| {
-        dkslam()
-            .args(["eval", "--json", "--lengths", lengths, "--gt"])
-            .arg(demo.join("gt_kitti.txt"))
-            .arg("--est")
-            .arg(demo.join("est_kitti.txt"))
-            .output()
-            .unwrap()
-    };
+    let short = |lengths: &str| eval(&["--json", "--lengths", lengths], "est_kitti.txt");
     let out = short("10,20");
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -168,9 +183,7 @@ fn eval_reports_ate_rpe_and_kitti_errors_and_names_bad_files() {
     );
     let t_short = v["kitti_t_rel_percent"].as_f64().unwrap();
     assert!(t_short > 0.0 && t_short.is_finite());
-    let out = short("10,0");
-    assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("segment length 0"));
+    assert_refused(&short("10,0"), &["segment length 0"]);
     // Missing file, wrong format: status 1 and the file named once.
     let out = dkslam()
         .args(["eval", "--gt", "/nonexistent/gt.txt", "--est"])
@@ -181,18 +194,9 @@ fn eval_reports_ate_rpe_and_kitti_errors_and_names_bad_files() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.matches("No such file").count(), 1, "{err}");
     assert!(err.contains("/nonexistent/gt.txt"), "{err}");
-    let out = dkslam()
-        .args(["eval", "--format", "tum", "--gt"])
-        .arg(demo.join("gt_kitti.txt"))
-        .arg("--est")
-        .arg(demo.join("est_kitti.txt"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("gt_kitti.txt:1"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    assert_refused(
+        &eval(&["--format", "tum"], "est_kitti.txt"),
+        &["gt_kitti.txt:1"],
     );
 }
 
@@ -230,7 +234,7 @@ fn an_orbslam3_settings_file_gives_the_camera() {
     let settings = dir.path().join("city.yaml");
     let text = "%YAML:1.0\nFile.version: \"1.0\"\nCamera.type: \"PinHole\"\nCamera1.fx: 249.6\nCamera1.fy: 249.6\nCamera1.cx: 159.5\nCamera1.cy: 119.5\nCamera.width: 320\nCamera.height: 240\nCamera.fps: 10\nORBextractor.nFeatures: 1000\n";
     std::fs::write(&settings, text).unwrap();
-    let run = |settings: &std::path::Path| {
+    let run = |settings: &Path| {
         dkslam()
             .args(["run", "--dataset", "kitti"])
             .arg(root().join("fixtures/synth/city-loop"))
@@ -242,49 +246,21 @@ fn an_orbslam3_settings_file_gives_the_camera() {
             .unwrap()
     };
     let ok = run(&settings);
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    assert_success(&ok);
     // A camera for other images is refused, naming the file and both sizes.
     let wrong = dir.path().join("wrong.yaml");
     std::fs::write(&wrong, text.replace("320", "640")).unwrap();
-    let out = run(&wrong);
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("wrong.yaml") && err.contains("640x240") && err.contains("320x240"),
-        "{err}"
-    );
+    assert_refused(&run(&wrong), &["wrong.yaml", "640x240", "320x240"]);
     // A fisheye camera is refused with the line.
     let fisheye = dir.path().join("fisheye.yaml");
     std::fs::write(&fisheye, text.replace("PinHole", "KannalaBrandt8")).unwrap();
-    let out = run(&fisheye);
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains("fisheye.yaml:3") && err.contains("KannalaBrandt8"),
-        "{err}"
-    );
+    assert_refused(&run(&fisheye), &["fisheye.yaml:3", "KannalaBrandt8"]);
 }
 
 #[test]
 fn localisation_tracks_in_a_saved_map_without_changing_it() {
     let dir = tempfile::tempdir().unwrap();
-    let frames: [&std::ffi::OsStr; 2] = ["--frames".as_ref(), "60".as_ref()];
-    let mapping = run_ok(dir.path(), &frames, "mapping");
-    let map = dir.path().join("mapping/map.dkmap");
-    let loc = run_ok(
-        dir.path(),
-        &[
-            frames[0],
-            frames[1],
-            "--localize-in".as_ref(),
-            map.as_os_str(),
-        ],
-        "localisation",
-    );
+    let (mapping, loc) = saved_map_runs(dir.path(), "60", "--localize-in", &["--frames", "60"]);
     // Every frame is placed (the mapping run needs a few frames to initialise), and the map
     // gains no keyframe.
     assert!(loc["tracked"].as_u64().unwrap() >= 57, "{loc}");
@@ -293,12 +269,12 @@ fn localisation_tracks_in_a_saved_map_without_changing_it() {
     // The poses are in the saved map's frame: no alignment needed.
     let e = dkslam()
         .args(["eval", "--json", "--align", "none", "--gt"])
-        .arg(dir.path().join("mapping/trajectory_tum.txt"))
+        .arg(dir.path().join("first/trajectory_tum.txt"))
         .arg("--est")
-        .arg(dir.path().join("localisation/trajectory_tum.txt"))
+        .arg(dir.path().join("second/trajectory_tum.txt"))
         .output()
         .unwrap();
-    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    assert_success(&e);
     let v: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
     let rmse = v["ate_m"]["rmse"].as_f64().unwrap();
     assert!(
@@ -306,38 +282,22 @@ fn localisation_tracks_in_a_saved_map_without_changing_it() {
         "localised poses {rmse} map units from the mapping run's"
     );
     // A missing map is an error naming it.
-    let o = dkslam()
-        .args([
-            "run",
-            "--frames",
-            "2",
-            "--localize-in",
-            "/nonexistent/map.dkmap",
-            "--out",
-        ])
-        .arg(dir.path().join("x"))
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/map.dkmap"));
+    let o = run_in(
+        dir.path(),
+        &["--frames", "2", "--localize-in", "/nonexistent/map.dkmap"],
+        "x",
+    );
+    assert_refused(&o, &["/nonexistent/map.dkmap"]);
 }
 
 #[test]
 fn a_run_goes_on_in_a_saved_map_from_a_later_frame() {
     let dir = tempfile::tempdir().unwrap();
-    let first = run_ok(dir.path(), &["--frames".as_ref(), "30".as_ref()], "first");
-    let map = dir.path().join("first/map.dkmap");
-    let more = run_ok(
+    let (first, more) = saved_map_runs(
         dir.path(),
-        &[
-            "--load-map".as_ref(),
-            map.as_os_str(),
-            "--start".as_ref(),
-            "30".as_ref(),
-            "--frames".as_ref(),
-            "20".as_ref(),
-        ],
-        "more",
+        "30",
+        "--load-map",
+        &["--start", "30", "--frames", "20"],
     );
     assert_eq!(more["frames"], 20);
     assert_eq!(more["maps"], 1, "{more}");
@@ -347,7 +307,7 @@ fn a_run_goes_on_in_a_saved_map_from_a_later_frame() {
         "{first} {more}"
     );
     // The trajectory holds the new frames only, their timestamps after the first run's.
-    let traj = std::fs::read_to_string(dir.path().join("more/trajectory_tum.txt")).unwrap();
+    let traj = std::fs::read_to_string(dir.path().join("second/trajectory_tum.txt")).unwrap();
     let first_t: f64 = traj
         .lines()
         .find(|l| !l.starts_with('#'))
@@ -356,52 +316,36 @@ fn a_run_goes_on_in_a_saved_map_from_a_later_frame() {
         .unwrap();
     assert!(first_t >= 30.0 / 20.0 - 1e-6, "{first_t}");
     // A start past the end is an error that says so.
-    let o = dkslam()
-        .args(["run", "--start", "100000", "--out"])
-        .arg(dir.path().join("x"))
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--start 100000"));
+    let o = run_in(dir.path(), &["--start", "100000"], "x");
+    assert_refused(&o, &["--start 100000"]);
 }
 
 #[test]
 fn the_mapping_thread_flag_runs_async_with_local_ba_on_its_thread() {
     let dir = tempfile::tempdir().unwrap();
-    let s = run_ok(
-        dir.path(),
-        &[
-            "--frames".as_ref(),
-            "30".as_ref(),
-            "--local-ba-thread".as_ref(),
-        ],
-        "lba",
-    );
-    assert_eq!(s["mode"], "async", "{s}");
-    assert_eq!(s["local_ba_thread"], true, "{s}");
-    assert!(s["tracked"].as_u64().unwrap() >= 25, "{s}");
-    assert!(s["keyframes"].as_u64().unwrap() >= 3, "{s}");
-    assert_eq!(s["mapping_thread"], false, "{s}");
+    // An async run of 30 frames with the two thread flags as given.
+    let async_run = |flags: &[&str], out: &str, local_ba_thread: bool, mapping_thread: bool| {
+        let mut args = vec!["--frames", "30"];
+        args.extend_from_slice(flags);
+        let s = run_ok(dir.path(), &args, out);
+        assert_eq!(s["mode"], "async", "{s}");
+        assert_eq!(s["local_ba_thread"], local_ba_thread, "{s}");
+        assert_eq!(s["mapping_thread"], mapping_thread, "{s}");
+        assert!(s["tracked"].as_u64().unwrap() >= 25, "{s}");
+        assert!(s["keyframes"].as_u64().unwrap() >= 3, "{s}");
+    };
+    async_run(&["--local-ba-thread"], "lba", true, false);
     // Without the flag it is off.
-    let s = run_ok(dir.path(), &["--frames".as_ref(), "3".as_ref()], "plain");
+    let s = run_ok(dir.path(), &["--frames", "3"], "plain");
     assert_eq!(s["local_ba_thread"], false, "{s}");
     assert_eq!(s["mapping_thread"], false, "{s}");
     // --mapping-thread: the whole local mapping on its thread (it supersedes the local BA one).
-    let s = run_ok(
-        dir.path(),
-        &[
-            "--frames".as_ref(),
-            "30".as_ref(),
-            "--mapping-thread".as_ref(),
-            "--local-ba-thread".as_ref(),
-        ],
+    async_run(
+        &["--mapping-thread", "--local-ba-thread"],
         "lm",
+        false,
+        true,
     );
-    assert_eq!(s["mode"], "async", "{s}");
-    assert_eq!(s["mapping_thread"], true, "{s}");
-    assert_eq!(s["local_ba_thread"], false, "{s}");
-    assert!(s["tracked"].as_u64().unwrap() >= 25, "{s}");
-    assert!(s["keyframes"].as_u64().unwrap() >= 3, "{s}");
 }
 
 #[test]
@@ -459,6 +403,6 @@ fn an_installed_dkslam_finds_onnxruntime_in_the_user_cache() {
     std::fs::create_dir_all(&cache).unwrap();
     std::os::unix::fs::symlink(&package, cache.join("onnxruntime")).unwrap();
     let o = run("out2");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_success(&o);
     assert!(tmp.path().join("out2/summary.json").is_file());
 }

@@ -48,6 +48,16 @@ impl Default for Association {
     }
 }
 
+impl Association {
+    /// By timestamp, pairing poses at most `max_diff_ns` apart, without an offset.
+    pub fn by_timestamp(max_diff_ns: i64) -> Self {
+        Self::Timestamp {
+            max_diff_ns,
+            offset_ns: 0,
+        }
+    }
+}
+
 /// Paired poses of a ground truth and an estimate, in the order of the pairing.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PosePairs {

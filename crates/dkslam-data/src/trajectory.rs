@@ -68,6 +68,17 @@ impl Trajectory {
         }
     }
 
+    /// A trajectory from one `(timestamp_ns, pose)` entry per frame, such as a map's
+    /// trajectory: entry `i` is frame `i`, and the frames without a pose are left out.
+    pub fn from_frame_poses(poses: impl IntoIterator<Item = (i64, Option<Se3>)>) -> Self {
+        Self::from_se3(
+            poses
+                .into_iter()
+                .enumerate()
+                .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
+        )
+    }
+
     /// Number of poses.
     pub fn len(&self) -> usize {
         self.poses.len()

@@ -82,13 +82,15 @@ fn kitti_06_calib_txt() {
     assert_eq!(k[(2, 2)], 1.0);
 }
 
+/// The EuRoC snippet inside the shared data.
+const EUROC_V101: &str = "euroc/V1_01-micro-static";
+
 #[test]
 fn euroc_v101_sensor_yaml() {
-    let Some(data) = testdata::shared_data() else {
+    let Some(root) = testdata::shared_data_at(EUROC_V101) else {
         return;
     };
-    let path = data.join("euroc/V1_01-micro-static/mav0/cam0/sensor.yaml");
-    let info = calib::read_euroc_sensor_yaml(&path).unwrap();
+    let info = calib::read_euroc_sensor_yaml(&root.join("mav0/cam0/sensor.yaml")).unwrap();
     let cam = info.camera;
     assert_euroc_v101_camera(&cam);
     assert_eq!(info.rate_hz, Some(20.0));
@@ -139,10 +141,9 @@ fn kitti_06_first51() {
 
 #[test]
 fn euroc_v101_micro_static() {
-    let Some(data) = testdata::shared_data() else {
+    let Some(root) = testdata::shared_data_at(EUROC_V101) else {
         return;
     };
-    let root = data.join("euroc/V1_01-micro-static");
     let seq = EurocMav::open(&root).unwrap();
     assert_eq!(seq.name(), "euroc/V1_01-micro-static");
     assert_eq!(seq.len(), 95);

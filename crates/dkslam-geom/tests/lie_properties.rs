@@ -8,6 +8,34 @@ use proptest::prelude::*;
 
 const H: f64 = 1e-6;
 
+/// `assert_jacobians!(group, mat, vec, n, a, t_inv, jl, jr, tol)` asserts (with `prop_assert!`)
+/// that the left and right Jacobians `jl`, `jr` of `group` at the twist `a` (`t_inv` the inverse
+/// of its exponential) match central finite differences to `tol` relative to their norm; `mat`,
+/// `vec` and `n` are the group's matrix, vector and dimension.
+macro_rules! assert_jacobians {
+    ($group:ident, $mat:ident, $vec:ident, $n:literal,
+     $a:ident, $t_inv:ident, $jl:ident, $jr:ident, $tol:literal) => {
+        let (a, t_inv, jl, jr) = ($a, $t_inv, $jl, $jr);
+        let mut num_l = $mat::zeros();
+        let mut num_r = $mat::zeros();
+        for k in 0..$n {
+            let mut d = $vec::zeros();
+            d[k] = H;
+            let (p, m) = ($group::exp(&(a + d)), $group::exp(&(a - d)));
+            num_l.set_column(k, &(((p * t_inv).log() - (m * t_inv).log()) / (2.0 * H)));
+            num_r.set_column(k, &(((t_inv * p).log() - (t_inv * m).log()) / (2.0 * H)));
+        }
+        prop_assert!(
+            (jl - num_l).norm() < $tol * (1.0 + jl.norm()),
+            "left\n{jl}\n{num_l}"
+        );
+        prop_assert!(
+            (jr - num_r).norm() < $tol * (1.0 + jr.norm()),
+            "right\n{jr}\n{num_r}"
+        );
+    };
+}
+
 fn vec3(max: f64) -> impl Strategy<Value = Vector3<f64>> {
     (-max..max, -max..max, -max..max).prop_map(|(a, b, c)| Vector3::new(a, b, c))
 }
@@ -78,17 +106,7 @@ proptest! {
         let jl = Se3::left_jacobian(&a);
         let jr = Se3::right_jacobian(&a);
         let t_inv = Se3::exp(&a).inverse();
-        let mut num_l = Matrix6::zeros();
-        let mut num_r = Matrix6::zeros();
-        for k in 0..6 {
-            let mut d = Vector6::zeros();
-            d[k] = H;
-            let (p, m) = (Se3::exp(&(a + d)), Se3::exp(&(a - d)));
-            num_l.set_column(k, &(((p * t_inv).log() - (m * t_inv).log()) / (2.0 * H)));
-            num_r.set_column(k, &(((t_inv * p).log() - (t_inv * m).log()) / (2.0 * H)));
-        }
-        prop_assert!((jl - num_l).norm() < 1e-6 * (1.0 + jl.norm()), "left\n{jl}\n{num_l}");
-        prop_assert!((jr - num_r).norm() < 1e-6 * (1.0 + jr.norm()), "right\n{jr}\n{num_r}");
+        assert_jacobians!(Se3, Matrix6, Vector6, 6, a, t_inv, jl, jr, 1e-6);
         // Closed-form inverses, and the series definition J_l = sum ad^n/(n+1)!.
         prop_assert!((jl * Se3::left_jacobian_inverse(&a) - Matrix6::identity()).norm() < 1e-9);
         prop_assert!((jr * Se3::right_jacobian_inverse(&a) - Matrix6::identity()).norm() < 1e-9);
@@ -139,17 +157,7 @@ proptest! {
         let jl = Sim3::left_jacobian(&a);
         let jr = Sim3::right_jacobian(&a);
         let t_inv = t.inverse();
-        let mut num_l = Matrix7::zeros();
-        let mut num_r = Matrix7::zeros();
-        for k in 0..7 {
-            let mut d = Vector7::zeros();
-            d[k] = H;
-            let (p, m) = (Sim3::exp(&(a + d)), Sim3::exp(&(a - d)));
-            num_l.set_column(k, &(((p * t_inv).log() - (m * t_inv).log()) / (2.0 * H)));
-            num_r.set_column(k, &(((t_inv * p).log() - (t_inv * m).log()) / (2.0 * H)));
-        }
-        prop_assert!((jl - num_l).norm() < 1e-5 * (1.0 + jl.norm()), "left\n{jl}\n{num_l}");
-        prop_assert!((jr - num_r).norm() < 1e-5 * (1.0 + jr.norm()), "right\n{jr}\n{num_r}");
+        assert_jacobians!(Sim3, Matrix7, Vector7, 7, a, t_inv, jl, jr, 1e-5);
         let jli = Sim3::left_jacobian_inverse(&a).unwrap();
         prop_assert!((jl * jli - Matrix7::identity()).norm() < 1e-9);
     }

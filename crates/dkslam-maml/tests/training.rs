@@ -27,6 +27,21 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The lock of [`serial`] and a new temporary folder.
+fn serial_tempdir() -> (std::sync::MutexGuard<'static, ()>, tempfile::TempDir) {
+    (serial(), tempfile::tempdir().unwrap())
+}
+
+/// A detector run of `steps` steps into `dir/name`, trained: the folder and the trainer.
+fn trained_detector(dir: &Path, name: &str, steps: usize) -> (std::path::PathBuf, Trainer) {
+    let out = dir.join(name);
+    let mut t = Trainer::new(parse(&detector_config(&out, steps)), false)
+        .unwrap()
+        .quiet();
+    t.train(None).unwrap();
+    (out, t)
+}
+
 fn detector_config(out: &Path, steps: usize) -> String {
     format!(
         r#"
@@ -179,13 +194,8 @@ fn a_resumed_maml_run_equals_the_uninterrupted_one() {
 
 #[test]
 fn occupied_and_foreign_run_folders_are_refused() {
-    let _serial = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run");
-    let mut t = Trainer::new(parse(&detector_config(&out, 2)), false)
-        .unwrap()
-        .quiet();
-    t.train(None).unwrap();
+    let (_serial, dir) = serial_tempdir();
+    let (out, _) = trained_detector(dir.path(), "run", 2);
     let before = std::fs::read(out.join("final.safetensors")).unwrap();
     // A fresh start into the same folder would overwrite it.
     let e = Trainer::new(parse(&detector_config(&out, 2)), false)
@@ -204,13 +214,8 @@ fn occupied_and_foreign_run_folders_are_refused() {
 
 #[test]
 fn the_label_stage_writes_a_pool_and_names_a_missing_teacher() {
-    let _serial = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("det");
-    let mut t = Trainer::new(parse(&detector_config(&run, 2)), false)
-        .unwrap()
-        .quiet();
-    t.train(None).unwrap();
+    let (_serial, dir) = serial_tempdir();
+    let (run, _) = trained_detector(dir.path(), "det", 2);
     let cfg = |teacher: &Path, out: &Path| {
         format!(
             r#"
@@ -262,13 +267,8 @@ threshold = 0.001
 
 #[test]
 fn the_exported_model_gives_the_burn_outputs_under_onnx_runtime() {
-    let _serial = serial();
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run");
-    let mut t = Trainer::new(parse(&detector_config(&out, 4)), false)
-        .unwrap()
-        .quiet();
-    t.train(None).unwrap();
+    let (_serial, dir) = serial_tempdir();
+    let (out, t) = trained_detector(dir.path(), "run", 4);
     // The run exported model.onnx at its end; compare it with the burn network on a fresh
     // image (inference mode: BatchNorm uses the running statistics).
     let net = t.model().valid();

@@ -13,7 +13,7 @@ use crate::error::{MapError, Result};
 use crate::ids::{KeyframeId, LandmarkId};
 use crate::keyframe::{BinaryDescriptor, Keyframe, NewKeyframe};
 use crate::landmark::{representative_descriptor, Landmark};
-use crate::trajectory::FrameRecord;
+use crate::trajectory::{check_finite_pose, FrameRecord};
 
 /// The BoW database a map carries (256-bit descriptors).
 pub type MapBow = BowDatabase<4>;
@@ -590,14 +590,7 @@ impl Map {
     /// # Errors
     /// [`MapError::UnknownKeyframe`]; [`MapError::InvalidValue`] for a non-finite pose.
     pub fn set_keyframe_pose(&mut self, id: KeyframeId, world_from_cam: Se3) -> Result<()> {
-        if !(world_from_cam.translation.iter().all(|v| v.is_finite())
-            && world_from_cam.rotation.coords.iter().all(|v| v.is_finite()))
-        {
-            return Err(MapError::InvalidValue {
-                field: "world_from_cam",
-                reason: "is not finite".into(),
-            });
-        }
+        check_finite_pose(&world_from_cam)?;
         let kf = self
             .keyframes
             .get_mut(&id)

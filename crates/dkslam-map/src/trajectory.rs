@@ -32,6 +32,19 @@ impl FrameRecord {
     }
 }
 
+/// [`MapError::InvalidValue`] for `world_from_cam` unless all its numbers are finite.
+pub(crate) fn check_finite_pose(world_from_cam: &Se3) -> Result<()> {
+    if !(world_from_cam.translation.iter().all(|v| v.is_finite())
+        && world_from_cam.rotation.coords.iter().all(|v| v.is_finite()))
+    {
+        return Err(MapError::InvalidValue {
+            field: "world_from_cam",
+            reason: "is not finite".into(),
+        });
+    }
+    Ok(())
+}
+
 impl Map {
     /// Records a tracked frame at `world_from_cam`, stored relative to `reference`. Frames are
     /// kept in the order they are recorded (which should be time order).
@@ -44,14 +57,7 @@ impl Map {
         world_from_cam: &Se3,
         reference: KeyframeId,
     ) -> Result<()> {
-        if !(world_from_cam.translation.iter().all(|v| v.is_finite())
-            && world_from_cam.rotation.coords.iter().all(|v| v.is_finite()))
-        {
-            return Err(MapError::InvalidValue {
-                field: "world_from_cam",
-                reason: "is not finite".into(),
-            });
-        }
+        check_finite_pose(world_from_cam)?;
         let kf = self
             .keyframe(reference)
             .ok_or(MapError::UnknownKeyframe(reference))?;

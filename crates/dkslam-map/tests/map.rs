@@ -41,6 +41,21 @@ fn kf(z: f64, n: usize) -> NewKeyframe {
     )
 }
 
+/// A map of `n` keyframes of `keypoints` keypoints in a chain (each the child of the one
+/// before), keyframe `i` at `z = i * step`; and their ids.
+fn chain(n: usize, step: f64, keypoints: usize) -> (Map, Vec<KeyframeId>) {
+    let mut map = Map::new();
+    let mut ids: Vec<KeyframeId> = Vec::new();
+    for i in 0..n {
+        let parent = ids.last().copied();
+        ids.push(
+            map.add_keyframe(kf(i as f64 * step, keypoints), parent)
+                .expect("kf"),
+        );
+    }
+    (map, ids)
+}
+
 fn mem() -> &'static Path {
     Path::new("memory")
 }
@@ -144,10 +159,8 @@ fn adding_checks_arguments_and_changes_nothing_on_error() {
 
 #[test]
 fn observations_update_weights_reference_and_remove_empty_landmarks() {
-    let mut map = Map::new();
-    let a = map.add_keyframe(kf(0.0, 4), None).expect("a");
-    let b = map.add_keyframe(kf(1.0, 4), Some(a)).expect("b");
-    let c = map.add_keyframe(kf(2.0, 4), Some(b)).expect("c");
+    let (mut map, ids) = chain(3, 1.0, 4);
+    let (a, b, c) = (ids[0], ids[1], ids[2]);
     let l0 = map
         .add_landmark(Vector3::new(0.0, 0.0, 10.0), &[(a, 0), (b, 0), (c, 0)])
         .expect("l0");
@@ -180,10 +193,8 @@ fn observations_update_weights_reference_and_remove_empty_landmarks() {
 
 #[test]
 fn fusing_moves_observations_and_keeps_weights_exact() {
-    let mut map = Map::new();
-    let a = map.add_keyframe(kf(0.0, 4), None).expect("a");
-    let b = map.add_keyframe(kf(1.0, 4), Some(a)).expect("b");
-    let c = map.add_keyframe(kf(2.0, 4), Some(b)).expect("c");
+    let (mut map, ids) = chain(3, 1.0, 4);
+    let (a, b, c) = (ids[0], ids[1], ids[2]);
     let keep = map
         .add_landmark(Vector3::new(0.0, 0.0, 10.0), &[(a, 0), (b, 0)])
         .expect("keep");
@@ -238,10 +249,8 @@ fn removing_a_keyframe_reattaches_children_and_keeps_frame_poses() {
 
 #[test]
 fn children_with_no_covisible_candidate_go_to_the_grandparent() {
-    let mut map = Map::new();
-    let a = map.add_keyframe(kf(0.0, 4), None).expect("a");
-    let b = map.add_keyframe(kf(1.0, 4), Some(a)).expect("b");
-    let c = map.add_keyframe(kf(2.0, 4), Some(b)).expect("c");
+    let (mut map, ids) = chain(3, 1.0, 4);
+    let (a, b, c) = (ids[0], ids[1], ids[2]);
     let d = map.add_keyframe(kf(3.0, 4), Some(b)).expect("d");
     // c sees a landmark with d only; d with nobody else: d goes to a (no link), then c can
     // attach to d.
@@ -338,13 +347,7 @@ fn local_map_is_the_keyframe_its_best_neighbours_and_their_landmarks() {
 
 #[test]
 fn landmark_culling_follows_the_rules() {
-    let mut map = Map::new();
-    let ids: Vec<KeyframeId> = (0..5)
-        .map(|i| {
-            let parent = (i > 0).then(|| KeyframeId(i - 1));
-            map.add_keyframe(kf(i as f64, 4), parent).expect("kf")
-        })
-        .collect();
+    let (mut map, ids) = chain(5, 1.0, 4);
     let p = Vector3::new(0.0, 0.0, 20.0);
     let poor = map
         .add_landmark(p, &[(ids[0], 0), (ids[1], 0), (ids[2], 0)])
@@ -373,14 +376,7 @@ fn landmark_culling_follows_the_rules() {
 
 #[test]
 fn redundant_keyframes_are_culled() {
-    let mut map = Map::new();
-    let ids: Vec<KeyframeId> = (0..6)
-        .map(|i| {
-            let parent = (i > 0).then(|| KeyframeId(i - 1));
-            map.add_keyframe(kf(i as f64 * 0.1, 10), parent)
-                .expect("kf")
-        })
-        .collect();
+    let (mut map, ids) = chain(6, 0.1, 10);
     // Keyframe 2's ten landmarks are all seen by 1, 3 and 4 as well; keyframe 5 sees three.
     for j in 0..10u32 {
         map.add_landmark(

@@ -198,22 +198,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     let map = tracker.map();
-    let est = Trajectory::from_se3(
-        map.trajectory()
-            .into_iter()
-            .enumerate()
-            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
-    );
+    let est = Trajectory::from_frame_poses(map.trajectory());
     let gt = seq.ground_truth();
-    let pairs = associate(
-        &gt,
-        &est,
-        Association::Timestamp {
-            max_diff_ns: 1_000_000,
-            offset_ns: 0,
-        },
-    )
-    .unwrap_or_default();
+    let pairs = associate(&gt, &est, Association::by_timestamp(1_000_000)).unwrap_or_default();
     println!(
         "{preset} {width}x{height}, {} frames, coarse stage {}: tracked {tracked} ({:.1} %), {} keyframes, {} landmarks",
         seq.len(),
@@ -244,14 +231,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .enumerate()
                 .map(|(i, (t, p))| (i as u64, Some(t), p)),
         );
-        let kp = associate(
-            &gt,
-            &kf_est,
-            Association::Timestamp {
-                max_diff_ns: 1_000_000,
-                offset_ns: 0,
-            },
-        )?;
+        let kp = associate(&gt, &kf_est, Association::by_timestamp(1_000_000))?;
         if kp.len() >= 3 {
             let a = ate(&kp, Some(AlignmentKind::Sim3))?;
             let e: Vec<String> = a.errors.iter().map(|e| format!("{:.3}", e)).collect();

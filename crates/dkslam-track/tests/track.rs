@@ -1,7 +1,7 @@
 //! The tracker on rendered synthetic sequences: refusals with reasons on the degenerate ones,
 //! initialisation and tracking with a bounded error on the room orbit.
 
-use dkslam_data::metrics::{associate, ate, Association};
+use dkslam_data::metrics::{associate, ate, Association, AteResult};
 use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 use dkslam_data::trajectory::Trajectory;
 use dkslam_features::{ExtractorConfig, OrbExtractor};
@@ -49,6 +49,30 @@ fn run_with(
         );
     }
     (seq, tracker, reports)
+}
+
+/// The Sim(3)-aligned ATE of the map's trajectory against `gt`.
+fn sim3_ate(gt: &Trajectory, map: &dkslam_map::Map, association: Association) -> AteResult {
+    let est = Trajectory::from_frame_poses(map.trajectory());
+    let pairs = associate(gt, &est, association).expect("associate");
+    ate(&pairs, Some(AlignmentKind::Sim3)).expect("ate")
+}
+
+/// Asserts that at least 90 % of the frames from the initialisation on are tracked; returns
+/// them.
+fn tracked_after_init(reports: &[FrameReport]) -> &[FrameReport] {
+    let init = reports
+        .iter()
+        .position(|r| matches!(r.state, TrackingState::Initialised))
+        .expect("initialised");
+    let after = &reports[init..];
+    let tracked = after.iter().filter(|r| r.state.is_tracked()).count();
+    assert!(
+        tracked as f64 >= 0.9 * after.len() as f64,
+        "{tracked} of {}",
+        after.len()
+    );
+    after
 }
 
 /// A rendered sequence (textures of 256 texels).
@@ -108,18 +132,9 @@ fn textureless_corridor_reports_too_few_keypoints() {
 #[test]
 fn room_orbit_initialises_and_tracks() {
     let (seq, tracker, reports) = run(Preset::RoomOrbit, 640, 480, 60, 1000);
-    let init = reports
-        .iter()
-        .position(|r| matches!(r.state, TrackingState::Initialised))
-        .expect("initialised");
+    let after = tracked_after_init(&reports);
+    let init = reports.len() - after.len();
     assert!(init < 15, "initialised at frame {init}");
-    let after = &reports[init..];
-    let tracked = after.iter().filter(|r| r.state.is_tracked()).count();
-    assert!(
-        tracked as f64 >= 0.9 * after.len() as f64,
-        "{tracked} of {}",
-        after.len()
-    );
     let map = tracker.map();
     map.check().expect("map invariants");
     assert!(
@@ -127,22 +142,11 @@ fn room_orbit_initialises_and_tracks() {
         "{} keyframes",
         map.num_keyframes()
     );
-    let est = Trajectory::from_se3(
-        map.trajectory()
-            .into_iter()
-            .enumerate()
-            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
-    );
-    let pairs = associate(
+    let a = sim3_ate(
         &seq.ground_truth(),
-        &est,
-        Association::Timestamp {
-            max_diff_ns: 1_000_000,
-            offset_ns: 0,
-        },
-    )
-    .expect("associate");
-    let a = ate(&pairs, Some(AlignmentKind::Sim3)).expect("ate");
+        map,
+        Association::by_timestamp(1_000_000),
+    );
     // Measured 0.062 m on this 2.3 m path (see docs/benchmarks.md); the bound catches a broken
     // tracker, not the target.
     assert!(a.stats.rmse < 0.12, "ATE {} m", a.stats.rmse);
@@ -213,13 +217,7 @@ fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
         "{} landmarks",
         map.num_landmarks()
     );
-    let est = Trajectory::from_se3(
-        traj.into_iter()
-            .enumerate()
-            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
-    );
-    let pairs = associate(&seq.ground_truth(), &est, Association::default()).expect("pairs");
-    let a = ate(&pairs, Some(AlignmentKind::Sim3)).expect("ate");
+    let a = sim3_ate(&seq.ground_truth(), map, Association::default());
     // In place the same frames give 0.06 m; tracking against the snapshot costs some of it.
     assert!(a.stats.rmse < 0.2, "ATE {} m", a.stats.rmse);
     // Switching the thread off hands the map back for good; mapping goes on in place.
@@ -235,17 +233,7 @@ fn coarse_stage_tracks_the_start_of_the_room_orbit() {
         ..Default::default()
     };
     let (_, tracker, reports) = run_with(Preset::RoomOrbit, 640, 480, 30, 1000, config);
-    let init = reports
-        .iter()
-        .position(|r| matches!(r.state, TrackingState::Initialised))
-        .expect("initialised");
-    let after = &reports[init..];
-    let tracked = after.iter().filter(|r| r.state.is_tracked()).count();
-    assert!(
-        tracked as f64 >= 0.9 * after.len() as f64,
-        "{tracked} of {}",
-        after.len()
-    );
+    let after = tracked_after_init(&reports);
     // The stage ran on the tracked frames.
     assert!(after
         .iter()
@@ -272,30 +260,13 @@ fn configuration_reads_toml_and_refuses_unknown_fields() {
     assert!(err.to_string().contains("matching.ratio"), "{err}");
 }
 
-/// `../shared/data/kitti/06-first51`; its absence fails on CI (env `CI` set) and is said on
-/// stderr elsewhere.
-fn kitti_06() -> Option<std::path::PathBuf> {
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/kitti/06-first51");
-    if p.is_dir() {
-        return Some(p);
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "CI is set but the KITTI 06 snippet is missing at {}",
-        p.display()
-    );
-    eprintln!(
-        "SKIPPED: {} not found (outside CI this is allowed)",
-        p.display()
-    );
-    None
-}
-
 #[test]
 fn kitti_06_snippet_is_tracked_end_to_end_within_the_target() {
     use dkslam_data::{Dataset, KittiOdometry};
-    let Some(dir) = kitti_06() else { return };
+    // `../shared/data/kitti/06-first51`; its absence fails on CI and is said on stderr elsewhere.
+    let Some(dir) = dkslam_data::testdata::shared_data_at("kitti/06-first51") else {
+        return;
+    };
     let ds = KittiOdometry::open(&dir).expect("KITTI 06 snippet");
     let (mut extractor, pyramid) = orb(2000);
     let mut tracker = Tracker::new(TrackerConfig::default(), *ds.camera()).expect("tracker");
@@ -319,23 +290,8 @@ fn kitti_06_snippet_is_tracked_end_to_end_within_the_target() {
     }
     let map = tracker.map();
     map.check().expect("invariants");
-    let est = Trajectory::from_se3(
-        map.trajectory()
-            .into_iter()
-            .enumerate()
-            .filter_map(|(i, (t, p))| p.map(|p| (i as u64, Some(t), p))),
-    );
     let gt = ds.ground_truth().expect("ground truth");
-    let pairs = associate(
-        gt,
-        &est,
-        Association::Timestamp {
-            max_diff_ns: 1_000_000,
-            offset_ns: 0,
-        },
-    )
-    .expect("pairs");
-    let a = ate(&pairs, Some(AlignmentKind::Sim3)).expect("ate");
+    let a = sim3_ate(gt, map, Association::by_timestamp(1_000_000));
     // The target (libviso2: 0.30 m); measured 0.145 m from frame 0, 0.02-0.15 m from
     // the other start frames 2, 4, ..., 20 (docs/benchmarks.md).
     assert!(a.stats.rmse <= 0.15, "ATE {} m", a.stats.rmse);

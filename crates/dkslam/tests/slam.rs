@@ -206,11 +206,7 @@ fn ate_sim3(seq: &Sequence, traj: &[(i64, Option<dkslam_geom::Se3>)]) -> f64 {
             .enumerate()
             .map(|(i, p)| (i as u64, Some(seq.timestamps_ns[i]), *p)),
     );
-    let est = Trajectory::from_se3(
-        traj.iter()
-            .enumerate()
-            .filter_map(|(i, (t, p))| Some((i as u64, Some(*t), (*p)?))),
-    );
+    let est = Trajectory::from_frame_poses(traj.iter().copied());
     let pairs = associate(&gt, &est, Association::default()).expect("pairs");
     ate(&pairs, Some(dkslam_geom::AlignmentKind::Sim3))
         .expect("ate")
@@ -239,15 +235,44 @@ fn tracked(outcomes: &[dkslam::FrameOutcome]) -> usize {
         .count()
 }
 
+type Run = (Slam, Vec<dkslam::FrameOutcome>);
+
+/// The first 60 frames in sync mode, and in async mode with `config`: the sequence and the two
+/// runs.
+fn sync_and_async(config: SlamConfig) -> (Sequence, Run, Run) {
+    let seq = sequence(60);
+    let sync = run(&seq);
+    let async_run = run_async(&seq, config);
+    (seq, sync, async_run)
+}
+
+/// Asserts that the async run tracks more than 50 frames and at most `slack` fewer than the
+/// sync one, with an ATE below `factor * sync ATE + margin`.
+fn assert_async_close_to_sync(
+    seq: &Sequence,
+    (slam, outcomes): (&Slam, &[dkslam::FrameOutcome]),
+    (sync, sync_out): (&Slam, &[dkslam::FrameOutcome]),
+    slack: usize,
+    (factor, margin): (f64, f64),
+) {
+    let (a, s) = (tracked(outcomes), tracked(sync_out));
+    assert!(a + slack >= s && a > 50, "async tracked {a}, sync {s}");
+    let (ate_async, ate_sync) = (
+        ate_sim3(seq, &slam.trajectory()),
+        ate_sim3(seq, &sync.trajectory()),
+    );
+    assert!(
+        ate_async < factor * ate_sync + margin,
+        "ATE async {ate_async:.4} m, sync {ate_sync:.4} m"
+    );
+}
+
 #[test]
 fn async_mode_solves_local_ba_on_the_mapping_thread() {
-    let seq = sequence(60);
-    let (sync, sync_out) = run(&seq);
-    let config = SlamConfig {
+    let (seq, (sync, sync_out), (slam, outcomes)) = sync_and_async(SlamConfig {
         local_ba_thread: true,
         ..SlamConfig::default()
-    };
-    let (slam, outcomes) = run_async(&seq, config);
+    });
     let keyframes = outcomes
         .iter()
         .filter(|o| o.report.keyframe.is_some())
@@ -269,27 +294,15 @@ fn async_mode_solves_local_ba_on_the_mapping_thread() {
         .all(|r| r.keyframes > 0 && r.landmarks > 0));
     assert!(sync_out.iter().all(|o| o.report.local_ba_merged.is_none()));
     // As good as sync mode on this sequence.
-    let (a, s) = (tracked(&outcomes), tracked(&sync_out));
-    assert!(a + 3 >= s && a > 50, "async tracked {a}, sync {s}");
-    let (ate_async, ate_sync) = (
-        ate_sim3(&seq, &slam.trajectory()),
-        ate_sim3(&seq, &sync.trajectory()),
-    );
-    assert!(
-        ate_async < 1.5 * ate_sync + 0.02,
-        "ATE async {ate_async:.4} m, sync {ate_sync:.4} m"
-    );
+    assert_async_close_to_sync(&seq, (&slam, &outcomes), (&sync, &sync_out), 3, (1.5, 0.02));
 }
 
 #[test]
 fn async_mode_runs_local_mapping_on_the_mapping_thread() {
-    let seq = sequence(60);
-    let (sync, sync_out) = run(&seq);
-    let config = SlamConfig {
+    let (seq, (sync, sync_out), (slam, outcomes)) = sync_and_async(SlamConfig {
         mapping_thread: true,
         ..SlamConfig::default()
-    };
-    let (slam, outcomes) = run_async(&seq, config);
+    });
     let inserted: Vec<_> = outcomes
         .iter()
         .filter(|o| !matches!(o.report.state, TrackingState::Initialised))
@@ -313,18 +326,9 @@ fn async_mode_runs_local_mapping_on_the_mapping_thread() {
         .all(|o| o.report.mapped == o.report.keyframe));
     slam.map().check().expect("map invariants");
     assert_eq!(slam.trajectory().len(), seq.len());
-    let (a, s) = (tracked(&outcomes), tracked(&sync_out));
-    assert!(a + 5 >= s && a > 50, "async tracked {a}, sync {s}");
-    let (ate_async, ate_sync) = (
-        ate_sim3(&seq, &slam.trajectory()),
-        ate_sim3(&seq, &sync.trajectory()),
-    );
     // Tracking against the snapshot costs accuracy (docs/benchmarks.md, "Mapping thread");
     // the bound catches a broken merge, not a target.
-    assert!(
-        ate_async < 3.0 * ate_sync + 0.05,
-        "ATE async {ate_async:.4} m, sync {ate_sync:.4} m"
-    );
+    assert_async_close_to_sync(&seq, (&slam, &outcomes), (&sync, &sync_out), 5, (3.0, 0.05));
 }
 
 #[test]

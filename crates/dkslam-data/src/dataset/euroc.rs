@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use dkslam_geom::{PinholeCamera, Se3};
 
 use super::{
-    check_image_size, folder_name, read_text, require_dir, require_file, Dataset, Frame, FrameList,
+    check_image_size, entry_lines, folder_name, read_text, require_dir, require_file, two_fields,
+    Dataset, Frame, FrameList,
 };
 use crate::calib::{read_euroc_sensor_yaml, EurocCameraInfo};
 use crate::{read_trajectory, DataError, Result, Trajectory, TrajectoryFormat};
@@ -139,28 +140,10 @@ impl EurocMav {
 }
 
 impl Dataset for EurocMav {
-    fn name(&self) -> &str {
-        &self.name
-    }
+    dataset_fields!();
 
     fn camera(&self) -> &PinholeCamera {
         &self.info.camera
-    }
-
-    fn len(&self) -> usize {
-        self.frames.len()
-    }
-
-    fn frame(&self, i: usize) -> Option<Frame> {
-        self.frames.get(i).cloned()
-    }
-
-    fn frames(&self) -> Box<dyn Iterator<Item = Frame> + '_> {
-        Box::new(self.frames.iter().cloned())
-    }
-
-    fn ground_truth(&self) -> Option<&Trajectory> {
-        self.ground_truth.as_ref()
     }
 }
 
@@ -169,27 +152,18 @@ impl Dataset for EurocMav {
 fn read_image_index(csv: &Path, image_dir: &Path) -> Result<Vec<Frame>> {
     let text = read_text(csv)?;
     let mut frames = FrameList::default();
-    for (i, raw) in text.lines().enumerate() {
-        let line_no = i + 1;
-        let line = raw.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
+    for (line_no, line) in entry_lines(&text) {
         // A header without '#' (some tools write one) is skipped if it comes first.
         if frames.is_empty() && line.starts_with(|c: char| c.is_ascii_alphabetic()) {
             continue;
         }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let &[stamp, file] = fields.as_slice() else {
-            return Err(DataError::parse(
-                csv,
-                line_no,
-                format!(
-                    "expected 2 comma-separated columns (timestamp [ns],filename), found {}",
-                    fields.len()
-                ),
-            ));
-        };
+        let (stamp, file) = two_fields(
+            &fields,
+            csv,
+            line_no,
+            "comma-separated columns (timestamp [ns],filename)",
+        )?;
         let timestamp_ns: i64 = stamp.parse().map_err(|_| {
             DataError::parse(
                 csv,

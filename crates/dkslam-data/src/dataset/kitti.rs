@@ -154,28 +154,10 @@ impl KittiOdometry {
 }
 
 impl Dataset for KittiOdometry {
-    fn name(&self) -> &str {
-        &self.name
-    }
+    dataset_fields!();
 
     fn camera(&self) -> &PinholeCamera {
         &self.camera
-    }
-
-    fn len(&self) -> usize {
-        self.frames.len()
-    }
-
-    fn frame(&self, i: usize) -> Option<Frame> {
-        self.frames.get(i).cloned()
-    }
-
-    fn frames(&self) -> Box<dyn Iterator<Item = Frame> + '_> {
-        Box::new(self.frames.iter().cloned())
-    }
-
-    fn ground_truth(&self) -> Option<&Trajectory> {
-        self.ground_truth.as_ref()
     }
 }
 

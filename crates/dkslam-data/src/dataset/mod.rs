@@ -51,6 +51,31 @@
 //! assert!(seq.ground_truth().is_none());
 //! ```
 
+/// The [`Dataset`] methods that read a reader's `name`, `frames` and `ground_truth` fields.
+macro_rules! dataset_fields {
+    () => {
+        fn name(&self) -> &str {
+            &self.name
+        }
+
+        fn len(&self) -> usize {
+            self.frames.len()
+        }
+
+        fn frame(&self, i: usize) -> Option<Frame> {
+            self.frames.get(i).cloned()
+        }
+
+        fn frames(&self) -> Box<dyn Iterator<Item = Frame> + '_> {
+            Box::new(self.frames.iter().cloned())
+        }
+
+        fn ground_truth(&self) -> Option<&Trajectory> {
+            self.ground_truth.as_ref()
+        }
+    };
+}
+
 mod euroc;
 mod kitti;
 mod tum;
@@ -158,18 +183,16 @@ fn check_image_size(camera: &PinholeCamera, image: &Path, calibration: &Path) ->
 }
 
 fn require_file(path: &Path, what: &str) -> Result<()> {
-    if path.is_file() {
-        Ok(())
-    } else {
-        Err(DataError::Missing {
-            path: path.to_path_buf(),
-            what: what.to_string(),
-        })
-    }
+    require(path, path.is_file(), what)
 }
 
 fn require_dir(path: &Path, what: &str) -> Result<()> {
-    if path.is_dir() {
+    require(path, path.is_dir(), what)
+}
+
+/// [`DataError::Missing`] naming `path` and `what` unless `present`.
+fn require(path: &Path, present: bool, what: &str) -> Result<()> {
+    if present {
         Ok(())
     } else {
         Err(DataError::Missing {
@@ -190,6 +213,36 @@ fn folder_name(dir: &Path) -> String {
         .filter(|n| n != "." && n != "..")
         .or_else(|| dir.canonicalize().ok().as_deref().and_then(from))
         .unwrap_or_else(|| "unnamed".to_string())
+}
+
+/// The lines of an image list file that hold an entry, with their 1-based numbers: trimmed,
+/// without the empty lines and the `#` comments.
+fn entry_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines()
+        .enumerate()
+        .map(|(i, raw)| (i + 1, raw.trim()))
+        .filter(|(_, line)| !line.is_empty() && !line.starts_with('#'))
+}
+
+/// The timestamp and file fields of an entry of an image list, which must have exactly two;
+/// `columns` describes them for the error message.
+///
+/// # Errors
+/// [`DataError::Parse`] naming the list and line for another number of fields.
+fn two_fields<'a>(
+    fields: &[&'a str],
+    list: &Path,
+    line_no: usize,
+    columns: &str,
+) -> Result<(&'a str, &'a str)> {
+    match *fields {
+        [stamp, file] => Ok((stamp, file)),
+        _ => Err(DataError::parse(
+            list,
+            line_no,
+            format!("expected 2 {columns}, found {}", fields.len()),
+        )),
+    }
 }
 
 /// Frames collected from an image list file (EuRoC `data.csv`, TUM `rgb.txt`), with the line

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use dkslam_geom::{Distortion, PinholeCamera};
 
 use super::{
-    check_image_size, folder_name, read_text, require_dir, require_file, Dataset, Frame, FrameList,
+    check_image_size, entry_lines, folder_name, read_text, require_dir, require_file, two_fields,
+    Dataset, Frame, FrameList,
 };
 use crate::trajectory::parse_seconds_to_ns;
 use crate::{read_trajectory, DataError, Result, Trajectory, TrajectoryFormat};
@@ -150,28 +151,10 @@ impl TumRgbd {
 }
 
 impl Dataset for TumRgbd {
-    fn name(&self) -> &str {
-        &self.name
-    }
+    dataset_fields!();
 
     fn camera(&self) -> &PinholeCamera {
         &self.camera
-    }
-
-    fn len(&self) -> usize {
-        self.frames.len()
-    }
-
-    fn frame(&self, i: usize) -> Option<Frame> {
-        self.frames.get(i).cloned()
-    }
-
-    fn frames(&self) -> Box<dyn Iterator<Item = Frame> + '_> {
-        Box::new(self.frames.iter().cloned())
-    }
-
-    fn ground_truth(&self) -> Option<&Trajectory> {
-        self.ground_truth.as_ref()
     }
 }
 
@@ -180,23 +163,9 @@ impl Dataset for TumRgbd {
 fn read_rgb_list(list: &Path, dir: &Path) -> Result<Vec<Frame>> {
     let text = read_text(list)?;
     let mut frames = FrameList::default();
-    for (i, raw) in text.lines().enumerate() {
-        let line_no = i + 1;
-        let line = raw.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
+    for (line_no, line) in entry_lines(&text) {
         let fields: Vec<&str> = line.split_whitespace().collect();
-        let &[stamp, file] = fields.as_slice() else {
-            return Err(DataError::parse(
-                list,
-                line_no,
-                format!(
-                    "expected 2 columns (timestamp filename), found {}",
-                    fields.len()
-                ),
-            ));
-        };
+        let (stamp, file) = two_fields(&fields, list, line_no, "columns (timestamp filename)")?;
         let timestamp_ns = parse_seconds_to_ns(stamp).ok_or_else(|| {
             DataError::parse(
                 list,
