@@ -105,11 +105,14 @@ fn parse(text: &str) -> TrainConfig {
 }
 
 /// The log without the timing column.
-fn losses(out: &Path) -> Vec<(usize, [f32; 4])> {
+fn losses(out: &Path) -> Vec<(usize, [f32; 5])> {
     read_log(&out.join("log.csv"))
         .unwrap()
         .into_iter()
-        .map(|r| (r.step, [r.terms.lp, r.terms.lwp, r.terms.ld, r.terms.total]))
+        .map(|r| {
+            let t = r.terms;
+            (r.step, [t.lp, t.lwp, t.ld, t.ldh, t.total])
+        })
         .collect()
 }
 
@@ -154,7 +157,7 @@ fn assert_resume_is_identical(make: impl Fn(&Path) -> String) {
     assert_eq!(losses(&a).len(), 4);
     // Training did something.
     let l = losses(&a);
-    assert!(l.iter().all(|(_, t)| t[3].is_finite() && t[3] > 0.0));
+    assert!(l.iter().all(|(_, t)| t[4].is_finite() && t[4] > 0.0));
 }
 
 #[test]
@@ -190,6 +193,44 @@ fn a_resumed_maml_run_equals_the_uninterrupted_one() {
     for start in ["task", "once"] {
         assert_resume_is_identical(|out| joint_config(out, &pool, start));
     }
+}
+
+#[test]
+fn environment_tasks_with_hard_negatives_resume_identically() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("pool-a"), dir.path().join("pool-b"));
+    tiny_pool(&a);
+    tiny_pool(&b);
+    let cfg = |out: &Path| {
+        joint_config(out, &a, "task")
+            .replace(
+                &format!("{{ kind = \"pool\", path = \"{}\" }}", a.display()),
+                &format!(
+                    "{{ kind = \"pools\", paths = [\"{}\", \"{}\"] }}",
+                    a.display(),
+                    b.display()
+                ),
+            )
+            .replace("max_pairs = 8", "max_pairs = 8\nhard_negative_weight = 0.5")
+            .replace(
+                "inner_start = \"task\"",
+                "inner_start = \"task\"\ntask_by = \"environment\"",
+            )
+    };
+    let probe = parse(&cfg(Path::new("x")));
+    assert!(matches!(
+        probe.data.source,
+        dkslam_maml::config::DataSource::Pools { .. }
+    ));
+    assert_eq!(probe.loss.hard_negative_weight, 0.5);
+    assert_resume_is_identical(cfg);
+    // The hardest-negative term is computed and logged.
+    let out = dir.path().join("run");
+    let mut t = Trainer::new(parse(&cfg(&out)), false).unwrap().quiet();
+    t.train(None).unwrap();
+    let log = losses(&out);
+    assert!(log.iter().any(|(_, t)| t[3] > 0.0), "{log:?}");
 }
 
 #[test]
