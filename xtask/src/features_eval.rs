@@ -35,6 +35,38 @@ struct PairScore {
     /// extractors that have them: what binarisation to 256 bits costs.
     matching_score_float: Option<f64>,
     keypoints: f64,
+    /// Hamming distances of the mutual nearest-neighbour matches that land within
+    /// [`CORRECT_PX`] (correct) and of the others (wrong): what the tracker's distance
+    /// thresholds separate.
+    #[serde(skip)]
+    distances: (Vec<u32>, Vec<u32>),
+}
+
+/// The `q`-quantile (0..1) of `v` (sorted in place); `None` when empty.
+fn quantile(v: &mut [u32], q: f64) -> Option<u32> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_unstable();
+    let i = ((v.len() - 1) as f64 * q).round() as usize;
+    Some(v[i])
+}
+
+/// Quantiles 10, 50 and 90 % of correct and wrong match distances, as one line.
+fn distance_summary(d: &(Vec<u32>, Vec<u32>)) -> String {
+    let (mut c, mut w) = (d.0.clone(), d.1.clone());
+    let q = |v: &mut Vec<u32>| {
+        [0.1, 0.5, 0.9]
+            .map(|p| quantile(v, p).map_or("-".to_string(), |x| x.to_string()))
+            .join(" / ")
+    };
+    format!(
+        "correct {} ({} matches), wrong {} ({} matches)",
+        q(&mut c),
+        c.len(),
+        q(&mut w),
+        w.len()
+    )
 }
 
 /// Mutual nearest neighbours of unit float descriptors (`dim` values each) by dot product.
@@ -141,13 +173,17 @@ fn score_pair(
         cross_check: true,
     };
     let matches = match_brute_force(&f1.binary, &f2.binary, &opts);
-    let correct = matches
-        .iter()
-        .filter(|m| {
-            warp_point(h, p1[m.query].0, p1[m.query].1)
-                .is_some_and(|q| (q.0 - p2[m.train].0).hypot(q.1 - p2[m.train].1) <= CORRECT_PX)
-        })
-        .count();
+    let mut distances = (Vec::new(), Vec::new());
+    for m in &matches {
+        let ok = warp_point(h, p1[m.query].0, p1[m.query].1)
+            .is_some_and(|q| (q.0 - p2[m.train].0).hypot(q.1 - p2[m.train].1) <= CORRECT_PX);
+        if ok {
+            distances.0.push(m.distance);
+        } else {
+            distances.1.push(m.distance);
+        }
+    }
+    let correct = distances.0.len();
     let matching_score = 2.0 * correct as f64 / (vis1.len() + vis2.len()) as f64;
     let dim = dkslam_features::DESCRIPTOR_DIM;
     let matching_score_float =
@@ -166,6 +202,7 @@ fn score_pair(
         matching_score,
         matching_score_float,
         keypoints: (p1.len() + p2.len()) as f64 / 2.0,
+        distances,
     })
 }
 
@@ -180,6 +217,10 @@ fn mean(scores: &[PairScore]) -> PairScore {
             .sum::<Option<f64>>()
             .map(|v| v / n),
         keypoints: scores.iter().map(|s| s.keypoints).sum::<f64>() / n,
+        distances: (
+            scores.iter().flat_map(|s| s.distances.0.clone()).collect(),
+            scores.iter().flat_map(|s| s.distances.1.clone()).collect(),
+        ),
     }
 }
 
@@ -392,6 +433,19 @@ pub fn run(root: &Path, which: &str, out_dir: &Path) -> Result<()> {
         "keypoint evaluation: {HOMOGRAPHY_KEYPOINTS} keypoints per image, correct within {CORRECT_PX} px; KITTI matches: mutual, ratio 0.9, <= 64 bits\n{}",
         text_table(&header, &rows)
     );
+    println!(
+        "Hamming distances of the mutual matches on Churchill, 10 / 50 / 90 % quantiles (bits of 256):"
+    );
+    for r in &reports {
+        if let Some(c) = &r.churchill {
+            println!(
+                "  {} {}: {}",
+                r.extractor,
+                r.weights,
+                distance_summary(&c.distances)
+            );
+        }
+    }
     std::fs::create_dir_all(out_dir)?;
     dkslam_data::write_atomic(
         &out_dir.join("features.json"),
