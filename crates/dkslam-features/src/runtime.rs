@@ -83,20 +83,26 @@ pub fn install(dest: &Path) -> Result<PathBuf> {
 
 /// The shared library inside an `onnxruntime` Python package folder (`.../onnxruntime`).
 fn lib_in_package(pkg: &Path) -> Option<PathBuf> {
-    let capi = pkg.join("capi");
-    let mut libs: Vec<PathBuf> = std::fs::read_dir(&capi)
+    lib_in(&pkg.join("capi"))
+}
+
+/// The ONNX Runtime library file directly in `dir` (`libonnxruntime.so*`,
+/// `libonnxruntime.*.dylib` or `onnxruntime.dll`), preferring the fully versioned name (the
+/// wheel ships no unversioned one).
+fn lib_in(dir: &Path) -> Option<PathBuf> {
+    let mut libs: Vec<PathBuf> = std::fs::read_dir(dir)
         .ok()?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
-                n.starts_with("libonnxruntime.so")
-                    || n.starts_with("libonnxruntime.") && n.ends_with(".dylib")
-                    || n == "onnxruntime.dll"
-            })
+            p.is_file()
+                && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
+                    n.starts_with("libonnxruntime.so")
+                        || n.starts_with("libonnxruntime.") && n.ends_with(".dylib")
+                        || n == "onnxruntime.dll"
+                })
         })
         .collect();
     libs.sort();
-    // Prefer the fully versioned name (the wheel ships no unversioned one).
     libs.into_iter().max_by_key(|p| p.as_os_str().len())
 }
 
@@ -109,19 +115,7 @@ fn provisioned_in(target: &Path) -> Option<PathBuf> {
 fn beside_executable() -> Option<PathBuf> {
     let exe = std::env::current_exe().ok()?;
     let dir = exe.parent()?;
-    let direct = std::fs::read_dir(dir)
-        .ok()?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.is_file()
-                && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
-                    n.starts_with("libonnxruntime.so")
-                        || n.starts_with("libonnxruntime.") && n.ends_with(".dylib")
-                        || n == "onnxruntime.dll"
-                })
-        })
-        .max_by_key(|p| p.as_os_str().len());
-    direct.or_else(|| provisioned_in(dir))
+    lib_in(dir).or_else(|| provisioned_in(dir))
 }
 
 fn target_dirs() -> Vec<PathBuf> {

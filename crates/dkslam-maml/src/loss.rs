@@ -193,6 +193,16 @@ pub struct DescriptorLossParams {
     pub max_pairs: usize,
 }
 
+/// The pairs each image contributes to a batched descriptor loss: the most any image has, at
+/// most `max_pairs` (images with fewer are padded and masked).
+fn pairs_per_image(pairs: &[DescriptorPairs], max_pairs: usize) -> usize {
+    pairs
+        .iter()
+        .map(|p| p.len().min(max_pairs))
+        .max()
+        .unwrap_or(0)
+}
+
 /// The sparse descriptor loss `L_d` (eq. 8) of `desc` (`[B, D, Hc, Wc]`, the image) and
 /// `warped_desc` (the warped image) over `pairs[b]`. All images must have the same number of
 /// negatives per anchor. Images without pairs contribute nothing; returns 0 when no image has
@@ -205,11 +215,7 @@ pub fn descriptor_loss(
 ) -> Tensor<1> {
     let [b, d, _, _] = desc.dims();
     assert_eq!(pairs.len(), b, "one pair set per image");
-    let n = pairs
-        .iter()
-        .map(|p| p.len().min(params.max_pairs))
-        .max()
-        .unwrap_or(0);
+    let n = pairs_per_image(pairs, params.max_pairs);
     let m = pairs
         .iter()
         .flat_map(|p| p.negatives.first())
@@ -289,11 +295,7 @@ pub fn hardest_negative_loss(
 ) -> Tensor<1> {
     let [b, d, _, _] = desc.dims();
     assert_eq!(pairs.len(), b, "one pair set per image");
-    let n = pairs
-        .iter()
-        .map(|p| p.len().min(params.max_pairs))
-        .max()
-        .unwrap_or(0);
+    let n = pairs_per_image(pairs, params.max_pairs);
     if n == 0 {
         return desc.sum().mul_scalar(0.0);
     }
