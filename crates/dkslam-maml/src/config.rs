@@ -105,6 +105,18 @@ pub enum DataSource {
     },
 }
 
+impl DataSource {
+    /// The pool folders of a `pool` or `pools` source (one environment each); `None` for the
+    /// other kinds.
+    pub fn pool_paths(&self) -> Option<&[PathBuf]> {
+        match self {
+            Self::Pool { path } => Some(std::slice::from_ref(path)),
+            Self::Pools { paths } => Some(paths),
+            Self::Shapes { .. } | Self::Synth { .. } | Self::Folder { .. } => None,
+        }
+    }
+}
+
 fn default_blur() -> f32 {
     0.7
 }

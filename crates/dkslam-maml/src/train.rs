@@ -237,48 +237,42 @@ impl Trainer {
             ));
         };
         let _ = schedule;
-        let data = match (&cfg.stage, &cfg.data.source) {
-            (
-                Stage::Detector,
-                DataSource::Shapes {
-                    blur_sigma,
-                    noise_sigma,
-                },
-            ) => StageData::Shapes(ShapesParams {
-                width: cfg.data.width as u32,
-                height: cfg.data.height as u32,
-                blur_sigma: *blur_sigma,
-                noise_sigma: *noise_sigma,
-            }),
-            (Stage::Joint, DataSource::Pool { .. } | DataSource::Pools { .. }) => StageData::Pool(
-                match &cfg.data.source {
-                    DataSource::Pools { paths } => paths
+        let data =
+            match (&cfg.stage, &cfg.data.source, cfg.data.source.pool_paths()) {
+                (
+                    Stage::Detector,
+                    DataSource::Shapes {
+                        blur_sigma,
+                        noise_sigma,
+                    },
+                    _,
+                ) => StageData::Shapes(ShapesParams {
+                    width: cfg.data.width as u32,
+                    height: cfg.data.height as u32,
+                    blur_sigma: *blur_sigma,
+                    noise_sigma: *noise_sigma,
+                }),
+                (Stage::Joint, _, Some(paths)) => StageData::Pool(
+                    paths
                         .iter()
                         .map(|p| Pool::load(p, cfg.data.width, cfg.data.height))
                         .collect::<Result<Vec<_>, _>>()?,
-                    DataSource::Pool { path } => {
-                        vec![Pool::load(path, cfg.data.width, cfg.data.height)?]
-                    }
-                    _ => Vec::new(),
-                },
-                PairParams {
-                    homography: cfg.homography.params(),
-                    negatives: cfg.loss.negatives,
-                    negative_distance: (
-                        cfg.loss.negative_distance[0],
-                        cfg.loss.negative_distance[1],
-                    ),
-                    max_pairs: cfg.loss.max_pairs,
-                    augment: cfg.data.augment,
-                },
-            ),
-            _ => {
-                return Err(TrainError::Data(
+                    PairParams {
+                        homography: cfg.homography.params(),
+                        negatives: cfg.loss.negatives,
+                        negative_distance: (
+                            cfg.loss.negative_distance[0],
+                            cfg.loss.negative_distance[1],
+                        ),
+                        max_pairs: cfg.loss.max_pairs,
+                        augment: cfg.data.augment,
+                    },
+                ),
+                _ => return Err(TrainError::Data(
                     "only the detector and joint stages train (see `label` for the label stage)"
                         .into(),
-                ))
-            }
-        };
+                )),
+            };
         let arch = cfg.arch();
         device.seed(cfg.seed);
         // A fresh network starts from the prior of typical labels (see `DUSTBIN_PRIOR`).
