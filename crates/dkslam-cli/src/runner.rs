@@ -51,11 +51,11 @@ pub struct RunOptions {
     pub coarse: bool,
     /// Async mode ([`dkslam::AsyncSlam`]) whatever the configuration says.
     pub async_mode: bool,
-    /// Async mode with the local BA on a mapping thread
-    /// ([`dkslam::SlamConfig::local_ba_thread`]).
+    /// Async mode with the local BA on a thread of its own
+    /// ([`dkslam::LocalMapping::LocalBaThread`]).
     pub local_ba_thread: bool,
     /// Async mode with the whole of local mapping on a mapping thread
-    /// ([`dkslam::SlamConfig::mapping_thread`]).
+    /// ([`dkslam::LocalMapping::MappingThread`]; it supersedes `local_ba_thread`).
     pub mapping_thread: bool,
     /// Write a rerun recording of the run here (needs the `rerun` cargo feature).
     pub rerun: Option<PathBuf>,
@@ -236,19 +236,29 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         cfg.tracker.coarse_stage = true;
     }
     if async_mode || *local_ba_thread || *mapping_thread {
-        cfg.mode = dkslam::Mode::Async;
+        // The flags make the run async and choose where keyframes are mapped; the file's
+        // loop-thread choice stays.
+        let (file_mapping, loop_thread) = match cfg.threading {
+            dkslam::Threading::Sync => (dkslam::LocalMapping::InPlace, true),
+            dkslam::Threading::Async {
+                local_mapping,
+                loop_thread,
+            } => (local_mapping, loop_thread),
+        };
+        let local_mapping = if *mapping_thread {
+            dkslam::LocalMapping::MappingThread
+        } else if *local_ba_thread && file_mapping == dkslam::LocalMapping::InPlace {
+            dkslam::LocalMapping::LocalBaThread
+        } else {
+            file_mapping
+        };
+        cfg.threading = dkslam::Threading::Async {
+            local_mapping,
+            loop_thread,
+        };
     }
-    if *local_ba_thread {
-        cfg.local_ba_thread = true;
-    }
-    if *mapping_thread {
-        cfg.mapping_thread = true;
-    }
-    // The mapping threads exist in async mode only; the whole local mapping supersedes the
-    // local BA alone.
-    let concurrent_mapping = cfg.mode == dkslam::Mode::Async && cfg.mapping_thread;
-    let local_ba_thread =
-        cfg.mode == dkslam::Mode::Async && cfg.local_ba_thread && !concurrent_mapping;
+    let concurrent_mapping = cfg.threading.local_mapping() == dkslam::LocalMapping::MappingThread;
+    let local_ba_thread = cfg.threading.local_mapping() == dkslam::LocalMapping::LocalBaThread;
     let seq;
     let textures;
     let mut data = match dataset {
@@ -334,7 +344,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         } else {
             "off"
         },
-        cfg.mode.name(),
+        cfg.threading.mode().name(),
         if concurrent_mapping {
             " (local mapping on a mapping thread)"
         } else if local_ba_thread {
@@ -424,7 +434,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         Sync(Box<Slam>),
         Async(dkslam::AsyncSlam),
     }
-    let mut driver = if cfg.mode == dkslam::Mode::Async {
+    let mut driver = if cfg.threading.mode() == dkslam::Mode::Async {
         Driver::Async(dkslam::AsyncSlam::from_slam(slam)?)
     } else {
         Driver::Sync(Box::new(slam))
@@ -534,7 +544,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "extractor": slam.extractor_name(),
         "loop_closing": cfg.loop_closing.enabled,
         "coarse_stage": cfg.tracker.coarse_stage,
-        "mode": cfg.mode.name(),
+        "mode": cfg.threading.mode().name(),
         "local_ba_thread": local_ba_thread,
         "mapping_thread": concurrent_mapping,
         "frames": n,

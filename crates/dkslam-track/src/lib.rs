@@ -59,4 +59,6 @@ pub use config::{
 };
 pub use error::{Result, TrackError};
 pub use frame::{pyramid_of, Frame};
-pub use tracker::{FrameReport, InitStatus, LostReason, StageTimes, Tracker, TrackingState};
+pub use tracker::{
+    FrameReport, InitStatus, LostReason, StageTimes, Tracker, TrackerMode, TrackingState,
+};

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::slam::SlamError;
 
 /// The configuration format version this build reads.
-pub const SLAM_CONFIG_VERSION: u32 = 1;
+pub const SLAM_CONFIG_VERSION: u32 = 2;
 
 /// Which keypoint extractor.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -25,7 +25,7 @@ pub enum ExtractorKind {
     Learned,
 }
 
-/// How the work of a frame is scheduled.
+/// Whether the work of a frame finishes before the next ([`Threading::mode`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
@@ -34,8 +34,167 @@ pub enum Mode {
     #[default]
     Sync,
     /// [`crate::AsyncSlam`]: extraction, tracking, loop closing and the global BA on their
-    /// own threads (and each keyframe's local BA too with [`SlamConfig::local_ba_thread`]).
+    /// own threads.
     Async,
+}
+
+/// Where an async run maps each keyframe.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LocalMapping {
+    /// On the tracking thread between frames (the default). An async run without loop
+    /// closures then gives exactly the sync run's results.
+    #[default]
+    InPlace,
+    /// Each keyframe's local BA on a thread of its own
+    /// (`dkslam_track::Tracker::set_local_ba_thread`). The BA then overlaps with loop closing,
+    /// the observers and the wait for the next frame's features, and is written back before
+    /// the next frame is tracked; results stay independent of timing but differ from sync
+    /// mode's. On the 2-core reference machine it does not raise the frame rate
+    /// (docs/benchmarks.md, "End to end").
+    LocalBaThread,
+    /// The whole local mapping (triangulation, fusion, culling, local BA) on a mapping thread
+    /// while the next frames are tracked against a snapshot of the map, as ORB-SLAM's
+    /// `LocalMapping` thread does (`dkslam_track::Tracker::set_mapping_thread`). A frame due
+    /// to become a keyframe while the map is away is not made one unless tracking fades.
+    /// Results depend on timing. On the 2-core reference machine, with the default keyframe
+    /// rule, it lowers the frame rate and widens the error's spread; with ORB-SLAM's keyframe
+    /// rule it restores the rate lost to local mapping in place, but is less accurate than the
+    /// defaults over its start frames (docs/configs/orb-slam-mapping-thread.toml,
+    /// docs/benchmarks.md "Mapping thread").
+    MappingThread,
+}
+
+impl LocalMapping {
+    /// `in-place`, `local-ba-thread` or `mapping-thread`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::InPlace => "in-place",
+            Self::LocalBaThread => "local-ba-thread",
+            Self::MappingThread => "mapping-thread",
+        }
+    }
+}
+
+/// How the work of a frame is scheduled: the `[threading]` table of the configuration. Only
+/// the meaningful combinations can be written: the thread choices exist in async mode only.
+///
+/// ```toml
+/// [threading]
+/// kind = "async"                  # or "sync" (the default), with no other field
+/// local_mapping = "mapping-thread" # "in-place" (default), "local-ba-thread"
+/// loop_thread = true              # the default
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "ThreadingTable", into = "ThreadingTable")]
+pub enum Threading {
+    /// Everything on the caller's thread, in order ([`crate::Slam`]; bit-reproducible).
+    #[default]
+    Sync,
+    /// Extraction, tracking, loop closing and the global BA on their own threads
+    /// ([`crate::AsyncSlam`]).
+    Async {
+        /// Where each keyframe is mapped.
+        local_mapping: LocalMapping,
+        /// Verify loop candidates and solve the essential graph of a loop correction on a
+        /// loop-closing thread (default true; [`dkslam_loop::LoopWorker`]), so that a loop
+        /// closure does not stall tracking; the correction is written back some frames after
+        /// its keyframe. Off, loop closing runs on the tracking thread after the keyframe, as
+        /// in sync mode. The global BA after a loop runs on its own thread either way.
+        loop_thread: bool,
+    },
+}
+
+/// `[threading]` as written: the fields of the async mode are refused in sync mode.
+#[derive(Clone, Copy, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ThreadingTable {
+    kind: Mode,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    local_mapping: Option<LocalMapping>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    loop_thread: Option<bool>,
+}
+
+impl TryFrom<ThreadingTable> for Threading {
+    type Error = String;
+    fn try_from(t: ThreadingTable) -> Result<Self, String> {
+        match t.kind {
+            Mode::Sync => {
+                let field = match (t.local_mapping, t.loop_thread) {
+                    (Some(_), _) => Some("local_mapping"),
+                    (None, Some(_)) => Some("loop_thread"),
+                    (None, None) => None,
+                };
+                match field {
+                    Some(f) => Err(format!(
+                        "`threading.{f}` applies to kind = \"async\" only (sync mode runs \
+                         everything on the caller's thread)"
+                    )),
+                    None => Ok(Self::Sync),
+                }
+            }
+            Mode::Async => Ok(Self::Async {
+                local_mapping: t.local_mapping.unwrap_or_default(),
+                loop_thread: t.loop_thread.unwrap_or(true),
+            }),
+        }
+    }
+}
+
+impl From<Threading> for ThreadingTable {
+    fn from(t: Threading) -> Self {
+        match t {
+            Threading::Sync => Self {
+                kind: Mode::Sync,
+                local_mapping: None,
+                loop_thread: None,
+            },
+            Threading::Async {
+                local_mapping,
+                loop_thread,
+            } => Self {
+                kind: Mode::Async,
+                local_mapping: Some(local_mapping),
+                loop_thread: Some(loop_thread),
+            },
+        }
+    }
+}
+
+impl Threading {
+    /// Async with the defaults: mapping in place, the loop thread on.
+    pub const ASYNC: Self = Self::Async {
+        local_mapping: LocalMapping::InPlace,
+        loop_thread: true,
+    };
+
+    /// Sync or async.
+    pub fn mode(self) -> Mode {
+        match self {
+            Self::Sync => Mode::Sync,
+            Self::Async { .. } => Mode::Async,
+        }
+    }
+
+    /// Where keyframes are mapped: always in place in sync mode.
+    pub fn local_mapping(self) -> LocalMapping {
+        match self {
+            Self::Sync => LocalMapping::InPlace,
+            Self::Async { local_mapping, .. } => local_mapping,
+        }
+    }
+
+    /// Whether loop closing has a thread of its own (never in sync mode).
+    pub fn loop_thread(self) -> bool {
+        matches!(
+            self,
+            Self::Async {
+                loop_thread: true,
+                ..
+            }
+        )
+    }
 }
 
 impl Mode {
@@ -122,35 +281,8 @@ impl ExtractorSettings {
 pub struct SlamConfig {
     /// Format version; must be [`SLAM_CONFIG_VERSION`].
     pub version: u32,
-    /// `sync` (default) or `async`; what `dkslam run` uses ([`Mode`]).
-    pub mode: Mode,
-    /// Async mode: solve each keyframe's local BA on a mapping thread (default false; see
-    /// `dkslam_track::Tracker::set_local_ba_thread`). The BA then overlaps with loop closing,
-    /// the observers and the wait for the next frame's features, and is written back before
-    /// the next frame is tracked; results stay independent of timing but differ from sync
-    /// mode's. Off, an async run without loop closures gives exactly the sync run's results.
-    /// On the 2-core reference machine it does not raise the frame rate (docs/benchmarks.md,
-    /// "End to end"), hence off by default. Sync mode ignores it.
-    pub local_ba_thread: bool,
-    /// Async mode: run each keyframe's whole local mapping (triangulation, fusion, culling,
-    /// local BA) on a mapping thread while the next frames are tracked against a snapshot of
-    /// the map, as ORB-SLAM's `LocalMapping` thread does (default false; see
-    /// `dkslam_track::Tracker::set_mapping_thread`). A frame due to become a keyframe while
-    /// the map is away is not made one unless tracking fades. Results depend on timing. It
-    /// supersedes `local_ba_thread`. Off by default: on the 2-core reference machine, with
-    /// the default keyframe rule, it lowers the frame rate and widens the error's spread; with
-    /// ORB-SLAM's keyframe rule it restores the rate lost to local mapping in place, but is
-    /// less accurate than the defaults over its start frames
-    /// (docs/configs/orb-slam-mapping-thread.toml, docs/benchmarks.md "Mapping thread"). Sync
-    /// mode ignores it.
-    pub mapping_thread: bool,
-    /// Async mode: verify loop candidates and solve the essential graph of a loop correction
-    /// on a loop-closing thread (default true; [`dkslam_loop::LoopWorker`]), so that a loop
-    /// closure does not stall tracking; the correction is written back some frames after its
-    /// keyframe. Off, loop closing runs on the tracking thread after the keyframe, as in sync
-    /// mode. The global BA after a loop runs on its own thread either way. Sync mode ignores
-    /// it.
-    pub loop_thread: bool,
+    /// How the work is scheduled (`[threading]`; sync by default).
+    pub threading: Threading,
     /// Keypoint extraction.
     pub extractor: ExtractorSettings,
     /// Tracking and local mapping (see [`TrackerConfig`]).
@@ -163,10 +295,7 @@ impl Default for SlamConfig {
     fn default() -> Self {
         Self {
             version: SLAM_CONFIG_VERSION,
-            mode: Mode::Sync,
-            local_ba_thread: false,
-            mapping_thread: false,
-            loop_thread: true,
+            threading: Threading::Sync,
             extractor: ExtractorSettings::default(),
             tracker: TrackerConfig::default(),
             loop_closing: LoopConfig::default(),
@@ -221,8 +350,18 @@ impl SlamConfig {
     /// # Errors
     /// [`SlamError::Config`].
     pub fn from_toml(text: &str, source: &str) -> Result<Self, SlamError> {
-        let c: Self =
+        let table: toml::Table =
             toml::from_str(text).map_err(|e| SlamError::Config(format!("{source}: {e}")))?;
+        let c: Self =
+            match upgrade_v1(table).map_err(|e| SlamError::Config(format!("{source}: {e}")))? {
+                // A version-1 file, rewritten (its line numbers are gone from later errors).
+                Some(upgraded) => upgraded
+                    .try_into()
+                    .map_err(|e| SlamError::Config(format!("{source}: {e}")))?,
+                None => {
+                    toml::from_str(text).map_err(|e| SlamError::Config(format!("{source}: {e}")))?
+                }
+            };
         c.validate()
             .map_err(|e| SlamError::Config(format!("{source}: {e}")))?;
         Ok(c)
@@ -244,6 +383,64 @@ impl SlamConfig {
     }
 }
 
+/// The scheduling keys of version 1, which `[threading]` replaced in version 2.
+const V1_THREADING_KEYS: [&str; 4] = ["mode", "local_ba_thread", "mapping_thread", "loop_thread"];
+
+/// A version-1 configuration rewritten as version 2 (`mode`, `local_ba_thread`,
+/// `mapping_thread` and `loop_thread` become `[threading]`, with version 1's meaning: the
+/// thread flags did nothing in sync mode, and the mapping thread superseded the local-BA
+/// thread); `None` for a file that needs no rewriting.
+fn upgrade_v1(mut t: toml::Table) -> Result<Option<toml::Table>, String> {
+    let version = t.get("version").and_then(toml::Value::as_integer);
+    let has_v1_keys = V1_THREADING_KEYS.iter().any(|k| t.contains_key(*k));
+    if version != Some(1) {
+        if has_v1_keys {
+            let key = V1_THREADING_KEYS
+                .iter()
+                .find(|k| t.contains_key(**k))
+                .copied()
+                .unwrap_or("mode");
+            return Err(format!(
+                "`{key}` is a version-1 key: version {SLAM_CONFIG_VERSION} schedules threads in \
+                 [threading] (kind = \"sync\" or \"async\", local_mapping, loop_thread)"
+            ));
+        }
+        return Ok(None);
+    }
+    let flag = |t: &mut toml::Table, key: &str, default: bool| -> Result<bool, String> {
+        match t.remove(key) {
+            None => Ok(default),
+            Some(toml::Value::Boolean(b)) => Ok(b),
+            Some(v) => Err(format!("`{key}` is {v} (expected true or false)")),
+        }
+    };
+    let local_ba_thread = flag(&mut t, "local_ba_thread", false)?;
+    let mapping_thread = flag(&mut t, "mapping_thread", false)?;
+    let loop_thread = flag(&mut t, "loop_thread", true)?;
+    let threading = match t.remove("mode") {
+        None => Threading::Sync,
+        Some(toml::Value::String(m)) if m == "sync" => Threading::Sync,
+        Some(toml::Value::String(m)) if m == "async" => Threading::Async {
+            local_mapping: if mapping_thread {
+                LocalMapping::MappingThread
+            } else if local_ba_thread {
+                LocalMapping::LocalBaThread
+            } else {
+                LocalMapping::InPlace
+            },
+            loop_thread,
+        },
+        Some(v) => return Err(format!("`mode` is {v} (expected \"sync\" or \"async\")")),
+    };
+    let value = toml::Value::try_from(threading).map_err(|e| e.to_string())?;
+    t.insert("threading".into(), value);
+    t.insert(
+        "version".into(),
+        toml::Value::Integer(i64::from(SLAM_CONFIG_VERSION)),
+    );
+    Ok(Some(t))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,7 +460,7 @@ mod tests {
             e.contains("run.toml") && e.contains("min_frame_matchez"),
             "{e}"
         );
-        let e = SlamConfig::from_toml("version = 3\n", "run.toml")
+        let e = SlamConfig::from_toml("version = 9\n", "run.toml")
             .unwrap_err()
             .to_string();
         assert!(e.contains("version"), "{e}");
@@ -280,5 +477,75 @@ mod tests {
         assert_eq!(s.extractor_config(640, 480).max_keypoints, 1000);
         assert_eq!(s.extractor_config(752, 480).max_keypoints, 1000);
         assert_eq!(s.extractor_config(1241, 376).max_keypoints, 2000);
+    }
+
+    #[test]
+    fn threading_takes_only_meaningful_combinations() {
+        let c = SlamConfig::from_toml(
+            "version = 2\n[threading]\nkind = \"async\"\nlocal_mapping = \"mapping-thread\"\n",
+            "run.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            c.threading,
+            Threading::Async {
+                local_mapping: LocalMapping::MappingThread,
+                loop_thread: true
+            }
+        );
+        assert_eq!(SlamConfig::from_toml(&c.to_toml(), "again").unwrap(), c);
+        // A thread choice in sync mode means nothing and is refused, naming the field.
+        let e = SlamConfig::from_toml(
+            "version = 2\n[threading]\nkind = \"sync\"\nloop_thread = false\n",
+            "run.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("run.toml") && e.contains("loop_thread"), "{e}");
+        let e = SlamConfig::from_toml(
+            "version = 2\n[threading]\nkind = \"async\"\nlocal_mapping = \"thread\"\n",
+            "run.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("thread"), "{e}");
+        // Version-1 keys in a version-2 file are named.
+        let e = SlamConfig::from_toml("version = 2\nmode = \"async\"\n", "run.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`mode`") && e.contains("[threading]"), "{e}");
+    }
+
+    #[test]
+    fn version_1_files_keep_their_meaning() {
+        let v1 = |text: &str| SlamConfig::from_toml(text, "old.toml").unwrap().threading;
+        assert_eq!(v1("version = 1\n"), Threading::Sync);
+        assert_eq!(
+            v1("version = 1\nmode = \"sync\"\nmapping_thread = true\n"),
+            Threading::Sync
+        );
+        assert_eq!(v1("version = 1\nmode = \"async\"\n"), Threading::ASYNC);
+        assert_eq!(
+            v1("version = 1\nmode = \"async\"\nlocal_ba_thread = true\nmapping_thread = true\nloop_thread = false\n"),
+            Threading::Async {
+                local_mapping: LocalMapping::MappingThread,
+                loop_thread: false
+            }
+        );
+        assert_eq!(
+            v1("version = 1\nmode = \"async\"\nlocal_ba_thread = true\n[tracker]\nseed = 3\n"),
+            Threading::Async {
+                local_mapping: LocalMapping::LocalBaThread,
+                loop_thread: true
+            }
+        );
+        let e = SlamConfig::from_toml("version = 1\nmode = \"fast\"\n", "old.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("old.toml") && e.contains("`mode`"), "{e}");
+        let e = SlamConfig::from_toml("version = 1\n[tracker]\nsed = 3\n", "old.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sed"), "{e}");
     }
 }

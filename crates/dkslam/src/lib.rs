@@ -65,7 +65,10 @@ mod pipeline;
 mod rerun_observer;
 mod slam;
 
-pub use config::{ExtractorKind, ExtractorSettings, Mode, SlamConfig, SLAM_CONFIG_VERSION};
+pub use config::{
+    ExtractorKind, ExtractorSettings, LocalMapping, Mode, SlamConfig, Threading,
+    SLAM_CONFIG_VERSION,
+};
 pub use dkslam_track::{FrameReport, StageTimes, TrackingState};
 pub use observer::{LogObserver, Observer};
 pub use pipeline::{AsyncSlam, QUEUE_FRAMES};

@@ -44,7 +44,7 @@ use dkslam_map::{map_ba_options, BaExportOptions, BaImportReport, BaSelection, B
 use image::GrayImage;
 
 use crate::slam::{extract, Core, Extracted, FrameOutcome, InputCheck, Slam, SlamError};
-use crate::SlamConfig;
+use crate::{LocalMapping, SlamConfig, Threading};
 
 /// Frames waiting for extraction, and extracted frames waiting for tracking.
 pub const QUEUE_FRAMES: usize = 2;
@@ -139,13 +139,21 @@ impl AsyncSlam {
         if core.config.loop_closing.enabled && core.config.loop_closing.global_ba {
             core.run_global_ba_on_a_thread()?;
         }
-        if core.config.loop_closing.enabled && core.config.loop_thread {
+        // `AsyncSlam` is async whatever the configuration says; its thread choices apply.
+        let (local_mapping, loop_thread) = match core.config.threading {
+            Threading::Sync => (LocalMapping::InPlace, true),
+            Threading::Async {
+                local_mapping,
+                loop_thread,
+            } => (local_mapping, loop_thread),
+        };
+        if core.config.loop_closing.enabled && loop_thread {
             core.run_loop_closing_on_a_thread()?;
         }
-        if core.config.mapping_thread {
-            core.run_local_mapping_on_a_thread()?;
-        } else if core.config.local_ba_thread {
-            core.run_local_ba_on_a_thread()?;
+        match local_mapping {
+            LocalMapping::InPlace => {}
+            LocalMapping::LocalBaThread => core.run_local_ba_on_a_thread()?,
+            LocalMapping::MappingThread => core.run_local_mapping_on_a_thread()?,
         }
         let (images, image_rx) = mpsc::sync_channel::<(usize, GrayImage, i64)>(QUEUE_FRAMES);
         let (features, feature_rx) = mpsc::sync_channel::<crate::Result<Extracted>>(QUEUE_FRAMES);

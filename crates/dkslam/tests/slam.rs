@@ -270,7 +270,10 @@ fn assert_async_close_to_sync(
 #[test]
 fn async_mode_solves_local_ba_on_the_mapping_thread() {
     let (seq, (sync, sync_out), (slam, outcomes)) = sync_and_async(SlamConfig {
-        local_ba_thread: true,
+        threading: dkslam::Threading::Async {
+            local_mapping: dkslam::LocalMapping::LocalBaThread,
+            loop_thread: true,
+        },
         ..SlamConfig::default()
     });
     let keyframes = outcomes
@@ -300,7 +303,10 @@ fn async_mode_solves_local_ba_on_the_mapping_thread() {
 #[test]
 fn async_mode_runs_local_mapping_on_the_mapping_thread() {
     let (seq, (sync, sync_out), (slam, outcomes)) = sync_and_async(SlamConfig {
-        mapping_thread: true,
+        threading: dkslam::Threading::Async {
+            local_mapping: dkslam::LocalMapping::MappingThread,
+            loop_thread: true,
+        },
         ..SlamConfig::default()
     });
     let inserted: Vec<_> = outcomes

@@ -1,0 +1,668 @@
+//! The tracker: initialisation, coarse-to-fine tracking, the keyframe decision and (in sync
+//! mode) local mapping, frame by frame.
+//!
+//! [`Tracker`] runs the frame loop and holds the state between frames (the last frame, the
+//! motion model, the reference keyframe, the mode). The jobs live in their own modules:
+//! [`init`] (two-view initialisation), [`fine`] (the fine stage against the last frame and
+//! the local map, on a read-only [`fine::View`] of the map), [`reloc`] (tracking by
+//! keyframes and relocalisation), [`keyframes`] (the keyframe policy), and [`home`] (the map,
+//! its mapping and local-BA threads, and every write into the map).
+
+mod fine;
+mod home;
+mod init;
+mod keyframes;
+mod reloc;
+mod report;
+mod threads;
+
+use std::time::Instant;
+
+use dkslam_features::{FeatureExtractor, ImageF32};
+use dkslam_geom::{PinholeCamera, Se3};
+use dkslam_map::{KeyframeId, Map, Pyramid};
+use image::GrayImage;
+
+use crate::config::TrackerConfig;
+use crate::error::{Result, TrackError};
+use crate::frame::Frame;
+use crate::photometric;
+
+use fine::View;
+use home::MapHome;
+use init::{InitStep, Initializer};
+use keyframes::{KeyframeNeed, KeyframePolicy};
+pub use report::{FrameReport, InitStatus, LostReason, StageTimes, TrackingState};
+
+/// What a tracker does with the map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrackerMode {
+    /// Builds the map: initialisation, keyframes, local mapping ([`Tracker::new`]).
+    Mapping,
+    /// Tracks against a fixed map without changing it ([`Tracker::localize_in`]).
+    Localization,
+    /// Relocalises in a loaded map, then maps in it ([`Tracker::continue_in`]); becomes
+    /// [`TrackerMode::Mapping`] once the first frame is placed (or the map is given up).
+    ContinuingInMap,
+}
+
+/// The mode with its state: the localised poses in localisation mode.
+enum ModeState {
+    Mapping,
+    Localization(Vec<(i64, Option<Se3>)>),
+    ContinuingInMap,
+}
+
+/// The monocular tracker with synchronous local mapping.
+pub struct Tracker {
+    config: TrackerConfig,
+    camera: PinholeCamera,
+    mode: ModeState,
+    /// The map, its threads and every write into it.
+    home: MapHome,
+    init: Initializer,
+    keyframes: KeyframePolicy,
+    last: Option<Frame>,
+    /// `cur_from_last` per frame, from the last two tracked frames.
+    velocity: Option<Se3>,
+    reference: Option<KeyframeId>,
+    lost_frames: usize,
+    frames_seen: usize,
+}
+
+impl std::fmt::Debug for Tracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tracker")
+            .field("map", &self.home.map)
+            .field("mode", &self.mode())
+            .field("initialised", &self.last.is_some())
+            .field("reference", &self.reference)
+            .field("mapping_busy", &self.mapping_busy())
+            .finish()
+    }
+}
+
+impl Tracker {
+    /// A tracker for images of `camera`.
+    ///
+    /// # Errors
+    /// [`TrackError::Config`] from [`TrackerConfig::validate`].
+    pub fn new(config: TrackerConfig, camera: PinholeCamera) -> Result<Self> {
+        Self::with_map(config, camera, home::fresh_map()?)
+    }
+
+    fn with_map(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            camera,
+            mode: ModeState::Mapping,
+            home: MapHome::new(map),
+            init: Initializer::default(),
+            keyframes: KeyframePolicy::default(),
+            last: None,
+            velocity: None,
+            reference: None,
+            lost_frames: 0,
+            frames_seen: 0,
+        })
+    }
+
+    /// The read-only view tracking works on.
+    fn view(&self) -> View<'_> {
+        View {
+            map: &self.home.map,
+            camera: &self.camera,
+            config: &self.config,
+        }
+    }
+
+    /// A tracker in localisation mode: it tracks against `map` (a map saved by an earlier run,
+    /// in the same camera's units) without changing it: no initialisation (the first frame and
+    /// every frame after a loss is relocalised against the map's keyframes through its BoW
+    /// database), no new keyframes or landmarks, no new map when lost. Poses are in the map's
+    /// world frame; [`Tracker::trajectory`] gives them.
+    ///
+    /// # Errors
+    /// [`TrackError::Config`] for an invalid configuration; [`TrackError::UnusableMap`] for a
+    /// map without keyframes or without a BoW database.
+    pub fn localize_in(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
+        if map.num_keyframes() == 0 {
+            return Err(crate::TrackError::UnusableMap("it has no keyframes".into()));
+        }
+        if map.bow().is_none() {
+            return Err(crate::TrackError::UnusableMap(
+                "it has no BoW database (relocalisation needs one)".into(),
+            ));
+        }
+        let mut t = Self::with_map(config, camera, map)?;
+        t.mode = ModeState::Localization(Vec::new());
+        Ok(t)
+    }
+
+    /// A tracker that goes on mapping in `map` (saved by an earlier run, same camera): the
+    /// first frame is relocalised against the map's keyframes through its BoW database instead
+    /// of initialising, and from then on tracking, new keyframes, local mapping (and loop
+    /// closing, for the caller) work as in a new run, in the map's world frame. Should
+    /// relocalisation fail for [`TrackerConfig::reset_after_lost_frames`] frames, the loaded
+    /// map is archived ([`Tracker::archived_maps`]) and a new one initialised, as after a loss.
+    ///
+    /// # Errors
+    /// As [`Tracker::localize_in`].
+    pub fn continue_in(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
+        let mut t = Self::localize_in(config, camera, map)?;
+        t.mode = ModeState::ContinuingInMap;
+        t.frames_seen = 0;
+        Ok(t)
+    }
+
+    /// Whether the tracker is in localisation mode ([`Tracker::localize_in`]).
+    pub fn is_localization(&self) -> bool {
+        matches!(self.mode, ModeState::Localization(_))
+    }
+
+    /// What the tracker does with the map.
+    pub fn mode(&self) -> TrackerMode {
+        match self.mode {
+            ModeState::Mapping => TrackerMode::Mapping,
+            ModeState::Localization(_) => TrackerMode::Localization,
+            ModeState::ContinuingInMap => TrackerMode::ContinuingInMap,
+        }
+    }
+
+    /// Every frame, `(timestamp, world_from_cam)` (`None` when not tracked): the map's
+    /// trajectory, or in localisation mode the frames localised in it.
+    pub fn trajectory(&self) -> Vec<(i64, Option<Se3>)> {
+        match &self.mode {
+            ModeState::Localization(l) => l.clone(),
+            _ => self.home.map.trajectory(),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+    /// The camera.
+    pub fn camera(&self) -> &PinholeCamera {
+        &self.camera
+    }
+    /// The map. While the map is on the mapping thread ([`Tracker::mapping_busy`]), the
+    /// snapshot tracked against meanwhile: the map as it was when the keyframe being mapped
+    /// was inserted, without its BoW database, plus the frames tracked since.
+    pub fn map(&self) -> &Map {
+        &self.home.map
+    }
+    /// The map, for a loop closer (`dkslam-loop`) or another back end that corrects it in
+    /// place. After changing keyframe poses call [`Tracker::map_corrected`] so that tracking
+    /// goes on from the corrected last frame. With the mapping thread, this waits for the
+    /// map to come back (the keyframe it mapped is reported with the next frame, as is a
+    /// failure of the thread).
+    pub fn map_mut(&mut self) -> &mut Map {
+        if let Err(e) = self.bring_map_back(true) {
+            self.home.mapping_error = Some(e);
+        }
+        &mut self.home.map
+    }
+
+    /// Whether the map is on the mapping thread ([`Tracker::set_mapping_thread`]).
+    pub fn mapping_busy(&self) -> bool {
+        self.home.busy()
+    }
+
+    /// Re-reads the last frame's pose from the map's trajectory (frames are stored relative to
+    /// their reference keyframe, so a correction of the keyframes moves them), forgets the
+    /// landmarks that the correction fused away, and scales the constant-velocity model's
+    /// translation by `scale`, the scale of the correction at the current keyframe (a loop
+    /// closure's `correction.scale`; 1 for a rigid correction): the scene around the camera
+    /// grew or shrank by it, and so does the motion between frames.
+    /// A local BA in flight on the mapping thread is dropped: it was solved on the map before
+    /// the correction.
+    pub fn map_corrected(&mut self, scale: f64) {
+        if let Some(v) = self.velocity.as_mut() {
+            if scale.is_finite() && scale > 0.0 {
+                v.translation *= scale;
+            }
+        }
+        if let Some(w) = self.home.local_ba.as_mut() {
+            w.invalidate();
+        }
+        self.reread_last_frame();
+    }
+
+    /// The last frame's pose from the map's trajectory, without the landmarks removed since.
+    fn reread_last_frame(&mut self) {
+        let Some(last) = self.last.as_mut() else {
+            return;
+        };
+        if let Some((t, Some(pose))) = self.home.map.last_frame() {
+            if t == last.timestamp_ns {
+                last.world_from_cam = pose;
+            }
+        }
+        for l in last.landmarks.iter_mut() {
+            if l.is_some_and(|id| self.home.map.landmark(id).is_none()) {
+                *l = None;
+            }
+        }
+        if self
+            .reference
+            .is_some_and(|r| self.home.map.keyframe(r).is_none())
+        {
+            self.reference = self.view().live_reference(self.reference);
+        }
+    }
+
+    /// Maps given up after tracking was lost for too long (oldest first).
+    pub fn archived_maps(&self) -> &[Map] {
+        &self.home.archived
+    }
+    /// Takes the map out (the tracker starts again from scratch), waiting for the mapping
+    /// thread to give it back (should that thread have failed, the snapshot tracked against).
+    pub fn into_map(mut self) -> Map {
+        if let Err(e) = self.bring_map_back(true) {
+            tracing::warn!(%e, "local mapping failed at the end");
+        }
+        std::mem::take(&mut self.home.map)
+    }
+
+    /// Extracts features from `image` and tracks it.
+    ///
+    /// # Errors
+    /// [`TrackError::ImageSize`] for an image that does not match the camera; extraction errors.
+    pub fn track_image(
+        &mut self,
+        extractor: &mut dyn FeatureExtractor,
+        image: &GrayImage,
+        timestamp_ns: i64,
+        pyramid: Pyramid,
+    ) -> Result<FrameReport> {
+        if image.width() != self.camera.width || image.height() != self.camera.height {
+            return Err(TrackError::ImageSize {
+                width: image.width(),
+                height: image.height(),
+                camera_width: self.camera.width,
+                camera_height: self.camera.height,
+            });
+        }
+        let t = Instant::now();
+        let features = extractor.extract(image)?;
+        let extract = t.elapsed();
+        let mut report =
+            self.track_features(features, ImageF32::from_gray(image), timestamp_ns, pyramid)?;
+        report.times.extract = extract;
+        Ok(report)
+    }
+
+    /// Tracks an image whose features were extracted elsewhere (the extraction thread of the
+    /// async mode): `image` is the same image as `ImageF32::from_gray` gives, for the coarse
+    /// stage. The frame gets the next index, as in [`Tracker::track_image`]; the report's
+    /// extraction time is zero.
+    ///
+    /// # Errors
+    /// [`TrackError::ImageSize`] for an image that does not match the camera; as
+    /// [`Tracker::track`].
+    pub fn track_features(
+        &mut self,
+        features: dkslam_features::Features,
+        image: ImageF32,
+        timestamp_ns: i64,
+        pyramid: Pyramid,
+    ) -> Result<FrameReport> {
+        if image.width != self.camera.width as usize || image.height != self.camera.height as usize
+        {
+            return Err(TrackError::ImageSize {
+                width: image.width as u32,
+                height: image.height as u32,
+                camera_width: self.camera.width,
+                camera_height: self.camera.height,
+            });
+        }
+        let frame = Frame::new(
+            self.frames_seen,
+            timestamp_ns,
+            features,
+            pyramid,
+            &self.camera,
+            image,
+        );
+        self.track(frame)
+    }
+
+    /// Tracks a frame whose features were extracted by the caller.
+    ///
+    /// # Errors
+    /// Only on internal failures of the map or BA (bugs); tracking failures are states.
+    pub fn track(&mut self, mut frame: Frame) -> Result<FrameReport> {
+        self.frames_seen += 1;
+        // The previous keyframe's local BA goes in before this frame is tracked: tracking
+        // against landmarks that a local BA will move two or more frames later loses the
+        // scale on the KITTI snippet (docs/benchmarks.md, "End to end").
+        let local_ba_merged = self.merge_local_ba()?;
+        // The mapping thread's map, when it is back. A frame after a lost one waits for it:
+        // relocalisation needs the BoW database, which the snapshot has not.
+        if self.lost_frames > 0 || self.last.is_none() {
+            self.bring_map_back(true)?;
+        }
+        let mapped_before = self.poll_mapping(false)?;
+        // Back later during this frame (it waited for the map); should one be back already,
+        // the next report has it.
+        let mut mapped = None;
+        let mut times = StageTimes::default();
+        let keypoints = frame.len();
+        let index = frame.index;
+        let timestamp_ns = frame.timestamp_ns;
+        let report = |state, pose, tracked, keyframe, times| {
+            let (mapped, loop_query) = match mapped_before {
+                Some((k, q)) => (Some(k), q),
+                None => (None, None),
+            };
+            FrameReport {
+                index,
+                timestamp_ns,
+                state,
+                world_from_cam: pose,
+                keypoints,
+                tracked,
+                keyframe,
+                mapped,
+                loop_query,
+                local_ba_merged,
+                times,
+            }
+        };
+        if self.last.is_none() && !matches!(self.mode, ModeState::Mapping) {
+            let t = Instant::now();
+            let found =
+                self.view()
+                    .track_by_keyframes(&mut frame, None, self.reference, self.lost_frames);
+            let tracked = found.and_then(|pose| self.track_local_map(&mut frame, &pose).ok());
+            times.fine = t.elapsed();
+            return Ok(match tracked {
+                Some(cam_from_world) => {
+                    frame.world_from_cam = cam_from_world.inverse();
+                    let pose = frame.world_from_cam;
+                    if let ModeState::Localization(log) = &mut self.mode {
+                        log.push((timestamp_ns, Some(pose)));
+                    } else if let Some(r) = self.view().live_reference(self.reference) {
+                        self.home.map.record_frame(timestamp_ns, &pose, r)?;
+                        self.mode = ModeState::Mapping;
+                    }
+                    let n = frame.tracked();
+                    self.lost_frames = 0;
+                    self.velocity = None;
+                    self.last = Some(frame);
+                    report(TrackingState::Ok, Some(pose), n, None, times)
+                }
+                None => {
+                    if let ModeState::Localization(log) = &mut self.mode {
+                        log.push((timestamp_ns, None));
+                    } else {
+                        self.home.map.record_lost_frame(timestamp_ns);
+                        self.lost_frames += 1;
+                        if self.lost_frames >= self.config.reset_after_lost_frames {
+                            self.mode = ModeState::Mapping;
+                            self.reset()?;
+                        }
+                    }
+                    report(
+                        TrackingState::Lost(LostReason::NotRelocalised),
+                        None,
+                        0,
+                        None,
+                        times,
+                    )
+                }
+            });
+        }
+        if self.last.is_none() {
+            let t = Instant::now();
+            let state = match self.init.step(frame, &self.config, &self.camera)? {
+                InitStep::Pending(state) => state,
+                InitStep::Done(initial) => {
+                    let init::InitialMap {
+                        map,
+                        frame,
+                        velocity,
+                        reference,
+                    } = *initial;
+                    self.home.install(map);
+                    self.velocity = Some(velocity);
+                    self.reference = Some(reference);
+                    self.keyframes.inserted(&frame);
+                    self.last = Some(frame);
+                    TrackingState::Initialised
+                }
+            };
+            times.init = t.elapsed();
+            let (pose, tracked) = match (&state, &self.last) {
+                (TrackingState::Initialised, Some(l)) => (Some(l.world_from_cam), l.tracked()),
+                _ => (None, 0),
+            };
+            let kf = matches!(state, TrackingState::Initialised)
+                .then(|| self.home.map.last_keyframe().map(|k| k.id()))
+                .flatten();
+            // The initial map is made (and bundle adjusted) in place.
+            let mut r = report(state, pose, tracked, kf, times);
+            r.mapped = r.mapped.or(kf);
+            return Ok(r);
+        }
+        let Some(last) = self.last.take() else {
+            return Ok(report(
+                TrackingState::Lost(LostReason::StillLost),
+                None,
+                0,
+                None,
+                times,
+            ));
+        };
+        // Constant velocity, over as many frames as separate this one from the last tracked.
+        let gap = frame.index.saturating_sub(last.index).max(1) as f64;
+        let predicted_cam_from_world = match &self.velocity {
+            Some(v) => Se3::exp(&(v.log() * gap)).compose(&last.world_from_cam.inverse()),
+            None => last.world_from_cam.inverse(),
+        };
+        // Coarse stage.
+        let t = Instant::now();
+        let coarse = if self.config.coarse_stage {
+            photometric::align(
+                &self.home.map,
+                &last,
+                &frame,
+                &self.camera,
+                &predicted_cam_from_world,
+            )
+        } else {
+            None
+        };
+        times.coarse = t.elapsed();
+        // Fine stage on the last frame, from the coarse pose; should that fail, from the
+        // constant-velocity prediction.
+        let t = Instant::now();
+        let start = coarse.as_ref().unwrap_or(&predicted_cam_from_world);
+        let mut fine = self.view().track_last_frame(&last, &mut frame, start);
+        if fine.is_err() && coarse.is_some() {
+            frame.landmarks.iter_mut().for_each(|l| *l = None);
+            frame.outliers.iter_mut().for_each(|o| *o = false);
+            fine = self
+                .view()
+                .track_last_frame(&last, &mut frame, &predicted_cam_from_world);
+        }
+        if fine.is_err() {
+            // No usable motion prior (a sharp turn, or lost): match against keyframes by
+            // descriptor alone, the reference keyframe first, then BoW candidates.
+            frame.landmarks.iter_mut().for_each(|l| *l = None);
+            frame.outliers.iter_mut().for_each(|o| *o = false);
+            if self.mapping_busy() {
+                // The BoW candidates need the map itself, not the snapshot.
+                self.collect_map_in_frame(true, &mut mapped, mapped_before.is_some())?;
+            }
+            let found = self.view().track_by_keyframes(
+                &mut frame,
+                Some(&last),
+                self.reference,
+                self.lost_frames,
+            );
+            if let Some(pose) = found {
+                let jump = reloc::implausible_jump(
+                    self.lost_frames,
+                    self.velocity.as_ref(),
+                    &pose,
+                    &predicted_cam_from_world,
+                    gap,
+                );
+                fine = match jump {
+                    Some(reason) => Err(reason),
+                    None => Ok(pose),
+                };
+            }
+        }
+        times.fine = t.elapsed();
+        let state = match fine {
+            Err(reason) => Err(reason),
+            Ok(pose) => {
+                let t = Instant::now();
+                let mut r = self.track_local_map(&mut frame, &pose);
+                if r.is_err() && self.mapping_busy() {
+                    // Against the snapshot, without the landmarks the mapping thread is
+                    // adding: once more against the map itself.
+                    self.collect_map_in_frame(true, &mut mapped, mapped_before.is_some())?;
+                    r = self.track_local_map(&mut frame, &pose);
+                }
+                times.local_map = t.elapsed();
+                r
+            }
+        };
+        match state {
+            Err(reason) => {
+                self.lost_frames += 1;
+                if let ModeState::Localization(log) = &mut self.mode {
+                    // the map stays; relocalise against it from the next frame on
+                    log.push((timestamp_ns, None));
+                    if self.lost_frames < self.config.reset_after_lost_frames {
+                        self.last = Some(last);
+                    } else {
+                        self.velocity = None;
+                    }
+                    return Ok(report(TrackingState::Lost(reason), None, 0, None, times));
+                }
+                self.home.map.record_lost_frame(timestamp_ns);
+                if self.lost_frames >= self.config.reset_after_lost_frames {
+                    self.reset()?;
+                } else {
+                    self.last = Some(last);
+                }
+                Ok(report(TrackingState::Lost(reason), None, 0, None, times))
+            }
+            Ok(cam_from_world) => {
+                self.lost_frames = 0;
+                frame.world_from_cam = cam_from_world.inverse();
+                let motion = cam_from_world.compose(&last.world_from_cam);
+                self.velocity = Some(Se3::exp(&(motion.log() / gap)));
+                let t = Instant::now();
+                let need = if !self.is_localization() {
+                    self.keyframes.need(&self.view(), &frame, self.reference)
+                } else {
+                    KeyframeNeed::No
+                };
+                if need != KeyframeNeed::No && self.mapping_busy() {
+                    // The map is away: a keyframe only when tracking fades, after waiting for
+                    // it (ORB-SLAM does not insert while local mapping is busy).
+                    self.collect_map_in_frame(
+                        need == KeyframeNeed::Urgent,
+                        &mut mapped,
+                        mapped_before.is_some(),
+                    )?;
+                    tracing::debug!(
+                        frame = index,
+                        ?need,
+                        back = !self.mapping_busy(),
+                        "keyframe due while the map is on the mapping thread"
+                    );
+                }
+                let keyframe = if need != KeyframeNeed::No && !self.mapping_busy() {
+                    Some(self.insert_keyframe(&mut frame)?)
+                } else {
+                    None
+                };
+                times.keyframe = t.elapsed();
+                // The trajectory stores the pose relative to the reference keyframe; a frame
+                // that became a keyframe is its own reference (as in ORB-SLAM), so it follows
+                // whatever local BA, loop correction or global BA does to that keyframe.
+                if let ModeState::Localization(log) = &mut self.mode {
+                    log.push((timestamp_ns, Some(frame.world_from_cam)));
+                } else if let Some(r) = keyframe
+                    .filter(|k| self.home.map.keyframe(*k).is_some())
+                    .or_else(|| self.view().live_reference(self.reference))
+                {
+                    self.home
+                        .map
+                        .record_frame(timestamp_ns, &frame.world_from_cam, r)?;
+                }
+                let pose = frame.world_from_cam;
+                let tracked = frame.tracked();
+                self.last = Some(frame);
+                let mut r = report(TrackingState::Ok, Some(pose), tracked, keyframe, times);
+                if let Some((k, q)) = mapped {
+                    // came back from the mapping thread during this frame
+                    (r.mapped, r.loop_query) = (Some(k), q);
+                } else if keyframe.is_some() && self.home.mapping_thread.is_none() {
+                    r.mapped = keyframe;
+                    r.loop_query = self.home.last_loop_result.take();
+                }
+                Ok(r)
+            }
+        }
+    }
+
+    /// Local-map tracking ([`View::track_local_map`]); its reference keyframe and its counts
+    /// go into the tracker and the map.
+    fn track_local_map(
+        &mut self,
+        frame: &mut Frame,
+        cam_from_world: &Se3,
+    ) -> std::result::Result<Se3, LostReason> {
+        let r = self.view().track_local_map(frame, cam_from_world);
+        if let Some(k) = r.reference {
+            self.reference = Some(k);
+        }
+        for (l, found) in r.counts {
+            self.home.count(l, found);
+        }
+        r.pose
+    }
+
+    /// Makes `frame` a keyframe and maps it ([`home::MapHome::insert_keyframe`]); it becomes
+    /// the reference.
+    fn insert_keyframe(&mut self, frame: &mut Frame) -> Result<KeyframeId> {
+        let parent = self.view().live_reference(self.reference);
+        self.keyframes.inserted(frame);
+        let kf = self
+            .home
+            .insert_keyframe(frame, parent, &self.camera, &self.config)?;
+        self.reference = Some(kf);
+        Ok(kf)
+    }
+
+    /// Gives up the map (kept in [`Tracker::archived_maps`]) and starts initialising again.
+    fn reset(&mut self) -> Result<()> {
+        // The map on the mapping thread comes back first, to be archived whole; what it
+        // mapped is not reported (loop closing starts again in the new map).
+        self.bring_map_back(true)?;
+        self.home.unreported.clear();
+        tracing::warn!(
+            frames = self.lost_frames,
+            "tracking lost for too long: new map"
+        );
+        self.home.archive()?;
+        self.init.clear_first();
+        self.last = None;
+        self.velocity = None;
+        self.reference = None;
+        self.lost_frames = 0;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,150 @@
+//! What the tracker reports for each frame: its typed state, why initialisation refused or
+//! tracking was lost, and the stage times.
+
+use std::time::Duration;
+
+use dkslam_geom::Se3;
+use dkslam_map::{BaImportReport, KeyframeId};
+
+use crate::two_view::TwoViewFailure;
+
+/// Where initialisation stands.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum InitStatus {
+    /// This frame became the first frame of an initialisation attempt.
+    FirstFrame {
+        /// Its keypoints.
+        keypoints: usize,
+    },
+    /// The frame has too few keypoints to start (textureless view).
+    TooFewKeypoints {
+        /// Keypoints found.
+        keypoints: usize,
+        /// Keypoints needed.
+        required: usize,
+    },
+    /// Too few matches with the first frame; this frame becomes the new first frame.
+    TooFewMatches {
+        /// Matches found.
+        matches: usize,
+        /// Matches needed.
+        required: usize,
+    },
+    /// The two-view reconstruction refused (static camera, pure rotation, ambiguity, ...).
+    TwoView(TwoViewFailure),
+    /// The reconstruction was refused after the two-view BA.
+    BadMap {
+        /// Landmarks left.
+        landmarks: usize,
+        /// Fraction of them in front of both cameras.
+        in_front: f64,
+    },
+}
+
+/// Why a frame was not tracked.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum LostReason {
+    /// Too few matches with the last frame, even with the wider search.
+    TooFewMatches {
+        /// Matches found.
+        matches: usize,
+        /// Matches needed.
+        required: usize,
+    },
+    /// Too few inliers after the pose refinement.
+    TooFewInliers {
+        /// Inliers left.
+        inliers: usize,
+        /// Inliers needed.
+        required: usize,
+    },
+    /// Too few inliers after tracking the local map.
+    LocalMap {
+        /// Inliers left.
+        inliers: usize,
+        /// Inliers needed.
+        required: usize,
+    },
+    /// After lost frames, the pose found again is too far from where the motion model puts
+    /// the camera (map units).
+    ImplausibleJump {
+        /// Distance from the predicted camera centre.
+        jump: f64,
+        /// Distance allowed.
+        allowed: f64,
+    },
+    /// An earlier frame was lost and tracking has not recovered.
+    StillLost,
+    /// Localisation mode: no keyframe of the map matched the frame well enough.
+    NotRelocalised,
+}
+
+/// The tracking state after a frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum TrackingState {
+    /// No map yet.
+    NotInitialised(InitStatus),
+    /// The map was created with this frame.
+    Initialised,
+    /// Tracked.
+    Ok,
+    /// Not tracked.
+    Lost(LostReason),
+}
+
+impl TrackingState {
+    /// Whether the frame has a pose.
+    pub fn is_tracked(&self) -> bool {
+        matches!(self, Self::Ok | Self::Initialised)
+    }
+}
+
+/// Time spent in each stage of one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Feature extraction.
+    pub extract: Duration,
+    /// Initialisation attempt.
+    pub init: Duration,
+    /// Coarse photometric alignment.
+    pub coarse: Duration,
+    /// Projection matching on the last frame and pose refinement.
+    pub fine: Duration,
+    /// Local-map tracking.
+    pub local_map: Duration,
+    /// Keyframe insertion and local mapping.
+    pub keyframe: Duration,
+}
+
+/// What happened to one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameReport {
+    /// Index in the input.
+    pub index: usize,
+    /// Capture time, nanoseconds.
+    pub timestamp_ns: i64,
+    /// The state.
+    pub state: TrackingState,
+    /// The pose, when tracked.
+    pub world_from_cam: Option<Se3>,
+    /// Keypoints extracted.
+    pub keypoints: usize,
+    /// Landmarks matched (inliers).
+    pub tracked: usize,
+    /// The keyframe made from this frame.
+    pub keyframe: Option<KeyframeId>,
+    /// The keyframe whose local mapping finished with this frame: [`FrameReport::keyframe`]
+    /// itself when mapping runs in [`crate::Tracker::track`]; with the mapping thread
+    /// ([`crate::Tracker::set_mapping_thread`]), a keyframe of an earlier frame whose map came back
+    /// during this one. Loop closing goes by this one, which has its BoW vector and its new
+    /// landmarks.
+    pub mapped: Option<KeyframeId>,
+    /// The BoW database's loop result for [`FrameReport::mapped`] (for loop closing,
+    /// `dkslam-loop`).
+    pub loop_query: Option<dkslam_map::LoopResult>,
+    /// With the mapping thread ([`crate::Tracker::set_local_ba_thread`]): the local BA of an
+    /// earlier keyframe written into the map before this frame was tracked.
+    pub local_ba_merged: Option<BaImportReport>,
+    /// Stage times.
+    pub times: StageTimes,
+}
