@@ -5,7 +5,9 @@
 //!   integers, bit-reproducible on every platform and thread count;
 //! - [`fs::write_atomic`]: a file written to a hidden temporary sibling, synced and renamed over
 //!   the target, so that a crash leaves the old file or the new one, never half of one;
-//! - [`hamming`]: the Hamming distance of two binary descriptors of `W` 64-bit words.
+//! - [`hamming`]: the Hamming distance of two binary descriptors of `W` 64-bit words;
+//! - [`thread`]: the one place where dkslam starts threads ([`thread::spawn`], and
+//!   [`thread::Worker`], a named thread running jobs from a bounded queue).
 //!
 //! Depends on nothing: no workspace crate and no external crate (only `tempfile`, for its own
 //! tests). Every other dkslam crate that needs these basics depends on it.
@@ -26,6 +28,7 @@
 
 pub mod fs;
 pub mod rng;
+pub mod thread;
 
 /// The Hamming distance of two binary descriptors of `W` 64-bit words (bits that differ).
 #[inline]

@@ -540,9 +540,9 @@ impl<const W: usize> BinaryIndex<W> {
         let mut rng = self.build_rng(t);
         let snapshot_ids = self.words.len() as u32;
         let due_in = 1 + (self.live / WORDS_PER_IMAGE_OF_DELAY) as u32;
-        let spawned = std::thread::Builder::new()
-            .name("dkslam-bow-rebuild".into())
-            .spawn(move || build_tree(&ids, &descs, &params, &mut rng));
+        let spawned = dkslam_base::thread::spawn("bow-rebuild", move || {
+            build_tree(&ids, &descs, &params, &mut rng)
+        });
         match spawned {
             Ok(handle) => {
                 self.background = Some(Background {
@@ -595,9 +595,7 @@ impl<const W: usize> BinaryIndex<W> {
         let old = std::mem::replace(&mut self.trees[t], tree);
         // Freeing the old tree's many small vectors takes tens of ms at 300k words: not here
         // (when no thread can be started, the closure and the tree are dropped here).
-        let _ = std::thread::Builder::new()
-            .name("dkslam-bow-free".into())
-            .spawn(move || drop(old));
+        let _ = dkslam_base::thread::spawn("bow-free", move || drop(old));
         // The words created since the snapshot are not in the new tree yet.
         for w in snapshot_ids..self.words.len() as u32 {
             self.word_leaf[w as usize * n_trees + t] = NO_LEAF;

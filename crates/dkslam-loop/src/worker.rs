@@ -30,11 +30,10 @@
 //! everything started on a map the tracker has given up since (the `epoch`).
 
 use std::collections::BTreeMap;
-use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use dkslam_ba::Sim3PoseGraph;
+use dkslam_base::thread::Worker;
 use dkslam_bow::LoopResult;
 use dkslam_geom::Sim3;
 use dkslam_map::{KeyframeId, Map, MapError};
@@ -119,9 +118,7 @@ struct Pending {
 /// ```
 pub struct LoopWorker {
     closer: LoopCloser,
-    jobs: Option<SyncSender<Job>>,
-    results: Receiver<Done>,
-    thread: Option<JoinHandle<()>>,
+    worker: Worker<Job, Done>,
     /// Of the latest accepted loop (or invalidation); older results are dropped.
     generation: u64,
     in_flight: usize,
@@ -195,27 +192,15 @@ impl LoopWorker {
     /// thread cannot be started.
     pub fn spawn(config: LoopConfig) -> Result<Self> {
         let closer = LoopCloser::new(config)?;
-        let (jobs, job_rx) = mpsc::sync_channel::<Job>(QUEUE);
-        let (done, results) = mpsc::channel::<Done>();
-        let thread = std::thread::Builder::new()
-            .name("dkslam-loop".into())
-            .spawn(move || {
-                for job in job_rx {
-                    if done.send(run_job(job, &config)).is_err() {
-                        break;
-                    }
-                }
-            })
-            .map_err(|e| {
+        let worker =
+            Worker::spawn("loop", QUEUE, move |job: Job| run_job(job, &config)).map_err(|e| {
                 LoopError::Map(MapError::Thread(format!(
                     "cannot start the loop-closing thread: {e}"
                 )))
             })?;
         Ok(Self {
             closer,
-            jobs: Some(jobs),
-            results,
-            thread: Some(thread),
+            worker,
             generation: 0,
             in_flight: 0,
             pending: None,
@@ -245,11 +230,7 @@ impl LoopWorker {
     }
 
     fn send(&mut self, job: Job) -> Result<()> {
-        self.jobs
-            .as_ref()
-            .ok_or_else(stopped)?
-            .send(job)
-            .map_err(|_| stopped())?;
+        self.worker.send(job).map_err(|_| stopped())?;
         self.in_flight += 1;
         Ok(())
     }
@@ -334,14 +315,8 @@ impl LoopWorker {
     pub fn poll(&mut self, map: &mut Map, epoch: usize, wait: bool) -> Result<Vec<LoopOutcome>> {
         let mut out = Vec::new();
         while self.in_flight > 0 {
-            let done = if wait {
-                self.results.recv().map_err(|_| stopped())?
-            } else {
-                match self.results.try_recv() {
-                    Ok(d) => d,
-                    Err(TryRecvError::Empty) => break,
-                    Err(TryRecvError::Disconnected) => return Err(stopped()),
-                }
+            let Some(done) = self.worker.next(wait).map_err(|_| stopped())? else {
+                break;
             };
             self.in_flight -= 1;
             match done {
@@ -516,14 +491,5 @@ impl LoopWorker {
         self.closer.record(current, k);
         tracing::info!(%current, loop_keyframe = %k, keyframes = corrected.len(), fused = closure.fused, scale = closure.correction.scale, "loop closed (written back)");
         Ok(closure)
-    }
-}
-
-impl Drop for LoopWorker {
-    fn drop(&mut self) {
-        self.jobs = None;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }

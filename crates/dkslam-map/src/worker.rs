@@ -3,8 +3,7 @@
 //! The map stays on the caller's thread; problems go out as [`BaExport`]s and come back solved
 //! for [`Map::import_ba`] or [`Map::import_ba_merged`].
 
-use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
-use std::thread::JoinHandle;
+use dkslam_base::thread::Worker;
 
 use dkslam_ba::{solve, BaError, BaOptions, BaProblem, BaReport};
 
@@ -47,9 +46,7 @@ struct Done {
 /// Dropping it stops the thread after the job it is solving.
 pub struct BaWorker {
     what: &'static str,
-    jobs: Option<SyncSender<Job>>,
-    results: Receiver<Done>,
-    thread: Option<JoinHandle<()>>,
+    worker: Worker<Job, Done>,
     /// Of the latest job started (or of the latest invalidation); older results are dropped.
     generation: u64,
     in_flight: usize,
@@ -71,32 +68,22 @@ impl BaWorker {
     /// # Errors
     /// [`MapError::Thread`] when the thread cannot be started.
     pub fn spawn(what: &'static str) -> Result<Self> {
-        let (jobs, job_rx) = mpsc::sync_channel::<Job>(2);
-        let (done, results) = mpsc::channel::<Done>();
-        let thread = std::thread::Builder::new()
-            .name(format!("dkslam-{}", what.replace(' ', "-").to_lowercase()))
-            .spawn(move || {
-                for job in job_rx {
-                    let mut problem = job.export.problem.clone();
-                    let report = solve(&mut problem, &job.options);
-                    let solved = Done {
-                        generation: job.generation,
-                        epoch: job.epoch,
-                        export: job.export,
-                        problem,
-                        report,
-                    };
-                    if done.send(solved).is_err() {
-                        break;
-                    }
-                }
-            })
-            .map_err(|e| MapError::Thread(format!("cannot start the {what} thread: {e}")))?;
+        let name = what.replace(' ', "-").to_lowercase();
+        let worker = Worker::spawn(&name, 2, |job: Job| {
+            let mut problem = job.export.problem.clone();
+            let report = solve(&mut problem, &job.options);
+            Done {
+                generation: job.generation,
+                epoch: job.epoch,
+                export: job.export,
+                problem,
+                report,
+            }
+        })
+        .map_err(|e| MapError::Thread(format!("cannot start the {what} thread: {e}")))?;
         Ok(Self {
             what,
-            jobs: Some(jobs),
-            results,
-            thread: Some(thread),
+            worker,
             generation: 0,
             in_flight: 0,
         })
@@ -124,9 +111,7 @@ impl BaWorker {
             options,
         };
         let what = self.what;
-        self.jobs
-            .as_ref()
-            .ok_or_else(|| MapError::Thread(format!("the {what} thread was stopped")))?
+        self.worker
             .send(job)
             .map_err(|_| MapError::Thread(format!("the {what} thread stopped")))?;
         self.in_flight += 1;
@@ -150,14 +135,8 @@ impl BaWorker {
         let stopped = || MapError::Thread(format!("the {what} thread stopped"));
         let mut latest = None;
         while self.in_flight > 0 {
-            let done = if wait {
-                self.results.recv().map_err(|_| stopped())?
-            } else {
-                match self.results.try_recv() {
-                    Ok(s) => s,
-                    Err(TryRecvError::Empty) => break,
-                    Err(TryRecvError::Disconnected) => return Err(stopped()),
-                }
+            let Some(done) = self.worker.next(wait).map_err(|_| stopped())? else {
+                break;
             };
             self.in_flight -= 1;
             if done.generation != self.generation || done.epoch != epoch {
@@ -183,14 +162,5 @@ impl BaWorker {
             }
         }
         Ok(latest)
-    }
-}
-
-impl Drop for BaWorker {
-    fn drop(&mut self) {
-        self.jobs = None;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }

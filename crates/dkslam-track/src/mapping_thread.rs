@@ -6,9 +6,9 @@
 //! a journal of what it writes (frames, visibility counters) to replay on the map when it
 //! comes back.
 
-use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+use dkslam_base::thread::Worker;
 
 use dkslam_geom::PinholeCamera;
 use dkslam_map::LoopResult;
@@ -40,9 +40,7 @@ pub(crate) struct Mapped {
 
 /// The thread; one keyframe at a time (the map is either here or there).
 pub(crate) struct MappingThread {
-    jobs: Option<SyncSender<Job>>,
-    done: Receiver<Mapped>,
-    thread: Option<JoinHandle<()>>,
+    worker: Worker<Job, Mapped>,
     busy: bool,
 }
 
@@ -54,48 +52,37 @@ pub(crate) fn stopped() -> TrackError {
 
 impl MappingThread {
     pub(crate) fn spawn(config: TrackerConfig, camera: PinholeCamera) -> Result<Self> {
-        let (jobs, job_rx) = mpsc::sync_channel::<Job>(1);
-        let (done_tx, done) = mpsc::channel::<Mapped>();
-        let thread = std::thread::Builder::new()
-            .name("dkslam-mapping".into())
-            .spawn(move || {
-                for mut job in job_rx {
-                    let t = Instant::now();
-                    let r = mapping::local_mapping(
-                        &mut job.map,
-                        job.keyframe,
-                        job.recent,
-                        &config,
-                        &camera,
-                        true,
-                    );
-                    let time = t.elapsed();
-                    let (recent, loop_result, error) = match r {
-                        Ok((recent, q)) => (recent, q, None),
-                        Err(e) => (Vec::new(), None, Some(e)),
-                    };
-                    let mapped = Mapped {
-                        map: job.map,
-                        keyframe: job.keyframe,
-                        recent,
-                        loop_result,
-                        time,
-                        error,
-                    };
-                    if done_tx.send(mapped).is_err() {
-                        break;
-                    }
-                }
-            })
-            .map_err(|e| {
-                TrackError::Map(MapError::Thread(format!(
-                    "cannot start the local-mapping thread: {e}"
-                )))
-            })?;
+        let worker = Worker::spawn("mapping", 1, move |mut job: Job| {
+            let t = Instant::now();
+            let r = mapping::local_mapping(
+                &mut job.map,
+                job.keyframe,
+                job.recent,
+                &config,
+                &camera,
+                true,
+            );
+            let time = t.elapsed();
+            let (recent, loop_result, error) = match r {
+                Ok((recent, q)) => (recent, q, None),
+                Err(e) => (Vec::new(), None, Some(e)),
+            };
+            Mapped {
+                map: job.map,
+                keyframe: job.keyframe,
+                recent,
+                loop_result,
+                time,
+                error,
+            }
+        })
+        .map_err(|e| {
+            TrackError::Map(MapError::Thread(format!(
+                "cannot start the local-mapping thread: {e}"
+            )))
+        })?;
         Ok(Self {
-            jobs: Some(jobs),
-            done,
-            thread: Some(thread),
+            worker,
             busy: false,
         })
     }
@@ -119,10 +106,7 @@ impl MappingThread {
             keyframe,
             recent,
         };
-        match self.jobs.as_ref() {
-            Some(jobs) => jobs.send(job).map_err(|e| e.0.map)?,
-            None => return Err(job.map),
-        }
+        self.worker.send(job).map_err(|job| job.map)?;
         self.busy = true;
         Ok(())
     }
@@ -133,26 +117,13 @@ impl MappingThread {
         if !self.busy {
             return Ok(None);
         }
-        let m = if wait {
-            self.done.recv().ok()
-        } else {
-            match self.done.try_recv() {
-                Ok(m) => Some(m),
-                Err(TryRecvError::Empty) => return Ok(None),
-                Err(TryRecvError::Disconnected) => None,
-            }
+        let m = match self.worker.next(wait) {
+            Ok(None) => return Ok(None),
+            Ok(Some(m)) => Some(m),
+            Err(_) => None,
         };
         // Back, or lost with the thread: either way nothing is in flight any more.
         self.busy = false;
         m.map(Some).ok_or_else(stopped)
-    }
-}
-
-impl Drop for MappingThread {
-    fn drop(&mut self) {
-        self.jobs = None;
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }

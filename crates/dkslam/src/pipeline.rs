@@ -161,32 +161,28 @@ impl AsyncSlam {
         let spawn_error = |what: &str, e: std::io::Error| {
             SlamError::Pipeline(format!("cannot start the {what} thread: {e}"))
         };
-        let extraction = std::thread::Builder::new()
-            .name("dkslam-extract".into())
-            .spawn(move || {
-                for (index, image, timestamp_ns) in image_rx {
-                    let e = extract(extractor.as_mut(), index, &image, timestamp_ns);
-                    let failed = e.is_err();
-                    if features.send(e).is_err() || failed {
-                        break;
-                    }
+        let extraction = dkslam_base::thread::spawn("extract", move || {
+            for (index, image, timestamp_ns) in image_rx {
+                let e = extract(extractor.as_mut(), index, &image, timestamp_ns);
+                let failed = e.is_err();
+                if features.send(e).is_err() || failed {
+                    break;
                 }
-                extractor
-            })
-            .map_err(|e| spawn_error("extraction", e))?;
-        let tracking = std::thread::Builder::new()
-            .name("dkslam-track".into())
-            .spawn(move || {
-                for e in feature_rx {
-                    let out = e.and_then(|e| core.process(e));
-                    let failed = out.is_err();
-                    if outcome_tx.send(out).is_err() || failed {
-                        break;
-                    }
+            }
+            extractor
+        })
+        .map_err(|e| spawn_error("extraction", e))?;
+        let tracking = dkslam_base::thread::spawn("track", move || {
+            for e in feature_rx {
+                let out = e.and_then(|e| core.process(e));
+                let failed = out.is_err();
+                if outcome_tx.send(out).is_err() || failed {
+                    break;
                 }
-                core
-            })
-            .map_err(|e| spawn_error("tracking", e))?;
+            }
+            core
+        })
+        .map_err(|e| spawn_error("tracking", e))?;
         Ok(Self {
             input,
             extractor_name,
