@@ -18,7 +18,7 @@ use dkslam_data::trajectory::Trajectory;
 use dkslam_data::{Dataset, KittiOdometry};
 use dkslam_features::{ExtractorConfig, OrbExtractor};
 use dkslam_geom::{AlignmentKind, PinholeCamera};
-use dkslam_track::{FrameReport, Tracker, TrackerConfig, TrackingState};
+use dkslam_track::{FrameReport, Mapper, Tracker, TrackerConfig, TrackingState};
 use image::GrayImage;
 
 struct Outcome {
@@ -58,10 +58,11 @@ fn run_one(
         ..Default::default()
     };
     let mut tracker = Tracker::new(config, camera)?;
+    let mut mapper = Mapper::new()?;
     let mut reports: Vec<FrameReport> = Vec::with_capacity(frames);
     for i in 0..frames {
         let (img, ts) = image(i)?;
-        reports.push(tracker.track_image(&mut extractor, &img, ts, pyramid)?);
+        reports.push(tracker.track_image(&mut mapper, &mut extractor, &img, ts, pyramid)?);
     }
     let init = reports
         .iter()
@@ -95,7 +96,7 @@ fn run_one(
             d.as_secs_f64() * 1e3 / f64::from(n)
         }
     });
-    let map = tracker.map();
+    let map = mapper.map();
     let est = Trajectory::from_frame_poses(map.trajectory());
     let ate = match gt {
         Some(gt) => {
@@ -119,7 +120,7 @@ fn run_one(
         .map(|r| format!("{:?}", r.state))
         .unwrap_or_else(|| "-".into());
     let tracked_all = reports.iter().filter(|r| r.state.is_tracked()).count();
-    let maps = tracker.archived_maps().len() + usize::from(!tracker.map().is_empty());
+    let maps = mapper.archived_maps().len() + usize::from(!mapper.map().is_empty());
     Ok(Outcome {
         name,
         frames,

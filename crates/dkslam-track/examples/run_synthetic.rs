@@ -14,7 +14,7 @@ use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 use dkslam_data::trajectory::Trajectory;
 use dkslam_features::{ExtractorConfig, OrbExtractor};
 use dkslam_geom::AlignmentKind;
-use dkslam_track::{Tracker, TrackerConfig};
+use dkslam_track::{Mapper, Tracker, TrackerConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut preset = Preset::RoomOrbit;
@@ -70,6 +70,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let pyramid = dkslam_track::pyramid_of(&ex_config);
     let mut extractor = OrbExtractor::new(ex_config)?;
     let mut tracker = Tracker::new(config, seq.camera)?;
+    let mut mapper = Mapper::new()?;
     let mut closer = dkslam_loop::LoopCloser::new(dkslam_loop::LoopConfig {
         enabled: loop_closing,
         ..Default::default()
@@ -84,12 +85,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut prev: Option<(usize, dkslam_geom::Se3)> = None;
     for i in 0..seq.len() {
         let image = seq.render_frame(&mut renderer, i);
-        let r = tracker.track_image(&mut extractor, &image, seq.timestamps_ns[i], pyramid)?;
+        let r = tracker.track_image(
+            &mut mapper,
+            &mut extractor,
+            &image,
+            seq.timestamps_ns[i],
+            pyramid,
+        )?;
         if r.state.is_tracked() {
             tracked += 1;
         }
         if let (Some(kf), true) = (r.keyframe, verbose) {
-            let cov = tracker.map().covisible_keyframes(kf).unwrap_or_default();
+            let cov = mapper.map().covisible_keyframes(kf).unwrap_or_default();
             if let Some(old) = cov.iter().min_by_key(|c| c.0) {
                 println!(
                     "frame {i}: keyframe {kf} oldest covisible {} (weight {})",
@@ -98,14 +105,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         if let (Some(kf), Some(q)) = (r.mapped, r.loop_query.as_ref()) {
-            let outcome = closer.process(tracker.map_mut(), kf, q)?;
+            let outcome = closer.process(tracker.map_mut(&mut mapper), kf, q)?;
             match &outcome {
                 dkslam_loop::LoopOutcome::Closed(c) => {
-                    tracker.map_corrected(c.correction.scale);
+                    tracker.map_corrected(&mut mapper, c.correction.scale);
                     loops += 1;
                     // Against the sequence's loop ground truth: the loop keyframe's frame
                     // must be one that frame i revisits.
-                    let loop_frame = tracker.map().keyframe(c.loop_keyframe).and_then(|k| {
+                    let loop_frame = mapper.map().keyframe(c.loop_keyframe).and_then(|k| {
                         seq.timestamps_ns
                             .iter()
                             .position(|&t| t == k.timestamp_ns())
@@ -149,7 +156,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             prev = Some((i, p));
         }
         if verbose && matches!(r.state, dkslam_track::TrackingState::Initialised) {
-            let kfs: Vec<_> = tracker.map().keyframes().collect();
+            let kfs: Vec<_> = mapper.map().keyframes().collect();
             let (a, b) = (kfs[0], kfs[1]);
             let ia = seq
                 .timestamps_ns
@@ -184,8 +191,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 r.keypoints,
                 r.tracked,
                 r.keyframe.map(|k| k.0),
-                tracker.map().num_keyframes(),
-                tracker.map().num_landmarks()
+                mapper.map().num_keyframes(),
+                mapper.map().num_landmarks()
             );
         }
     }
@@ -197,7 +204,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             online[online.len() * 9 / 10]
         );
     }
-    let map = tracker.map();
+    let map = mapper.map();
     let est = Trajectory::from_frame_poses(map.trajectory());
     let gt = seq.ground_truth();
     let pairs = associate(&gt, &est, Association::by_timestamp(1_000_000)).unwrap_or_default();

@@ -8,7 +8,7 @@
 
 use dkslam_data::{Dataset, KittiOdometry};
 use dkslam_features::{ExtractorConfig, OrbExtractor};
-use dkslam_track::{Tracker, TrackerConfig};
+use dkslam_track::{Mapper, Tracker, TrackerConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -25,12 +25,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let pyramid = dkslam_track::pyramid_of(&ex);
     let mut orb = OrbExtractor::new(ex)?;
     let mut tracker = Tracker::new(TrackerConfig::default(), *ds.camera())?;
+    let mut mapper = Mapper::new()?;
     for f in ds.frames().take(frames.parse()?) {
         let image = f.load_gray()?;
-        let r = tracker.track_image(&mut orb, &image, f.timestamp_ns, pyramid)?;
+        let r = tracker.track_image(&mut mapper, &mut orb, &image, f.timestamp_ns, pyramid)?;
         println!("{} {:?}", f.index, r.state);
     }
-    let map = tracker.map();
+    let map = mapper.map();
     map.check()?;
     map.save(out.as_ref())?;
     println!(

@@ -6,7 +6,7 @@
 //! of the camera's size with `timestamp_ns`, through any [`dkslam_features::FeatureExtractor`]
 //! (keypoints are undistorted with the camera before use). Every frame gets a
 //! [`FrameReport`] with a typed [`TrackingState`] (why initialisation refused, why tracking was
-//! lost) and, when tracked, its `world_from_cam`. The map ([`Tracker::map`]) holds keyframes,
+//! lost) and, when tracked, its `world_from_cam`. The map ([`Mapper::map`]; the [`Mapper`] owns it and takes every write) holds keyframes,
 //! landmarks and every frame's pose relative to its reference keyframe; mapping runs
 //! synchronously by default, so a run is deterministic for a given configuration (all RANSAC
 //! draws are seeded by [`TrackerConfig::seed`]). [`Tracker::set_mapping_thread`] runs it on a
@@ -24,7 +24,7 @@
 //! use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 //! use dkslam_features::{ExtractorConfig, OrbExtractor};
 //! use dkslam_map::Pyramid;
-//! use dkslam_track::{InitStatus, Tracker, TrackerConfig, TrackingState};
+//! use dkslam_track::{InitStatus, Mapper, Tracker, TrackerConfig, TrackingState};
 //!
 //! let mut spec = SequenceSpec::new(Preset::Static);
 //! (spec.width, spec.height, spec.frames, spec.texture_size) = (160, 120, Some(3), 64);
@@ -33,14 +33,15 @@
 //! let mut renderer = seq.renderer(&textures);
 //! let mut orb = OrbExtractor::new(ExtractorConfig { levels: 4, max_keypoints: 300, threads: 1, ..Default::default() }).unwrap();
 //! let mut tracker = Tracker::new(TrackerConfig::default(), seq.camera).unwrap();
+//! let mut mapper = Mapper::new().unwrap();
 //! for i in 0..seq.len() {
 //!     let image = seq.render_frame(&mut renderer, i);
 //!     let pyramid = Pyramid { scale_factor: 1.2, levels: 4 };
-//!     let report = tracker.track_image(&mut orb, &image, seq.timestamps_ns[i], pyramid).unwrap();
+//!     let report = tracker.track_image(&mut mapper, &mut orb, &image, seq.timestamps_ns[i], pyramid).unwrap();
 //!     // A camera that does not move never initialises, and says why.
 //!     assert!(matches!(report.state, TrackingState::NotInitialised(_)), "{:?}", report.state);
 //! }
-//! assert!(tracker.map().is_empty());
+//! assert!(mapper.map().is_empty());
 //! ```
 
 mod config;
@@ -60,5 +61,5 @@ pub use config::{
 pub use error::{Result, TrackError};
 pub use frame::{pyramid_of, Frame};
 pub use tracker::{
-    FrameReport, InitStatus, LostReason, StageTimes, Tracker, TrackerMode, TrackingState,
+    FrameReport, InitStatus, LostReason, Mapper, StageTimes, Tracker, TrackerMode, TrackingState,
 };

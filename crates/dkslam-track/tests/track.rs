@@ -7,7 +7,7 @@ use dkslam_data::trajectory::Trajectory;
 use dkslam_features::{ExtractorConfig, OrbExtractor};
 use dkslam_geom::AlignmentKind;
 use dkslam_track::two_view::TwoViewFailure;
-use dkslam_track::{FrameReport, InitStatus, Tracker, TrackerConfig, TrackingState};
+use dkslam_track::{FrameReport, InitStatus, Mapper, Tracker, TrackerConfig, TrackingState};
 
 fn run(
     preset: Preset,
@@ -15,7 +15,7 @@ fn run(
     height: u32,
     frames: usize,
     keypoints: usize,
-) -> (Sequence, Tracker, Vec<FrameReport>) {
+) -> (Sequence, Mapper, Vec<FrameReport>) {
     run_with(
         preset,
         width,
@@ -33,22 +33,29 @@ fn run_with(
     frames: usize,
     keypoints: usize,
     config: TrackerConfig,
-) -> (Sequence, Tracker, Vec<FrameReport>) {
+) -> (Sequence, Mapper, Vec<FrameReport>) {
     let seq = sequence(preset, width, height, frames);
     let textures = seq.textures();
     let mut renderer = seq.renderer(&textures);
     let (mut extractor, pyramid) = orb(keypoints);
     let mut tracker = Tracker::new(config, seq.camera).expect("tracker");
+    let mut mapper = Mapper::new().expect("mapper");
     let mut reports = Vec::new();
     for i in 0..seq.len() {
         let image = seq.render_frame(&mut renderer, i);
         reports.push(
             tracker
-                .track_image(&mut extractor, &image, seq.timestamps_ns[i], pyramid)
+                .track_image(
+                    &mut mapper,
+                    &mut extractor,
+                    &image,
+                    seq.timestamps_ns[i],
+                    pyramid,
+                )
                 .expect("track"),
         );
     }
-    (seq, tracker, reports)
+    (seq, mapper, reports)
 }
 
 /// The Sim(3)-aligned ATE of the map's trajectory against `gt`.
@@ -102,8 +109,8 @@ fn orb(keypoints: usize) -> (OrbExtractor, dkslam_map::Pyramid) {
 #[test]
 fn static_camera_and_pure_rotation_never_initialise() {
     for preset in [Preset::Static, Preset::PureRotation] {
-        let (_, tracker, reports) = run(preset, 320, 240, 20, 500);
-        assert!(tracker.map().is_empty(), "{preset}: a map was made");
+        let (_, mapper, reports) = run(preset, 320, 240, 20, 500);
+        assert!(mapper.map().is_empty(), "{preset}: a map was made");
         let mut rotation = 0;
         for r in &reports {
             match &r.state {
@@ -121,8 +128,8 @@ fn static_camera_and_pure_rotation_never_initialise() {
 
 #[test]
 fn textureless_corridor_reports_too_few_keypoints() {
-    let (_, tracker, reports) = run(Preset::TexturelessCorridor, 320, 240, 10, 500);
-    assert!(tracker.map().is_empty());
+    let (_, mapper, reports) = run(Preset::TexturelessCorridor, 320, 240, 10, 500);
+    assert!(mapper.map().is_empty());
     assert!(reports.iter().any(|r| matches!(
         r.state,
         TrackingState::NotInitialised(InitStatus::TooFewKeypoints { .. })
@@ -131,11 +138,11 @@ fn textureless_corridor_reports_too_few_keypoints() {
 
 #[test]
 fn room_orbit_initialises_and_tracks() {
-    let (seq, tracker, reports) = run(Preset::RoomOrbit, 640, 480, 60, 1000);
+    let (seq, mapper, reports) = run(Preset::RoomOrbit, 640, 480, 60, 1000);
     let after = tracked_after_init(&reports);
     let init = reports.len() - after.len();
     assert!(init < 15, "initialised at frame {init}");
-    let map = tracker.map();
+    let map = mapper.map();
     map.check().expect("map invariants");
     assert!(
         map.num_keyframes() >= 4,
@@ -159,14 +166,23 @@ fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
     let mut renderer = seq.renderer(&textures);
     let (mut extractor, pyramid) = orb(1000);
     let mut tracker = Tracker::new(TrackerConfig::default(), seq.camera).expect("tracker");
-    tracker.set_mapping_thread(true).expect("thread");
+    let mut mapper = Mapper::new().expect("mapper");
+    tracker
+        .set_mapping_thread(&mut mapper, true)
+        .expect("thread");
     let (mut inserted, mut mapped) = (Vec::new(), Vec::new());
     let mut waited = 0;
     let mut tracked = 0;
     for i in 0..seq.len() {
         let image = seq.render_frame(&mut renderer, i);
         let r = tracker
-            .track_image(&mut extractor, &image, seq.timestamps_ns[i], pyramid)
+            .track_image(
+                &mut mapper,
+                &mut extractor,
+                &image,
+                seq.timestamps_ns[i],
+                pyramid,
+            )
             .expect("track");
         tracked += usize::from(r.state.is_tracked());
         if let Some(k) = r.keyframe {
@@ -188,22 +204,25 @@ fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
             }
             None => {}
         }
-        if i % 7 == 0 && tracker.mapping_busy() {
+        if i % 7 == 0 && mapper.mapping_busy() {
             // `map_mut` waits for the map; the keyframe comes with the next report
-            let _ = tracker.map_mut();
-            assert!(!tracker.mapping_busy());
+            let _ = tracker.map_mut(&mut mapper);
+            assert!(!mapper.mapping_busy());
             waited += 1;
         }
     }
-    if let Some((k, q)) = tracker.poll_mapping(true).expect("last keyframe") {
+    if let Some((k, q)) = tracker
+        .poll_mapping(&mut mapper, true)
+        .expect("last keyframe")
+    {
         assert!(q.is_some());
         mapped.push(k);
     }
-    assert!(!tracker.mapping_busy());
+    assert!(!mapper.mapping_busy());
     assert!(inserted.len() >= 4, "{} keyframes", inserted.len());
     assert_eq!(mapped, inserted, "every keyframe mapped once, in order");
     assert!(tracked >= 50, "{tracked} of 60 frames tracked");
-    let map = tracker.map();
+    let map = mapper.map();
     map.check().expect("map invariants after the map came back");
     let traj = map.trajectory();
     assert_eq!(
@@ -221,8 +240,8 @@ fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
     // In place the same frames give 0.06 m; tracking against the snapshot costs some of it.
     assert!(a.stats.rmse < 0.2, "ATE {} m", a.stats.rmse);
     // Switching the thread off hands the map back for good; mapping goes on in place.
-    tracker.set_mapping_thread(false).expect("off");
-    let map = tracker.into_map();
+    tracker.set_mapping_thread(&mut mapper, false).expect("off");
+    let map = mapper.into_map();
     map.check().expect("map invariants");
 }
 
@@ -232,14 +251,14 @@ fn coarse_stage_tracks_the_start_of_the_room_orbit() {
         coarse_stage: true,
         ..Default::default()
     };
-    let (_, tracker, reports) = run_with(Preset::RoomOrbit, 640, 480, 30, 1000, config);
+    let (_, mapper, reports) = run_with(Preset::RoomOrbit, 640, 480, 30, 1000, config);
     let after = tracked_after_init(&reports);
     // The stage ran on the tracked frames.
     assert!(after
         .iter()
         .skip(1)
         .any(|r| r.times.coarse > std::time::Duration::ZERO));
-    tracker.map().check().expect("invariants");
+    mapper.map().check().expect("invariants");
 }
 
 #[test]
@@ -270,12 +289,13 @@ fn kitti_06_snippet_is_tracked_end_to_end_within_the_target() {
     let ds = KittiOdometry::open(&dir).expect("KITTI 06 snippet");
     let (mut extractor, pyramid) = orb(2000);
     let mut tracker = Tracker::new(TrackerConfig::default(), *ds.camera()).expect("tracker");
+    let mut mapper = Mapper::new().expect("mapper");
     let mut states = Vec::new();
     for f in ds.frames() {
         let image = f.load_gray().expect("image");
         states.push(
             tracker
-                .track_image(&mut extractor, &image, f.timestamp_ns, pyramid)
+                .track_image(&mut mapper, &mut extractor, &image, f.timestamp_ns, pyramid)
                 .expect("track")
                 .state,
         );
@@ -288,7 +308,7 @@ fn kitti_06_snippet_is_tracked_end_to_end_within_the_target() {
     for (i, s) in states.iter().enumerate().skip(init) {
         assert!(s.is_tracked(), "frame {i}: {s:?}");
     }
-    let map = tracker.map();
+    let map = mapper.map();
     map.check().expect("invariants");
     let gt = ds.ground_truth().expect("ground truth");
     let a = sim3_ate(gt, map, Association::by_timestamp(1_000_000));

@@ -9,7 +9,7 @@ use dkslam_features::{
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome, LoopWorker};
 use dkslam_map::{BaImportReport, BaWorker, KeyframeId, Map, Pyramid};
-use dkslam_track::{pyramid_of, FrameReport, Tracker, TrackingState};
+use dkslam_track::{pyramid_of, FrameReport, Mapper, Tracker, TrackingState};
 use image::GrayImage;
 
 use crate::pipeline::{merge_global_ba, start_global_ba};
@@ -182,6 +182,8 @@ pub(crate) struct Core {
     pub(crate) camera: PinholeCamera,
     pyramid: Pyramid,
     tracker: Tracker,
+    /// The map's owner: the map, local mapping and its threads.
+    mapper: Mapper,
     closer: LoopCloser,
     observers: Vec<Box<dyn Observer>>,
     last_state: Option<TrackingState>,
@@ -197,18 +199,25 @@ pub(crate) struct Core {
 }
 
 impl Core {
+    /// The map's epoch: worker results for a map given up since are dropped.
+    fn epoch(&self) -> usize {
+        self.mapper.archived_maps().len()
+    }
+
     /// Tracks one frame and runs loop closing on its keyframe.
     pub(crate) fn process(&mut self, e: Extracted) -> crate::Result<FrameOutcome> {
-        let epoch = self.tracker.archived_maps().len();
+        let epoch = self.epoch();
         // With the mapping thread, what needs the map itself waits until it is back.
-        let home = self.tracker.take_map_back()?;
+        let home = self.tracker.take_map_back(&mut self.mapper)?;
         let global_ba_merged = match self.global_ba.as_mut() {
-            Some(w) if home => merge_global_ba(w, self.tracker.map_mut(), epoch, false)?,
+            Some(w) if home => {
+                merge_global_ba(w, self.tracker.map_mut(&mut self.mapper), epoch, false)?
+            }
             _ => None,
         };
         if global_ba_merged.is_some() {
             // Frames follow their keyframes; a local BA solved before the merge is dropped.
-            self.tracker.map_corrected(1.0);
+            self.tracker.map_corrected(&mut self.mapper, 1.0);
         }
         // Async mode: loops the loop thread has finished since the last frame are written back
         // before this frame is tracked.
@@ -216,7 +225,7 @@ impl Core {
         let mut loop_time = Duration::ZERO;
         if let Some(w) = self.loop_worker.as_mut().filter(|_| home) {
             let t = Instant::now();
-            let outcomes = w.poll(self.tracker.map_mut(), epoch, false)?;
+            let outcomes = w.poll(self.tracker.map_mut(&mut self.mapper), epoch, false)?;
             for c in outcomes.into_iter().filter_map(LoopOutcome::into_closure) {
                 loop_closure = Some(self.loop_closed(c)?);
             }
@@ -230,9 +239,13 @@ impl Core {
         for o in &mut self.observers {
             o.frame_input(e.index, e.timestamp_ns, &e.image, &e.features);
         }
-        let mut report =
-            self.tracker
-                .track_features(e.features, e.image, e.timestamp_ns, self.pyramid)?;
+        let mut report = self.tracker.track_features(
+            &mut self.mapper,
+            e.features,
+            e.image,
+            e.timestamp_ns,
+            self.pyramid,
+        )?;
         report.times.extract = e.extract_time;
         let mut outcome = FrameOutcome {
             report,
@@ -243,11 +256,11 @@ impl Core {
             loops_closed: 0,
         };
         if let Some(kf) = outcome.report.mapped {
-            let epoch = self.tracker.archived_maps().len();
+            let epoch = self.epoch();
             self.mapped
                 .push_back((kf, outcome.report.loop_query, epoch));
         }
-        if !self.tracker.mapping_busy() {
+        if !self.mapper.mapping_busy() {
             let (c, t) = self.handle_mapped()?;
             if c.is_some() {
                 outcome.loop_closure = c;
@@ -270,7 +283,7 @@ impl Core {
             }
         }
         self.last_state = Some(outcome.report.state.clone());
-        outcome.map_keyframes = self.tracker.map().num_keyframes();
+        outcome.map_keyframes = self.mapper.map().num_keyframes();
         outcome.loops_closed = self.loops.len();
         for o in &mut self.observers {
             o.frame(&outcome);
@@ -284,21 +297,21 @@ impl Core {
     fn handle_mapped(&mut self) -> crate::Result<(Option<Box<LoopClosure>>, Duration)> {
         let mut closed = None;
         let mut time = Duration::ZERO;
-        let epoch = self.tracker.archived_maps().len();
+        let epoch = self.epoch();
         while let Some((kf, q, e)) = self.mapped.pop_front() {
-            if e != epoch || self.tracker.map().keyframe(kf).is_none() {
+            if e != epoch || self.mapper.map().keyframe(kf).is_none() {
                 continue;
             }
             for o in &mut self.observers {
-                o.keyframe_inserted(kf, self.tracker.map());
+                o.keyframe_inserted(kf, self.mapper.map());
             }
             let Some(q) = q else { continue };
             let t = Instant::now();
             if let Some(w) = self.loop_worker.as_mut() {
-                w.submit(self.tracker.map(), epoch, kf, &q)?;
+                w.submit(self.mapper.map(), epoch, kf, &q)?;
             } else if let Some(c) = self
                 .closer
-                .process(self.tracker.map_mut(), kf, &q)?
+                .process(self.tracker.map_mut(&mut self.mapper), kf, &q)?
                 .into_closure()
             {
                 closed = Some(self.loop_closed(c)?);
@@ -313,15 +326,16 @@ impl Core {
     fn loop_closed(&mut self, c: Box<LoopClosure>) -> crate::Result<Box<LoopClosure>> {
         if c.global_ba_deferred {
             let iterations = self.config.loop_closing.global_ba_iterations;
-            let epoch = self.tracker.archived_maps().len();
+            let epoch = self.epoch();
             if let Some(w) = self.global_ba.as_mut() {
-                start_global_ba(w, self.tracker.map(), epoch, iterations)?;
+                start_global_ba(w, self.mapper.map(), epoch, iterations)?;
             }
         }
-        self.tracker.map_corrected(c.correction.scale);
+        self.tracker
+            .map_corrected(&mut self.mapper, c.correction.scale);
         self.loops.push((c.current, c.loop_keyframe));
         for o in &mut self.observers {
-            o.loop_closed(&c, self.tracker.map());
+            o.loop_closed(&c, self.mapper.map());
         }
         Ok(c)
     }
@@ -346,33 +360,33 @@ impl Core {
 
     /// Async mode: solves each keyframe's local BA on a mapping thread from now on.
     pub(crate) fn run_local_ba_on_a_thread(&mut self) -> crate::Result<()> {
-        Ok(self.tracker.set_local_ba_thread(true)?)
+        Ok(self.tracker.set_local_ba_thread(&mut self.mapper, true)?)
     }
 
     /// Async mode: runs each keyframe's whole local mapping on a mapping thread from now on.
     pub(crate) fn run_local_mapping_on_a_thread(&mut self) -> crate::Result<()> {
-        Ok(self.tracker.set_mapping_thread(true)?)
+        Ok(self.tracker.set_mapping_thread(&mut self.mapper, true)?)
     }
 
     /// Waits for the local and global BA in flight, merges them, and stops their threads (the
     /// end of an async run). Returns what the global BA's merge changed.
     pub(crate) fn finish_threads(&mut self) -> crate::Result<Option<BaImportReport>> {
-        self.tracker.set_local_ba_thread(false)?;
-        let epoch = self.tracker.archived_maps().len();
+        self.tracker.set_local_ba_thread(&mut self.mapper, false)?;
+        let epoch = self.epoch();
         // The keyframe on the mapping thread, and one back but not reported yet.
-        while let Some((kf, q)) = self.tracker.poll_mapping(true)? {
+        while let Some((kf, q)) = self.tracker.poll_mapping(&mut self.mapper, true)? {
             self.mapped.push_back((kf, q, epoch));
         }
-        self.tracker.set_mapping_thread(false)?;
+        self.tracker.set_mapping_thread(&mut self.mapper, false)?;
         self.handle_mapped()?;
         if let Some(mut w) = self.loop_worker.take() {
-            let outcomes = w.poll(self.tracker.map_mut(), epoch, true)?;
+            let outcomes = w.poll(self.tracker.map_mut(&mut self.mapper), epoch, true)?;
             for c in outcomes.into_iter().filter_map(LoopOutcome::into_closure) {
                 self.loop_closed(c)?;
             }
         }
         let merged = match self.global_ba.as_mut() {
-            Some(w) => merge_global_ba(w, self.tracker.map_mut(), epoch, true)?,
+            Some(w) => merge_global_ba(w, self.tracker.map_mut(&mut self.mapper), epoch, true)?,
             None => None,
         };
         self.global_ba = None;
@@ -393,8 +407,8 @@ impl std::fmt::Debug for Slam {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Slam")
             .field("frames", &self.input.frames)
-            .field("keyframes", &self.core.tracker.map().num_keyframes())
-            .field("landmarks", &self.core.tracker.map().num_landmarks())
+            .field("keyframes", &self.core.mapper.map().num_keyframes())
+            .field("landmarks", &self.core.mapper.map().num_landmarks())
             .field("loops", &self.core.loops.len())
             .finish()
     }
@@ -430,7 +444,7 @@ impl Slam {
     pub fn new(config: SlamConfig, camera: PinholeCamera) -> crate::Result<Self> {
         config.validate()?;
         let tracker = Tracker::new(config.tracker, camera)?;
-        Self::with_tracker(config, camera, tracker)
+        Self::with_tracker(config, camera, tracker, Mapper::new()?)
     }
 
     /// Localisation only: loads the map saved at `map_path` (by [`Slam::save_map`] or `dkslam
@@ -451,8 +465,9 @@ impl Slam {
         let mut config = config;
         config.loop_closing.enabled = false;
         config.validate()?;
-        let tracker = Tracker::localize_in(config.tracker, camera, map)?;
-        Self::with_tracker(config, camera, tracker)
+        let mapper = Mapper::from_map(map);
+        let tracker = Tracker::localize_in(config.tracker, camera, &mapper)?;
+        Self::with_tracker(config, camera, tracker, mapper)
     }
 
     /// Goes on mapping in the map saved at `path` (by [`Slam::save_map`] or `dkslam run`), with
@@ -475,14 +490,16 @@ impl Slam {
                 path.display()
             )))
         })?;
-        let tracker = Tracker::continue_in(config.tracker, camera, map)?;
-        Self::with_tracker(config, camera, tracker)
+        let mapper = Mapper::from_map(map);
+        let tracker = Tracker::continue_in(config.tracker, camera, &mapper)?;
+        Self::with_tracker(config, camera, tracker, mapper)
     }
 
     fn with_tracker(
         config: SlamConfig,
         camera: PinholeCamera,
         tracker: Tracker,
+        mapper: Mapper,
     ) -> crate::Result<Self> {
         let ex_config = config
             .extractor
@@ -497,6 +514,7 @@ impl Slam {
                 config,
                 camera,
                 tracker,
+                mapper,
                 closer,
                 observers: Vec::new(),
                 last_state: None,
@@ -564,22 +582,22 @@ impl Slam {
     /// with loop corrections applied; in localisation mode every frame processed, in the
     /// loaded map's world frame.
     pub fn trajectory(&self) -> Vec<(i64, Option<Se3>)> {
-        self.core.tracker.trajectory()
+        self.core.tracker.trajectory(&self.core.mapper)
     }
 
     /// The keyframes of the current map, `(timestamp, world_from_cam)`.
     pub fn keyframe_trajectory(&self) -> Vec<(i64, Se3)> {
-        self.core.tracker.map().keyframe_trajectory()
+        self.core.mapper.map().keyframe_trajectory()
     }
 
     /// The current map.
     pub fn map(&self) -> &Map {
-        self.core.tracker.map()
+        self.core.mapper.map()
     }
 
     /// Maps given up after tracking was lost for too long (oldest first).
     pub fn archived_maps(&self) -> &[Map] {
-        self.core.tracker.archived_maps()
+        self.core.mapper.archived_maps()
     }
 
     /// Loops closed, `(current, loop keyframe)`.
@@ -597,11 +615,11 @@ impl Slam {
     /// # Errors
     /// [`SlamError::Map`] naming the file.
     pub fn save_map(&self, path: &Path) -> crate::Result<()> {
-        Ok(self.core.tracker.map().save(path)?)
+        Ok(self.core.mapper.map().save(path)?)
     }
 
     /// Ends the run and returns the map.
     pub fn shutdown(self) -> Map {
-        self.core.tracker.into_map()
+        self.core.mapper.into_map()
     }
 }

@@ -35,8 +35,11 @@ struct Away {
     counts: Vec<(LandmarkId, bool)>,
 }
 
-/// The map and its threads.
-pub(crate) struct MapHome {
+/// The owner of the map: the map itself (or, while it is on the mapping thread, the snapshot
+/// tracked against), the maps given up, local mapping's state between keyframes and its
+/// threads, and every write that tracking makes into the map. A [`crate::Tracker`] takes it in
+/// each call that tracks; the caller (the `dkslam` back end) keeps it, and with it the map.
+pub struct Mapper {
     pub(crate) map: Map,
     pub(crate) archived: Vec<Map>,
     /// Landmarks created by the last keyframes, for recent-landmark culling.
@@ -58,8 +61,28 @@ pub(crate) struct MapHome {
     pub(crate) mapping_error: Option<TrackError>,
 }
 
-impl MapHome {
-    pub(crate) fn new(map: Map) -> Self {
+impl std::fmt::Debug for Mapper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Mapper")
+            .field("map", &self.map)
+            .field("archived", &self.archived.len())
+            .field("mapping_busy", &self.busy())
+            .finish()
+    }
+}
+
+impl Mapper {
+    /// A mapper with an empty map (and its BoW database), for [`crate::Tracker::new`].
+    ///
+    /// # Errors
+    /// [`TrackError::Map`] when the BoW database cannot be made.
+    pub fn new() -> Result<Self> {
+        Ok(Self::from_map(fresh_map()?))
+    }
+
+    /// A mapper of `map` (for example a map loaded from a file, for
+    /// [`crate::Tracker::localize_in`] or [`crate::Tracker::continue_in`]).
+    pub fn from_map(map: Map) -> Self {
         Self {
             map,
             archived: Vec::new(),
@@ -72,6 +95,32 @@ impl MapHome {
             unreported: VecDeque::new(),
             mapping_error: None,
         }
+    }
+
+    /// The map. While the map is on the mapping thread ([`Mapper::mapping_busy`]), the
+    /// snapshot tracked against meanwhile: the map as it was when the keyframe being mapped
+    /// was inserted, without its BoW database, plus the frames tracked since.
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+
+    /// Maps given up after tracking was lost for too long (oldest first).
+    pub fn archived_maps(&self) -> &[Map] {
+        &self.archived
+    }
+
+    /// Whether the map is on the mapping thread ([`crate::Tracker::set_mapping_thread`]).
+    pub fn mapping_busy(&self) -> bool {
+        self.busy()
+    }
+
+    /// Takes the map out, waiting for the mapping thread to give it back (should that thread
+    /// have failed, the snapshot tracked against).
+    pub fn into_map(mut self) -> Map {
+        if let Err(e) = self.collect(true) {
+            tracing::warn!(%e, "local mapping failed at the end");
+        }
+        std::mem::take(&mut self.map)
     }
 
     /// The epoch of worker jobs: results for a map given up since are dropped.

@@ -29,7 +29,7 @@ use crate::frame::Frame;
 use crate::photometric;
 
 use fine::View;
-use home::MapHome;
+pub use home::Mapper;
 use init::{InitStep, Initializer};
 use keyframes::{KeyframeNeed, KeyframePolicy};
 pub use report::{FrameReport, InitStatus, LostReason, StageTimes, TrackingState};
@@ -53,13 +53,15 @@ enum ModeState {
     ContinuingInMap,
 }
 
-/// The monocular tracker with synchronous local mapping.
+/// The monocular tracker. It holds what tracking keeps between frames (the last frame, the
+/// motion model, the reference keyframe, the initialisation attempt, the keyframe spacing and
+/// the mode); the map belongs to a [`Mapper`], which every call that tracks or touches the map
+/// takes. Tracking reads the map through a read-only view and hands keyframes, frame records
+/// and visibility counts to the mapper.
 pub struct Tracker {
     config: TrackerConfig,
     camera: PinholeCamera,
     mode: ModeState,
-    /// The map, its threads and every write into it.
-    home: MapHome,
     init: Initializer,
     keyframes: KeyframePolicy,
     last: Option<Frame>,
@@ -73,31 +75,38 @@ pub struct Tracker {
 impl std::fmt::Debug for Tracker {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Tracker")
-            .field("map", &self.home.map)
             .field("mode", &self.mode())
             .field("initialised", &self.last.is_some())
             .field("reference", &self.reference)
-            .field("mapping_busy", &self.mapping_busy())
+            .field("lost_frames", &self.lost_frames)
             .finish()
     }
 }
 
+/// Refuses a map that relocalisation cannot work in.
+fn check_usable(map: &Map) -> Result<()> {
+    if map.num_keyframes() == 0 {
+        return Err(crate::TrackError::UnusableMap("it has no keyframes".into()));
+    }
+    if map.bow().is_none() {
+        return Err(crate::TrackError::UnusableMap(
+            "it has no BoW database (relocalisation needs one)".into(),
+        ));
+    }
+    Ok(())
+}
+
 impl Tracker {
-    /// A tracker for images of `camera`.
+    /// A tracker for images of `camera`, building a new map in a [`Mapper::new`].
     ///
     /// # Errors
     /// [`TrackError::Config`] from [`TrackerConfig::validate`].
     pub fn new(config: TrackerConfig, camera: PinholeCamera) -> Result<Self> {
-        Self::with_map(config, camera, home::fresh_map()?)
-    }
-
-    fn with_map(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
         config.validate()?;
         Ok(Self {
             config,
             camera,
             mode: ModeState::Mapping,
-            home: MapHome::new(map),
             init: Initializer::default(),
             keyframes: KeyframePolicy::default(),
             last: None,
@@ -109,50 +118,53 @@ impl Tracker {
     }
 
     /// The read-only view tracking works on.
-    fn view(&self) -> View<'_> {
+    fn view<'a>(&'a self, home: &'a Mapper) -> View<'a> {
         View {
-            map: &self.home.map,
+            map: &home.map,
             camera: &self.camera,
             config: &self.config,
         }
     }
 
-    /// A tracker in localisation mode: it tracks against `map` (a map saved by an earlier run,
-    /// in the same camera's units) without changing it: no initialisation (the first frame and
-    /// every frame after a loss is relocalised against the map's keyframes through its BoW
-    /// database), no new keyframes or landmarks, no new map when lost. Poses are in the map's
-    /// world frame; [`Tracker::trajectory`] gives them.
+    /// A tracker in localisation mode: it tracks against the mapper's map (a map saved by an
+    /// earlier run, in the same camera's units, given to [`Mapper::from_map`]) without changing
+    /// it: no initialisation (the first frame and every frame after a loss is relocalised
+    /// against the map's keyframes through its BoW database), no new keyframes or landmarks,
+    /// no new map when lost. Poses are in the map's world frame; [`Tracker::trajectory`] gives
+    /// them.
     ///
     /// # Errors
     /// [`TrackError::Config`] for an invalid configuration; [`TrackError::UnusableMap`] for a
     /// map without keyframes or without a BoW database.
-    pub fn localize_in(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
-        if map.num_keyframes() == 0 {
-            return Err(crate::TrackError::UnusableMap("it has no keyframes".into()));
-        }
-        if map.bow().is_none() {
-            return Err(crate::TrackError::UnusableMap(
-                "it has no BoW database (relocalisation needs one)".into(),
-            ));
-        }
-        let mut t = Self::with_map(config, camera, map)?;
+    pub fn localize_in(
+        config: TrackerConfig,
+        camera: PinholeCamera,
+        home: &Mapper,
+    ) -> Result<Self> {
+        check_usable(&home.map)?;
+        let mut t = Self::new(config, camera)?;
         t.mode = ModeState::Localization(Vec::new());
         Ok(t)
     }
 
-    /// A tracker that goes on mapping in `map` (saved by an earlier run, same camera): the
-    /// first frame is relocalised against the map's keyframes through its BoW database instead
-    /// of initialising, and from then on tracking, new keyframes, local mapping (and loop
-    /// closing, for the caller) work as in a new run, in the map's world frame. Should
-    /// relocalisation fail for [`TrackerConfig::reset_after_lost_frames`] frames, the loaded
-    /// map is archived ([`Tracker::archived_maps`]) and a new one initialised, as after a loss.
+    /// A tracker that goes on mapping in the mapper's map (saved by an earlier run, same
+    /// camera): the first frame is relocalised against the map's keyframes through its BoW
+    /// database instead of initialising, and from then on tracking, new keyframes, local
+    /// mapping (and loop closing, for the caller) work as in a new run, in the map's world
+    /// frame. Should relocalisation fail for [`TrackerConfig::reset_after_lost_frames`]
+    /// frames, the loaded map is archived ([`Mapper::archived_maps`]) and a new one
+    /// initialised, as after a loss.
     ///
     /// # Errors
     /// As [`Tracker::localize_in`].
-    pub fn continue_in(config: TrackerConfig, camera: PinholeCamera, map: Map) -> Result<Self> {
-        let mut t = Self::localize_in(config, camera, map)?;
+    pub fn continue_in(
+        config: TrackerConfig,
+        camera: PinholeCamera,
+        home: &Mapper,
+    ) -> Result<Self> {
+        check_usable(&home.map)?;
+        let mut t = Self::new(config, camera)?;
         t.mode = ModeState::ContinuingInMap;
-        t.frames_seen = 0;
         Ok(t)
     }
 
@@ -172,10 +184,10 @@ impl Tracker {
 
     /// Every frame, `(timestamp, world_from_cam)` (`None` when not tracked): the map's
     /// trajectory, or in localisation mode the frames localised in it.
-    pub fn trajectory(&self) -> Vec<(i64, Option<Se3>)> {
+    pub fn trajectory(&self, home: &Mapper) -> Vec<(i64, Option<Se3>)> {
         match &self.mode {
             ModeState::Localization(l) => l.clone(),
-            _ => self.home.map.trajectory(),
+            _ => home.map.trajectory(),
         }
     }
 
@@ -187,27 +199,16 @@ impl Tracker {
     pub fn camera(&self) -> &PinholeCamera {
         &self.camera
     }
-    /// The map. While the map is on the mapping thread ([`Tracker::mapping_busy`]), the
-    /// snapshot tracked against meanwhile: the map as it was when the keyframe being mapped
-    /// was inserted, without its BoW database, plus the frames tracked since.
-    pub fn map(&self) -> &Map {
-        &self.home.map
-    }
     /// The map, for a loop closer (`dkslam-loop`) or another back end that corrects it in
     /// place. After changing keyframe poses call [`Tracker::map_corrected`] so that tracking
     /// goes on from the corrected last frame. With the mapping thread, this waits for the
     /// map to come back (the keyframe it mapped is reported with the next frame, as is a
     /// failure of the thread).
-    pub fn map_mut(&mut self) -> &mut Map {
-        if let Err(e) = self.bring_map_back(true) {
-            self.home.mapping_error = Some(e);
+    pub fn map_mut<'a>(&mut self, home: &'a mut Mapper) -> &'a mut Map {
+        if let Err(e) = self.bring_map_back(home, true) {
+            home.mapping_error = Some(e);
         }
-        &mut self.home.map
-    }
-
-    /// Whether the map is on the mapping thread ([`Tracker::set_mapping_thread`]).
-    pub fn mapping_busy(&self) -> bool {
-        self.home.busy()
+        &mut home.map
     }
 
     /// Re-reads the last frame's pose from the map's trajectory (frames are stored relative to
@@ -218,52 +219,39 @@ impl Tracker {
     /// grew or shrank by it, and so does the motion between frames.
     /// A local BA in flight on the mapping thread is dropped: it was solved on the map before
     /// the correction.
-    pub fn map_corrected(&mut self, scale: f64) {
+    pub fn map_corrected(&mut self, home: &mut Mapper, scale: f64) {
         if let Some(v) = self.velocity.as_mut() {
             if scale.is_finite() && scale > 0.0 {
                 v.translation *= scale;
             }
         }
-        if let Some(w) = self.home.local_ba.as_mut() {
+        if let Some(w) = home.local_ba.as_mut() {
             w.invalidate();
         }
-        self.reread_last_frame();
+        self.reread_last_frame(home);
     }
 
     /// The last frame's pose from the map's trajectory, without the landmarks removed since.
-    fn reread_last_frame(&mut self) {
+    fn reread_last_frame(&mut self, home: &Mapper) {
         let Some(last) = self.last.as_mut() else {
             return;
         };
-        if let Some((t, Some(pose))) = self.home.map.last_frame() {
+        if let Some((t, Some(pose))) = home.map.last_frame() {
             if t == last.timestamp_ns {
                 last.world_from_cam = pose;
             }
         }
         for l in last.landmarks.iter_mut() {
-            if l.is_some_and(|id| self.home.map.landmark(id).is_none()) {
+            if l.is_some_and(|id| home.map.landmark(id).is_none()) {
                 *l = None;
             }
         }
         if self
             .reference
-            .is_some_and(|r| self.home.map.keyframe(r).is_none())
+            .is_some_and(|r| home.map.keyframe(r).is_none())
         {
-            self.reference = self.view().live_reference(self.reference);
+            self.reference = self.view(home).live_reference(self.reference);
         }
-    }
-
-    /// Maps given up after tracking was lost for too long (oldest first).
-    pub fn archived_maps(&self) -> &[Map] {
-        &self.home.archived
-    }
-    /// Takes the map out (the tracker starts again from scratch), waiting for the mapping
-    /// thread to give it back (should that thread have failed, the snapshot tracked against).
-    pub fn into_map(mut self) -> Map {
-        if let Err(e) = self.bring_map_back(true) {
-            tracing::warn!(%e, "local mapping failed at the end");
-        }
-        std::mem::take(&mut self.home.map)
     }
 
     /// Extracts features from `image` and tracks it.
@@ -272,6 +260,7 @@ impl Tracker {
     /// [`TrackError::ImageSize`] for an image that does not match the camera; extraction errors.
     pub fn track_image(
         &mut self,
+        home: &mut Mapper,
         extractor: &mut dyn FeatureExtractor,
         image: &GrayImage,
         timestamp_ns: i64,
@@ -288,8 +277,13 @@ impl Tracker {
         let t = Instant::now();
         let features = extractor.extract(image)?;
         let extract = t.elapsed();
-        let mut report =
-            self.track_features(features, ImageF32::from_gray(image), timestamp_ns, pyramid)?;
+        let mut report = self.track_features(
+            home,
+            features,
+            ImageF32::from_gray(image),
+            timestamp_ns,
+            pyramid,
+        )?;
         report.times.extract = extract;
         Ok(report)
     }
@@ -304,6 +298,7 @@ impl Tracker {
     /// [`Tracker::track`].
     pub fn track_features(
         &mut self,
+        home: &mut Mapper,
         features: dkslam_features::Features,
         image: ImageF32,
         timestamp_ns: i64,
@@ -326,25 +321,25 @@ impl Tracker {
             &self.camera,
             image,
         );
-        self.track(frame)
+        self.track(home, frame)
     }
 
     /// Tracks a frame whose features were extracted by the caller.
     ///
     /// # Errors
     /// Only on internal failures of the map or BA (bugs); tracking failures are states.
-    pub fn track(&mut self, mut frame: Frame) -> Result<FrameReport> {
+    pub fn track(&mut self, home: &mut Mapper, mut frame: Frame) -> Result<FrameReport> {
         self.frames_seen += 1;
         // The previous keyframe's local BA goes in before this frame is tracked: tracking
         // against landmarks that a local BA will move two or more frames later loses the
         // scale on the KITTI snippet (docs/benchmarks.md, "End to end").
-        let local_ba_merged = self.merge_local_ba()?;
+        let local_ba_merged = self.merge_local_ba(home)?;
         // The mapping thread's map, when it is back. A frame after a lost one waits for it:
         // relocalisation needs the BoW database, which the snapshot has not.
         if self.lost_frames > 0 || self.last.is_none() {
-            self.bring_map_back(true)?;
+            self.bring_map_back(home, true)?;
         }
-        let mapped_before = self.poll_mapping(false)?;
+        let mapped_before = self.poll_mapping(home, false)?;
         // Back later during this frame (it waited for the map); should one be back already,
         // the next report has it.
         let mut mapped = None;
@@ -373,10 +368,13 @@ impl Tracker {
         };
         if self.last.is_none() && !matches!(self.mode, ModeState::Mapping) {
             let t = Instant::now();
-            let found =
-                self.view()
-                    .track_by_keyframes(&mut frame, None, self.reference, self.lost_frames);
-            let tracked = found.and_then(|pose| self.track_local_map(&mut frame, &pose).ok());
+            let found = self.view(home).track_by_keyframes(
+                &mut frame,
+                None,
+                self.reference,
+                self.lost_frames,
+            );
+            let tracked = found.and_then(|pose| self.track_local_map(home, &mut frame, &pose).ok());
             times.fine = t.elapsed();
             return Ok(match tracked {
                 Some(cam_from_world) => {
@@ -384,8 +382,8 @@ impl Tracker {
                     let pose = frame.world_from_cam;
                     if let ModeState::Localization(log) = &mut self.mode {
                         log.push((timestamp_ns, Some(pose)));
-                    } else if let Some(r) = self.view().live_reference(self.reference) {
-                        self.home.map.record_frame(timestamp_ns, &pose, r)?;
+                    } else if let Some(r) = self.view(home).live_reference(self.reference) {
+                        home.map.record_frame(timestamp_ns, &pose, r)?;
                         self.mode = ModeState::Mapping;
                     }
                     let n = frame.tracked();
@@ -398,11 +396,11 @@ impl Tracker {
                     if let ModeState::Localization(log) = &mut self.mode {
                         log.push((timestamp_ns, None));
                     } else {
-                        self.home.map.record_lost_frame(timestamp_ns);
+                        home.map.record_lost_frame(timestamp_ns);
                         self.lost_frames += 1;
                         if self.lost_frames >= self.config.reset_after_lost_frames {
                             self.mode = ModeState::Mapping;
-                            self.reset()?;
+                            self.reset(home)?;
                         }
                     }
                     report(
@@ -426,7 +424,7 @@ impl Tracker {
                         velocity,
                         reference,
                     } = *initial;
-                    self.home.install(map);
+                    home.install(map);
                     self.velocity = Some(velocity);
                     self.reference = Some(reference);
                     self.keyframes.inserted(&frame);
@@ -440,7 +438,7 @@ impl Tracker {
                 _ => (None, 0),
             };
             let kf = matches!(state, TrackingState::Initialised)
-                .then(|| self.home.map.last_keyframe().map(|k| k.id()))
+                .then(|| home.map.last_keyframe().map(|k| k.id()))
                 .flatten();
             // The initial map is made (and bundle adjusted) in place.
             let mut r = report(state, pose, tracked, kf, times);
@@ -466,7 +464,7 @@ impl Tracker {
         let t = Instant::now();
         let coarse = if self.config.coarse_stage {
             photometric::align(
-                &self.home.map,
+                &home.map,
                 &last,
                 &frame,
                 &self.camera,
@@ -480,12 +478,12 @@ impl Tracker {
         // constant-velocity prediction.
         let t = Instant::now();
         let start = coarse.as_ref().unwrap_or(&predicted_cam_from_world);
-        let mut fine = self.view().track_last_frame(&last, &mut frame, start);
+        let mut fine = self.view(home).track_last_frame(&last, &mut frame, start);
         if fine.is_err() && coarse.is_some() {
             frame.landmarks.iter_mut().for_each(|l| *l = None);
             frame.outliers.iter_mut().for_each(|o| *o = false);
             fine = self
-                .view()
+                .view(home)
                 .track_last_frame(&last, &mut frame, &predicted_cam_from_world);
         }
         if fine.is_err() {
@@ -493,11 +491,11 @@ impl Tracker {
             // descriptor alone, the reference keyframe first, then BoW candidates.
             frame.landmarks.iter_mut().for_each(|l| *l = None);
             frame.outliers.iter_mut().for_each(|o| *o = false);
-            if self.mapping_busy() {
+            if home.busy() {
                 // The BoW candidates need the map itself, not the snapshot.
-                self.collect_map_in_frame(true, &mut mapped, mapped_before.is_some())?;
+                self.collect_map_in_frame(home, true, &mut mapped, mapped_before.is_some())?;
             }
-            let found = self.view().track_by_keyframes(
+            let found = self.view(home).track_by_keyframes(
                 &mut frame,
                 Some(&last),
                 self.reference,
@@ -522,12 +520,12 @@ impl Tracker {
             Err(reason) => Err(reason),
             Ok(pose) => {
                 let t = Instant::now();
-                let mut r = self.track_local_map(&mut frame, &pose);
-                if r.is_err() && self.mapping_busy() {
+                let mut r = self.track_local_map(home, &mut frame, &pose);
+                if r.is_err() && home.busy() {
                     // Against the snapshot, without the landmarks the mapping thread is
                     // adding: once more against the map itself.
-                    self.collect_map_in_frame(true, &mut mapped, mapped_before.is_some())?;
-                    r = self.track_local_map(&mut frame, &pose);
+                    self.collect_map_in_frame(home, true, &mut mapped, mapped_before.is_some())?;
+                    r = self.track_local_map(home, &mut frame, &pose);
                 }
                 times.local_map = t.elapsed();
                 r
@@ -546,9 +544,9 @@ impl Tracker {
                     }
                     return Ok(report(TrackingState::Lost(reason), None, 0, None, times));
                 }
-                self.home.map.record_lost_frame(timestamp_ns);
+                home.map.record_lost_frame(timestamp_ns);
                 if self.lost_frames >= self.config.reset_after_lost_frames {
-                    self.reset()?;
+                    self.reset(home)?;
                 } else {
                     self.last = Some(last);
                 }
@@ -561,14 +559,16 @@ impl Tracker {
                 self.velocity = Some(Se3::exp(&(motion.log() / gap)));
                 let t = Instant::now();
                 let need = if !self.is_localization() {
-                    self.keyframes.need(&self.view(), &frame, self.reference)
+                    self.keyframes
+                        .need(&self.view(home), &frame, self.reference)
                 } else {
                     KeyframeNeed::No
                 };
-                if need != KeyframeNeed::No && self.mapping_busy() {
+                if need != KeyframeNeed::No && home.busy() {
                     // The map is away: a keyframe only when tracking fades, after waiting for
                     // it (ORB-SLAM does not insert while local mapping is busy).
                     self.collect_map_in_frame(
+                        home,
                         need == KeyframeNeed::Urgent,
                         &mut mapped,
                         mapped_before.is_some(),
@@ -576,12 +576,12 @@ impl Tracker {
                     tracing::debug!(
                         frame = index,
                         ?need,
-                        back = !self.mapping_busy(),
+                        back = !home.busy(),
                         "keyframe due while the map is on the mapping thread"
                     );
                 }
-                let keyframe = if need != KeyframeNeed::No && !self.mapping_busy() {
-                    Some(self.insert_keyframe(&mut frame)?)
+                let keyframe = if need != KeyframeNeed::No && !home.busy() {
+                    Some(self.insert_keyframe(home, &mut frame)?)
                 } else {
                     None
                 };
@@ -592,11 +592,10 @@ impl Tracker {
                 if let ModeState::Localization(log) = &mut self.mode {
                     log.push((timestamp_ns, Some(frame.world_from_cam)));
                 } else if let Some(r) = keyframe
-                    .filter(|k| self.home.map.keyframe(*k).is_some())
-                    .or_else(|| self.view().live_reference(self.reference))
+                    .filter(|k| home.map.keyframe(*k).is_some())
+                    .or_else(|| self.view(home).live_reference(self.reference))
                 {
-                    self.home
-                        .map
+                    home.map
                         .record_frame(timestamp_ns, &frame.world_from_cam, r)?;
                 }
                 let pose = frame.world_from_cam;
@@ -606,9 +605,9 @@ impl Tracker {
                 if let Some((k, q)) = mapped {
                     // came back from the mapping thread during this frame
                     (r.mapped, r.loop_query) = (Some(k), q);
-                } else if keyframe.is_some() && self.home.mapping_thread.is_none() {
+                } else if keyframe.is_some() && home.mapping_thread.is_none() {
                     r.mapped = keyframe;
-                    r.loop_query = self.home.last_loop_result.take();
+                    r.loop_query = home.last_loop_result.take();
                 }
                 Ok(r)
             }
@@ -619,42 +618,41 @@ impl Tracker {
     /// go into the tracker and the map.
     fn track_local_map(
         &mut self,
+        home: &mut Mapper,
         frame: &mut Frame,
         cam_from_world: &Se3,
     ) -> std::result::Result<Se3, LostReason> {
-        let r = self.view().track_local_map(frame, cam_from_world);
+        let r = self.view(home).track_local_map(frame, cam_from_world);
         if let Some(k) = r.reference {
             self.reference = Some(k);
         }
         for (l, found) in r.counts {
-            self.home.count(l, found);
+            home.count(l, found);
         }
         r.pose
     }
 
     /// Makes `frame` a keyframe and maps it ([`home::MapHome::insert_keyframe`]); it becomes
     /// the reference.
-    fn insert_keyframe(&mut self, frame: &mut Frame) -> Result<KeyframeId> {
-        let parent = self.view().live_reference(self.reference);
+    fn insert_keyframe(&mut self, home: &mut Mapper, frame: &mut Frame) -> Result<KeyframeId> {
+        let parent = self.view(home).live_reference(self.reference);
         self.keyframes.inserted(frame);
-        let kf = self
-            .home
-            .insert_keyframe(frame, parent, &self.camera, &self.config)?;
+        let kf = home.insert_keyframe(frame, parent, &self.camera, &self.config)?;
         self.reference = Some(kf);
         Ok(kf)
     }
 
-    /// Gives up the map (kept in [`Tracker::archived_maps`]) and starts initialising again.
-    fn reset(&mut self) -> Result<()> {
+    /// Gives up the map (kept in [`Mapper::archived_maps`]) and starts initialising again.
+    fn reset(&mut self, home: &mut Mapper) -> Result<()> {
         // The map on the mapping thread comes back first, to be archived whole; what it
         // mapped is not reported (loop closing starts again in the new map).
-        self.bring_map_back(true)?;
-        self.home.unreported.clear();
+        self.bring_map_back(home, true)?;
+        home.unreported.clear();
         tracing::warn!(
             frames = self.lost_frames,
             "tracking lost for too long: new map"
         );
-        self.home.archive()?;
+        home.archive()?;
         self.init.clear_first();
         self.last = None;
         self.velocity = None;

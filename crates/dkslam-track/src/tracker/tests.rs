@@ -9,15 +9,16 @@ fn a_scaled_correction_scales_the_motion_model() {
     let camera =
         PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480, Distortion::None).expect("camera");
     let mut tracker = Tracker::new(TrackerConfig::default(), camera).expect("tracker");
+    let mut home = Mapper::new().expect("mapper");
     let rotation = UnitQuaternion::from_euler_angles(0.01, 0.02, 0.0);
     tracker.velocity = Some(Se3::new(rotation, Vector3::new(0.1, 0.0, 0.5)));
-    tracker.map_corrected(2.0);
+    tracker.map_corrected(&mut home, 2.0);
     let v = tracker.velocity.expect("velocity kept");
     assert!((v.translation - Vector3::new(0.2, 0.0, 1.0)).norm() < 1e-12);
     assert!(v.rotation.angle_to(&rotation) < 1e-12);
     // A scale that is not a positive number leaves it alone.
-    tracker.map_corrected(f64::NAN);
-    tracker.map_corrected(0.0);
+    tracker.map_corrected(&mut home, f64::NAN);
+    tracker.map_corrected(&mut home, 0.0);
     let w = tracker.velocity.expect("velocity kept");
     assert!((w.translation - v.translation).norm() < 1e-12);
 }
@@ -58,7 +59,11 @@ fn a_pose_found_again_far_from_the_prediction_is_refused() {
 fn localisation_needs_a_map_with_keyframes() {
     let camera =
         PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480, Distortion::None).expect("camera");
-    let e = match Tracker::localize_in(TrackerConfig::default(), camera, Map::new()) {
+    let e = match Tracker::localize_in(
+        TrackerConfig::default(),
+        camera,
+        &Mapper::from_map(Map::new()),
+    ) {
         Ok(_) => panic!("an empty map is refused"),
         Err(e) => e.to_string(),
     };
@@ -66,5 +71,5 @@ fn localisation_needs_a_map_with_keyframes() {
     let t = Tracker::new(TrackerConfig::default(), camera).expect("tracker");
     assert!(!t.is_localization());
     assert_eq!(t.mode(), TrackerMode::Mapping);
-    assert!(t.trajectory().is_empty());
+    assert!(t.trajectory(&Mapper::new().expect("mapper")).is_empty());
 }

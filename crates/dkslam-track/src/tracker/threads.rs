@@ -3,7 +3,7 @@
 
 use dkslam_map::{BaImportReport, BaWorker, KeyframeId};
 
-use super::home::MappedKeyframe;
+use super::home::{MappedKeyframe, Mapper};
 use super::Tracker;
 use crate::error::Result;
 use crate::mapping_thread::MappingThread;
@@ -26,15 +26,15 @@ impl Tracker {
     /// # Errors
     /// [`dkslam_map::MapError::Thread`] when the thread cannot be started or has stopped;
     /// errors of the local mapping that was in flight.
-    pub fn set_mapping_thread(&mut self, on: bool) -> Result<()> {
-        match (on, self.home.mapping_thread.is_some()) {
+    pub fn set_mapping_thread(&mut self, home: &mut Mapper, on: bool) -> Result<()> {
+        match (on, home.mapping_thread.is_some()) {
             (true, false) => {
-                self.merge_local_ba()?;
-                self.home.mapping_thread = Some(MappingThread::spawn(self.config, self.camera)?);
+                self.merge_local_ba(home)?;
+                home.mapping_thread = Some(MappingThread::spawn(self.config, self.camera)?);
             }
             (false, true) => {
-                self.bring_map_back(true)?;
-                self.home.mapping_thread = None;
+                self.bring_map_back(home, true)?;
+                home.mapping_thread = None;
             }
             _ => {}
         }
@@ -49,32 +49,40 @@ impl Tracker {
     /// # Errors
     /// [`dkslam_map::MapError::Thread`] when the thread has stopped (its map is lost; tracking
     /// goes on in the snapshot); an error of the local mapping itself, after the map is back.
-    pub fn poll_mapping(&mut self, wait: bool) -> Result<Option<MappedKeyframe>> {
-        if let Some(e) = self.home.mapping_error.take() {
+    pub fn poll_mapping(
+        &mut self,
+        home: &mut Mapper,
+        wait: bool,
+    ) -> Result<Option<MappedKeyframe>> {
+        if let Some(e) = home.mapping_error.take() {
             return Err(e);
         }
-        if let Some(m) = self.home.unreported.pop_front() {
+        if let Some(m) = home.unreported.pop_front() {
             return Ok(Some(m));
         }
-        self.collect_map(wait)
+        self.collect_map(home, wait)
     }
 
     /// The map back from the thread when it is done with it (`wait`: waiting for it), with
     /// the keyframe it mapped; `None` without the thread, or while it works and `wait` is
     /// false.
-    pub(super) fn collect_map(&mut self, wait: bool) -> Result<Option<MappedKeyframe>> {
-        let back = self.home.collect(wait)?;
+    pub(super) fn collect_map(
+        &mut self,
+        home: &mut Mapper,
+        wait: bool,
+    ) -> Result<Option<MappedKeyframe>> {
+        let back = home.collect(wait)?;
         if let Some((k, _)) = &back {
-            self.map_came_back(*k);
+            self.map_came_back(home, *k);
         }
         Ok(back)
     }
 
     /// The map back from the thread (`wait`: waiting for it), its keyframe kept for the next
     /// report.
-    pub(super) fn bring_map_back(&mut self, wait: bool) -> Result<()> {
-        if let Some(m) = self.collect_map(wait)? {
-            self.home.unreported.push_back(m);
+    pub(super) fn bring_map_back(&mut self, home: &mut Mapper, wait: bool) -> Result<()> {
+        if let Some(m) = self.collect_map(home, wait)? {
+            home.unreported.push_back(m);
         }
         Ok(())
     }
@@ -84,13 +92,14 @@ impl Tracker {
     /// (`reported`, or `mapped` already set), when the next report has it.
     pub(super) fn collect_map_in_frame(
         &mut self,
+        home: &mut Mapper,
         wait: bool,
         mapped: &mut Option<MappedKeyframe>,
         reported: bool,
     ) -> Result<()> {
-        if let Some(m) = self.collect_map(wait)? {
+        if let Some(m) = self.collect_map(home, wait)? {
             if reported || mapped.is_some() {
-                self.home.unreported.push_back(m);
+                home.unreported.push_back(m);
             } else {
                 *mapped = Some(m);
             }
@@ -101,13 +110,13 @@ impl Tracker {
     /// The map is back from the mapping thread with keyframe `k` mapped: the keyframe's
     /// frame, when it is still the last one, takes its new matches (as after local mapping in
     /// place), and the last frame is re-read from the map.
-    pub(super) fn map_came_back(&mut self, k: KeyframeId) {
-        if let (Some(last), Some(k)) = (self.last.as_mut(), self.home.map.keyframe(k)) {
+    pub(super) fn map_came_back(&mut self, home: &mut Mapper, k: KeyframeId) {
+        if let (Some(last), Some(k)) = (self.last.as_mut(), home.map.keyframe(k)) {
             if last.timestamp_ns == k.timestamp_ns() && last.landmarks.len() == k.len() {
                 last.landmarks = k.landmarks().to_vec();
             }
         }
-        self.reread_last_frame();
+        self.reread_last_frame(home);
     }
 
     /// Takes the map back from the mapping thread if it is done with it, without waiting;
@@ -116,9 +125,9 @@ impl Tracker {
     ///
     /// # Errors
     /// As [`Tracker::poll_mapping`].
-    pub fn take_map_back(&mut self) -> Result<bool> {
-        self.bring_map_back(false)?;
-        Ok(!self.mapping_busy())
+    pub fn take_map_back(&mut self, home: &mut Mapper) -> Result<bool> {
+        self.bring_map_back(home, false)?;
+        Ok(!home.busy())
     }
 
     /// Solves each new keyframe's local BA on a mapping thread when `on` (the async mode of
@@ -136,12 +145,12 @@ impl Tracker {
     /// # Errors
     /// [`dkslam_map::MapError::Thread`] when the thread cannot be started or has stopped;
     /// map errors from the write-back.
-    pub fn set_local_ba_thread(&mut self, on: bool) -> Result<()> {
-        match (on, self.home.local_ba.is_some()) {
-            (true, false) => self.home.local_ba = Some(BaWorker::spawn("local BA")?),
+    pub fn set_local_ba_thread(&mut self, home: &mut Mapper, on: bool) -> Result<()> {
+        match (on, home.local_ba.is_some()) {
+            (true, false) => home.local_ba = Some(BaWorker::spawn("local BA")?),
             (false, true) => {
-                self.merge_local_ba()?;
-                self.home.local_ba = None;
+                self.merge_local_ba(home)?;
+                home.local_ba = None;
             }
             _ => {}
         }
@@ -150,10 +159,10 @@ impl Tracker {
 
     /// Writes the local-BA thread's solution into the map (waiting for it), culls the
     /// keyframe's neighbourhood, and re-reads the last frame's pose from the map's trajectory.
-    pub(super) fn merge_local_ba(&mut self) -> Result<Option<BaImportReport>> {
-        let (report, changed) = self.home.merge_local_ba(&self.config)?;
+    pub(super) fn merge_local_ba(&mut self, home: &mut Mapper) -> Result<Option<BaImportReport>> {
+        let (report, changed) = home.merge_local_ba(&self.config)?;
         if changed {
-            self.reread_last_frame();
+            self.reread_last_frame(home);
         }
         Ok(report)
     }
