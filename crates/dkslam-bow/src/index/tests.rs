@@ -1,0 +1,76 @@
+//! Tests of the binary index: consistency of the trees after rebuilds, search, merges and purges.
+
+use super::*;
+use crate::synthetic::{Stream, StreamSpec};
+
+/// Every tree holds exactly the live words, with their current descriptors, where
+/// `word_leaf` says.
+fn assert_consistent(ix: &BinaryIndex<4>) {
+    let n_trees = ix.trees.len();
+    let live: Vec<WordId> = (0..ix.words.len() as WordId)
+        .filter(|&w| ix.words[w as usize].alive)
+        .collect();
+    for (t, tree) in ix.trees.iter().enumerate() {
+        let mut seen = Vec::new();
+        for (idx, node) in tree.nodes.iter().enumerate() {
+            if let Node::Leaf { words, descs } = node {
+                assert_eq!(words.len(), descs.len());
+                for (&w, d) in words.iter().zip(descs) {
+                    assert_eq!(*d, ix.words[w as usize].desc, "tree {t} word {w}");
+                    assert_eq!(ix.word_leaf[w as usize * n_trees + t], idx as u32);
+                    seen.push(w);
+                }
+            }
+        }
+        seen.sort_unstable();
+        assert_eq!(seen, live, "tree {t}");
+    }
+}
+
+#[test]
+fn background_rebuilds_swap_in_consistent_trees() {
+    let params = BowParams {
+        leaf_size: 8,
+        branching: 4,
+        rebuild_factor: 1.3,
+        ..Default::default()
+    };
+    let mut db = crate::BowDatabase::<4>::new(params).expect("valid");
+    let spec = StreamSpec {
+        descriptors: 150,
+        revisits: Some((60, 10)),
+        ..Default::default()
+    };
+    let mut swaps = 0;
+    for img in Stream::new(spec).take(160) {
+        let before = db.index.background.as_ref().map(|b| b.tree);
+        db.add_image(&img);
+        let after = db.index.background.as_ref().map(|b| b.tree);
+        if before.is_some() && before != after {
+            swaps += 1;
+            // words created during the build come in later; the other trees have them
+            let late: Vec<WordId> = db.index.late.iter().map(|x| x.1).collect();
+            for &w in &late {
+                assert!(
+                    (0..params.trees)
+                        .any(|t| { db.index.word_leaf[w as usize * params.trees + t] != NO_LEAF })
+                        || !db.index.words[w as usize].alive
+                );
+            }
+            let mut flushed = db.index.clone();
+            flushed.insert_late(usize::MAX);
+            assert_consistent(&flushed);
+        }
+    }
+    assert!(
+        db.index.rebuilds() >= 2,
+        "rebuild cycles {}",
+        db.index.rebuilds()
+    );
+    assert!(swaps >= 2 * params.trees, "{swaps} swaps");
+    db.index.insert_late(usize::MAX);
+    assert_consistent(&db.index);
+    db.index.rebuild();
+    assert!(!db.index.rebuild_in_progress());
+    assert_consistent(&db.index);
+}
