@@ -166,7 +166,7 @@ pub fn run(root: &Path, extractors: &str, out: &Path) -> Result<()> {
                     .with_context(|| format!("reading {}", path.display()))?
                     .to_luma8();
                 let f = ex.extract(&img)?;
-                images.push(f.binary.iter().map(|d| d.0).collect::<Vec<[u64; 4]>>());
+                images.push(f.binary.clone());
             }
             let queries: BTreeSet<usize> = pairs.iter().map(|p| p.0).collect();
             let truth = |q: usize, c: usize| {
@@ -223,7 +223,7 @@ pub fn run(root: &Path, extractors: &str, out: &Path) -> Result<()> {
         let mut images = Vec::with_capacity(seq.len());
         for i in 0..seq.len() {
             let f = ex.extract(&seq.render_frame(&mut renderer, i))?;
-            images.push(f.binary.iter().map(|d| d.0).collect::<Vec<[u64; 4]>>());
+            images.push(f.binary.clone());
         }
         let pairs: BTreeSet<(usize, usize)> = seq.loop_pairs().into_iter().collect();
         let params = BowParams::default();

@@ -3,6 +3,9 @@
 //!
 //! - [`rng`]: the seeded SplitMix64 generator ([`rng::SplitMix64`]) and stateless hashes of
 //!   integers, bit-reproducible on every platform and thread count;
+//! - [`codec`]: the little-endian byte codec of the map and BoW files and their checksums;
+//! - [`descriptor`]: the binary descriptor type (`[u64; W]`) that features, map and BoW share,
+//!   with its bit operations;
 //! - [`fs::write_atomic`]: a file written to a hidden temporary sibling, synced and renamed over
 //!   the target, so that a crash leaves the old file or the new one, never half of one;
 //! - [`hamming`]: the Hamming distance of two binary descriptors of `W` 64-bit words;
@@ -26,6 +29,8 @@
 //! std::fs::remove_file(&path).unwrap();
 //! ```
 
+pub mod codec;
+pub mod descriptor;
 pub mod fs;
 pub mod rng;
 pub mod thread;

@@ -1,8 +1,8 @@
 //! Binary descriptors as `[u64; W]` (256 bits: `W = 4`, ORB and the learned descriptor; BRISK's
 //! 512: `W = 8`) and their Hamming distance.
 
-/// A 256-bit descriptor.
-pub type Descriptor256 = [u64; 4];
+/// The 256-bit descriptor (the one type that features, map and BoW share).
+pub use dkslam_base::descriptor::Descriptor256;
 /// A 512-bit descriptor.
 pub type Descriptor512 = [u64; 8];
 

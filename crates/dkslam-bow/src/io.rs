@@ -10,6 +10,8 @@
 use std::collections::VecDeque;
 use std::path::Path;
 
+use dkslam_base::codec::{fnv1a, Decoder, Encoder as Writer};
+
 use crate::database::{BowDatabase, ImageEntry};
 use crate::error::{BowError, Result};
 use crate::hamming::Rng;
@@ -20,84 +22,55 @@ const MAGIC: &[u8; 8] = b"DKBOWIDX";
 /// The format version this build writes. Version 1 (before background rebuilds) is still read.
 pub const FORMAT_VERSION: u32 = 2;
 
-fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
-
-struct Writer(Vec<u8>);
-
-impl Writer {
-    fn u8(&mut self, v: u8) {
-        self.0.push(v);
-    }
-    fn u32(&mut self, v: u32) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn u64(&mut self, v: u64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn f32(&mut self, v: f32) {
-        self.u32(v.to_bits());
-    }
-    fn f64(&mut self, v: f64) {
-        self.u64(v.to_bits());
-    }
-    fn len(&mut self, n: usize) {
-        self.u64(n as u64);
-    }
-}
-
 struct Reader<'a> {
-    bytes: &'a [u8],
-    pos: usize,
+    d: Decoder<'a>,
     path: &'a Path,
 }
 
 impl<'a> Reader<'a> {
+    fn new(bytes: &'a [u8], path: &'a Path) -> Self {
+        Self {
+            d: Decoder::new(bytes),
+            path,
+        }
+    }
     fn err(&self, message: impl Into<String>) -> BowError {
         BowError::Format {
             path: self.path.to_path_buf(),
             message: message.into(),
         }
     }
+    /// A read of the codec, or the truncation error.
+    fn read<T>(&mut self, v: impl FnOnce(&mut Decoder<'a>) -> Option<T>) -> Result<T> {
+        v(&mut self.d).ok_or_else(|| self.err(format!("truncated at byte {}", self.d.pos())))
+    }
     fn take(&mut self, n: usize) -> Result<&'a [u8]> {
-        if self.bytes.len() - self.pos < n {
-            return Err(self.err(format!("truncated at byte {}", self.pos)));
-        }
-        let s = &self.bytes[self.pos..self.pos + n];
-        self.pos += n;
-        Ok(s)
+        self.read(|d| d.take(n))
     }
     fn u8(&mut self) -> Result<u8> {
-        Ok(self.take(1)?[0])
+        self.read(Decoder::u8)
     }
     fn u32(&mut self) -> Result<u32> {
-        let b = self.take(4)?;
-        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        self.read(Decoder::u32)
     }
     fn u64(&mut self) -> Result<u64> {
-        let b = self.take(8)?;
-        let mut a = [0u8; 8];
-        a.copy_from_slice(b);
-        Ok(u64::from_le_bytes(a))
+        self.read(Decoder::u64)
     }
     fn f32(&mut self) -> Result<f32> {
-        Ok(f32::from_bits(self.u32()?))
+        self.read(Decoder::f32)
     }
     fn f64(&mut self) -> Result<f64> {
-        Ok(f64::from_bits(self.u64()?))
+        self.read(Decoder::f64)
     }
     /// A length, checked against the bytes left (each element takes at least `min_size`).
     fn len(&mut self, min_size: usize) -> Result<usize> {
         let n = self.u64()?;
-        let left = (self.bytes.len() - self.pos) as u64;
+        let left = self.d.left() as u64;
         if n > left / (min_size.max(1) as u64) {
-            return Err(self.err(format!("length {n} at byte {} exceeds the file", self.pos)));
+            return Err(self.err(format!(
+                "length {n} at byte {} exceeds the file",
+                self.d.pos()
+            )));
         }
         Ok(n as usize)
     }
@@ -244,7 +217,7 @@ fn read_tree<const W: usize>(r: &mut Reader<'_>, words: &[Word<W>]) -> Result<Tr
 impl<const W: usize> BowDatabase<W> {
     /// The database as bytes (see the module docs).
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut w = Writer(Vec::new());
+        let mut w = Writer::default();
         write_params(&mut w, &self.params);
         let ix = &self.index;
         w.len(ix.words.len());
@@ -343,11 +316,7 @@ impl<const W: usize> BowDatabase<W> {
 
     /// Reads a database written by [`BowDatabase::to_bytes`]; `path` names the source in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
-        let mut r = Reader {
-            bytes,
-            pos: 0,
-            path,
-        };
+        let mut r = Reader::new(bytes, path);
         if r.take(8)
             .map_err(|_| r.err("not a dkslam BoW file (too short)"))?
             != MAGIC
@@ -369,26 +338,22 @@ impl<const W: usize> BowDatabase<W> {
             )));
         }
         let len = r.u64()?;
-        if len != (bytes.len() as u64).saturating_sub(r.pos as u64 + 8) {
+        if len != (bytes.len() as u64).saturating_sub(r.d.pos() as u64 + 8) {
             return Err(r.err(format!(
                 "payload of {len} bytes announced, {} present (truncated or extended file)",
-                (bytes.len() as u64).saturating_sub(r.pos as u64 + 8)
+                (bytes.len() as u64).saturating_sub(r.d.pos() as u64 + 8)
             )));
         }
-        let payload = &bytes[r.pos..r.pos + len as usize];
+        let payload = &bytes[r.d.pos()..r.d.pos() + len as usize];
         let stored = {
             let mut a = [0u8; 8];
-            a.copy_from_slice(&bytes[r.pos + len as usize..]);
+            a.copy_from_slice(&bytes[r.d.pos() + len as usize..]);
             u64::from_le_bytes(a)
         };
         if fnv1a(payload) != stored {
             return Err(r.err("checksum mismatch (corrupt file)"));
         }
-        let mut r = Reader {
-            bytes: payload,
-            pos: 0,
-            path,
-        };
+        let mut r = Reader::new(payload, path);
         let params = read_params(&mut r)?;
         let n_words = r.len(8 * W + 14)?;
         let mut words = Vec::with_capacity(n_words);
@@ -535,7 +500,7 @@ impl<const W: usize> BowDatabase<W> {
         }
         let mut recent = crate::temporal::Recent::default();
         recent.set(&recent_descs, &recent_words);
-        if r.pos != payload.len() {
+        if r.d.pos() != payload.len() {
             return Err(r.err("unexpected bytes after the database"));
         }
         if live != words.iter().filter(|w| w.alive).count() {

@@ -118,10 +118,10 @@ fn bench_match(c: &mut Criterion) {
         s ^ (s >> 29)
     };
     let a: Vec<Descriptor256> = (0..1000)
-        .map(|_| dkslam_features::BinaryDescriptor([next(), next(), next(), next()]))
+        .map(|_| [next(), next(), next(), next()])
         .collect();
     let b: Vec<Descriptor256> = (0..1000)
-        .map(|_| dkslam_features::BinaryDescriptor([next(), next(), next(), next()]))
+        .map(|_| [next(), next(), next(), next()])
         .collect();
     let mut group = c.benchmark_group("match");
     group.throughput(Throughput::Elements(1_000_000));

@@ -1,6 +1,6 @@
 //! Descriptors from the network's coarse descriptor map.
 
-use crate::descriptor::{l2_normalize, Descriptor256, DESCRIPTOR_DIM};
+use crate::descriptor::{l2_normalize, Descriptor256, DescriptorBits, DESCRIPTOR_DIM};
 use crate::detect::CELL;
 
 /// Samples the coarse descriptor map (`[dim, hc, wc]`, channel-major) at a level pixel

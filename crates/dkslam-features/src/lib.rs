@@ -40,7 +40,7 @@
 //! distance):
 //!
 //! ```
-//! use dkslam_features::{match_brute_force, Descriptor256, MatchOptions};
+//! use dkslam_features::{match_brute_force, Descriptor256, DescriptorBits, MatchOptions};
 //!
 //! let a = vec![Descriptor256::from_signs(&[1.0; 256]), Descriptor256::from_signs(&[-1.0; 256])];
 //! let b = vec![a[1], a[0]];
@@ -61,7 +61,7 @@ pub mod orb;
 pub mod pyramid;
 pub mod runtime;
 
-pub use descriptor::{BinaryDescriptor, Descriptor256, DESCRIPTOR_DIM};
+pub use descriptor::{BinaryDescriptor, Descriptor256, DescriptorBits, DESCRIPTOR_DIM};
 pub use error::{FeatureError, Result};
 pub use extractor::{ExtractorConfig, FeatureExtractor};
 pub use keypoint::{Features, Keypoint};

@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use crate::descriptor::Descriptor256;
+use crate::descriptor::{Descriptor256, DescriptorBits};
 
 /// A match from query `i` to train `j`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -435,18 +435,17 @@ mod tests {
             self.0 >> 11
         }
         fn desc(&mut self) -> Descriptor256 {
-            BinaryDescriptor([
+            [
                 self.next() ^ (self.next() << 21),
                 self.next() ^ (self.next() << 21),
                 self.next() ^ (self.next() << 21),
                 self.next() ^ (self.next() << 21),
-            ])
+            ]
         }
         fn unit(&mut self) -> f32 {
             (self.next() % 1_000_000) as f32 / 1_000_000.0
         }
     }
-    use crate::descriptor::BinaryDescriptor;
 
     fn flip(d: &Descriptor256, bits: &[usize]) -> Descriptor256 {
         let mut e = *d;

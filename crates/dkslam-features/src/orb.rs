@@ -7,7 +7,7 @@ use image::GrayImage;
 use crate::detect::{distribute, nms, Candidate};
 use crate::extractor::{ExtractorConfig, FeatureExtractor};
 use crate::pyramid::{level_quotas, ImageF32, Pyramid};
-use crate::{BinaryDescriptor, Descriptor256, FeatureError, Features, Keypoint, Result};
+use crate::{Descriptor256, DescriptorBits, FeatureError, Features, Keypoint, Result};
 
 /// FAST intensity threshold, gray levels (ORB-SLAM's initial threshold).
 pub const FAST_THRESHOLD: f32 = 20.0;
@@ -246,7 +246,7 @@ impl FeatureExtractor for OrbExtractor {
                 let (x, y) = (c.x as usize, c.y as usize);
                 let angle = orientation(&gray, x, y);
                 let (sn, cs) = angle.sin_cos();
-                let mut d = BinaryDescriptor([0u64; 4]);
+                let mut d: Descriptor256 = [0u64; 4];
                 for (i, [a, b]) in self.pattern.iter().enumerate() {
                     let rot = |p: (f32, f32)| {
                         (
@@ -352,7 +352,7 @@ mod tests {
             let smooth = blur(&gray, BRIEF_SIGMA);
             let angle = orientation(&gray, 60, 60);
             let (sn, cs) = angle.sin_cos();
-            let mut d = BinaryDescriptor([0u64; 4]);
+            let mut d: Descriptor256 = [0u64; 4];
             for (i, [p, q]) in orb.pattern.iter().enumerate() {
                 let rot = |p: (f32, f32)| (60.0 + cs * p.0 - sn * p.1, 60.0 + sn * p.0 + cs * p.1);
                 let (ax, ay) = rot(*p);

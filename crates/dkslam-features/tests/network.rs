@@ -8,8 +8,8 @@ use dkslam_data::synth::{Preset, Sequence, SequenceSpec};
 use dkslam_features::model::onnx::{Dim, Graph};
 use dkslam_features::model::{random_model, Architecture, Manifest, ARCH_VERSION};
 use dkslam_features::{
-    level_quotas, Descriptor256, ExtractorConfig, FeatureError, FeatureExtractor, ModelSource,
-    NetworkExtractor, DESCRIPTOR_DIM,
+    level_quotas, Descriptor256, DescriptorBits, ExtractorConfig, FeatureError, FeatureExtractor,
+    ModelSource, NetworkExtractor, DESCRIPTOR_DIM,
 };
 
 fn frame(w: u32, h: u32) -> image::GrayImage {

@@ -10,7 +10,7 @@ use std::time::Instant;
 use dkslam_bow::BowParams;
 use dkslam_geom::rng::SplitMix64;
 use dkslam_geom::{umeyama, AlignmentKind, Se3, Sim3, UnitQuaternion, Vector7};
-use dkslam_map::{BinaryDescriptor, KeyframeId, Keypoint, LandmarkId, Map, MapBow, NewKeyframe};
+use dkslam_map::{Descriptor256, KeyframeId, Keypoint, LandmarkId, Map, MapBow, NewKeyframe};
 use nalgebra::{Vector2, Vector3};
 
 use crate::closer::LoopCloser;
@@ -119,7 +119,7 @@ fn apply_to_pose(s: &Sim3, p: &Se3) -> Se3 {
 
 struct Scene {
     points: Vec<Vector3<f64>>,
-    descriptors: Vec<BinaryDescriptor>,
+    descriptors: Vec<Descriptor256>,
 }
 
 fn scene(seed: u64, count: usize) -> Scene {
@@ -257,17 +257,14 @@ pub fn run_loop_with(spec: &LoopSceneSpec, config: LoopConfig, mode: LoopMode) -
             };
             current[j] = Some((l, k));
         }
-        let Some(bow) = map.bow_mut() else { break };
-        let out = bow.add_image(&binary);
-        let v = bow
-            .bow_vector(out.image)
-            .map(<[_]>::to_vec)
-            .unwrap_or_default();
-        map.set_keyframe_bow(kf, out.image, v)?;
+        // The keyframe's descriptors are `binary`.
+        let Some(query) = map.add_keyframe_to_bow(kf)? else {
+            break;
+        };
         let t = Instant::now();
         let mut closed = false;
         if let Some((w, wait)) = worker.as_mut() {
-            if let Some(o) = w.submit(&map, 0, kf, &out.result)? {
+            if let Some(o) = w.submit(&map, 0, kf, &query)? {
                 outcomes.push((k, o, t.elapsed()));
             }
             for o in thread_outcomes(w, &mut map, *wait)? {
@@ -275,7 +272,7 @@ pub fn run_loop_with(spec: &LoopSceneSpec, config: LoopConfig, mode: LoopMode) -
                 outcomes.push((k, o, t.elapsed()));
             }
         } else {
-            let outcome = closer.process(&mut map, kf, &out.result)?;
+            let outcome = closer.process(&mut map, kf, &query)?;
             closed = matches!(outcome, LoopOutcome::Closed(_));
             outcomes.push((k, outcome, t.elapsed()));
         }

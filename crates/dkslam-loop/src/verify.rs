@@ -318,19 +318,11 @@ pub fn verify(
         return Err(Rejection::Gone);
     };
     // 1. Brute-force Hamming matches, mutual, filtered by GMS.
-    let d1: Vec<Descriptor256> = cur
-        .binary_descriptors()
-        .iter()
-        .map(|d| dkslam_features::BinaryDescriptor(*d))
-        .collect();
-    let d2: Vec<Descriptor256> = cand
-        .binary_descriptors()
-        .iter()
-        .map(|d| dkslam_features::BinaryDescriptor(*d))
-        .collect();
+    let d1: &[Descriptor256] = cur.binary_descriptors();
+    let d2: &[Descriptor256] = cand.binary_descriptors();
     let raw = match_brute_force(
-        &d1,
-        &d2,
+        d1,
+        d2,
         &MatchOptions {
             max_distance: config.match_max_distance,
             ratio: None,

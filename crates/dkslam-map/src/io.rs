@@ -17,6 +17,8 @@
 
 use std::path::Path;
 
+use dkslam_base::codec::{lanes64, Decoder, Encoder as Writer};
+
 use dkslam_geom::{Distortion, PinholeCamera, Se3};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use petgraph::graphmap::{DiGraphMap, UnGraphMap};
@@ -39,65 +41,19 @@ const NONE_ID: u64 = u64::MAX;
 /// How far from 1 a stored rotation quaternion's norm may be.
 const QUATERNION_NORM_TOLERANCE: f64 = 1e-6;
 
-/// A 64-bit checksum of the payload: four multiply-rotate lanes over 8-byte words (fast on
-/// large maps), the tail bytes, the length, and a final avalanche. It guards against
-/// truncation and corruption, not against tampering.
+/// The payload's checksum ([`dkslam_base::codec::lanes64`]).
 pub(crate) fn checksum(bytes: &[u8]) -> u64 {
-    const K: [u64; 4] = [
-        0x9E37_79B9_7F4A_7C15,
-        0xC2B2_AE3D_27D4_EB4F,
-        0x1656_67B1_9E37_79F9,
-        0x85EB_CA77_C2B2_AE63,
-    ];
-    let mut lanes = K;
-    let mut chunks = bytes.chunks_exact(32);
-    for c in &mut chunks {
-        for (j, lane) in lanes.iter_mut().enumerate() {
-            let mut w = [0u8; 8];
-            w.copy_from_slice(&c[j * 8..j * 8 + 8]);
-            *lane = (*lane ^ u64::from_le_bytes(w))
-                .wrapping_mul(K[j] | 1)
-                .rotate_left(29);
-        }
-    }
-    let mut h =
-        lanes[0] ^ lanes[1].rotate_left(7) ^ lanes[2].rotate_left(13) ^ lanes[3].rotate_left(19);
-    for &b in chunks.remainder() {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-    }
-    h ^= bytes.len() as u64;
-    h = (h ^ (h >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    h = (h ^ (h >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    h ^ (h >> 31)
+    lanes64(bytes)
 }
 
-struct Writer(Vec<u8>);
+/// The map format's writes beyond the codec's numbers.
+trait WriteExt {
+    fn opt_id(&mut self, id: Option<u64>);
+    fn vec3(&mut self, v: &Vector3<f64>);
+    fn se3(&mut self, t: &Se3);
+}
 
-impl Writer {
-    fn u8(&mut self, v: u8) {
-        self.0.push(v);
-    }
-    fn u16(&mut self, v: u16) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn u32(&mut self, v: u32) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn u64(&mut self, v: u64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn i64(&mut self, v: i64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn f32(&mut self, v: f32) {
-        self.u32(v.to_bits());
-    }
-    fn f64(&mut self, v: f64) {
-        self.u64(v.to_bits());
-    }
-    fn len(&mut self, n: usize) {
-        self.u64(n as u64);
-    }
+impl WriteExt for Writer {
     fn opt_id(&mut self, id: Option<u64>) {
         self.u64(id.unwrap_or(NONE_ID));
     }
@@ -115,8 +71,7 @@ impl Writer {
 }
 
 struct Reader<'a> {
-    bytes: &'a [u8],
-    pos: usize,
+    d: Decoder<'a>,
     base: usize,
     path: &'a Path,
 }
@@ -125,42 +80,36 @@ impl<'a> Reader<'a> {
     fn err(&self, message: impl Into<String>) -> MapError {
         MapError::Format {
             path: self.path.to_path_buf(),
-            message: format!("at byte {}: {}", self.base + self.pos, message.into()),
+            message: format!("at byte {}: {}", self.base + self.d.pos(), message.into()),
         }
+    }
+    /// A read of the codec, or the truncation error naming `what`.
+    fn read<T>(&mut self, v: impl FnOnce(&mut Decoder<'a>) -> Option<T>, what: &str) -> Result<T> {
+        v(&mut self.d).ok_or_else(|| self.err(format!("truncated while reading {what}")))
     }
     fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8]> {
-        if self.bytes.len() - self.pos < n {
-            return Err(self.err(format!("truncated while reading {what}")));
-        }
-        let s = &self.bytes[self.pos..self.pos + n];
-        self.pos += n;
-        Ok(s)
-    }
-    fn arr<const N: usize>(&mut self, what: &str) -> Result<[u8; N]> {
-        let mut a = [0u8; N];
-        a.copy_from_slice(self.take(N, what)?);
-        Ok(a)
+        self.read(|d| d.take(n), what)
     }
     fn u8(&mut self, what: &str) -> Result<u8> {
-        Ok(self.arr::<1>(what)?[0])
+        self.read(Decoder::u8, what)
     }
     fn u16(&mut self, what: &str) -> Result<u16> {
-        Ok(u16::from_le_bytes(self.arr(what)?))
+        self.read(Decoder::u16, what)
     }
     fn u32(&mut self, what: &str) -> Result<u32> {
-        Ok(u32::from_le_bytes(self.arr(what)?))
+        self.read(Decoder::u32, what)
     }
     fn u64(&mut self, what: &str) -> Result<u64> {
-        Ok(u64::from_le_bytes(self.arr(what)?))
+        self.read(Decoder::u64, what)
     }
     fn i64(&mut self, what: &str) -> Result<i64> {
-        Ok(i64::from_le_bytes(self.arr(what)?))
+        self.read(Decoder::i64, what)
     }
     fn f32(&mut self, what: &str) -> Result<f32> {
-        Ok(f32::from_bits(self.u32(what)?))
+        self.read(Decoder::f32, what)
     }
     fn f64(&mut self, what: &str) -> Result<f64> {
-        Ok(f64::from_bits(self.u64(what)?))
+        self.read(Decoder::f64, what)
     }
     fn finite(&mut self, what: &str) -> Result<f64> {
         let v = self.f64(what)?;
@@ -180,7 +129,7 @@ impl<'a> Reader<'a> {
     /// A count of elements of at least `min_size` bytes each, bounded by what is left.
     fn count(&mut self, min_size: usize, what: &str) -> Result<usize> {
         let n = self.u64(what)?;
-        let left = (self.bytes.len() - self.pos) as u64;
+        let left = self.d.left() as u64;
         if n.saturating_mul(min_size as u64) > left {
             return Err(self.err(format!(
                 "{what}: {n} entries cannot fit in the {left} bytes left"
@@ -374,9 +323,8 @@ impl Map {
             return Err(fmt("not a dkslam map (wrong magic)".into()));
         }
         let mut r = Reader {
-            bytes,
-            pos: 8,
-            base: 0,
+            d: Decoder::new(&bytes[8..]),
+            base: 8,
             path,
         };
         let version = r.u32("version")?;
@@ -452,8 +400,7 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
 
 fn parse_payload(payload: &[u8], has_bow: bool, path: &Path) -> Result<Map> {
     let mut r = Reader {
-        bytes: payload,
-        pos: 0,
+        d: Decoder::new(payload),
         base: HEADER_LEN,
         path,
     };
@@ -683,10 +630,10 @@ fn parse_payload(payload: &[u8], has_bow: bool, path: &Path) -> Result<Map> {
         let bytes = r.take(n, "BoW database")?;
         map.bow = Some(MapBow::from_bytes(bytes, path)?);
     }
-    if r.pos != payload.len() {
+    if r.d.pos() != payload.len() {
         return Err(r.err(format!(
             "{} bytes after the end of the map",
-            payload.len() - r.pos
+            payload.len() - r.d.pos()
         )));
     }
     Ok(map)

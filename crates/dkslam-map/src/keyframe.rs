@@ -8,8 +8,9 @@ use nalgebra::Vector3;
 use crate::error::{MapError, Result};
 use crate::ids::{KeyframeId, LandmarkId};
 
-/// A 256-bit binary descriptor (ORB, or the sign-binarised learned descriptor).
-pub type BinaryDescriptor = [u64; 4];
+/// The 256-bit binary descriptor (ORB, or the sign-binarised learned descriptor), the one
+/// type that features, map and BoW share.
+pub use dkslam_base::descriptor::Descriptor256;
 
 /// A sparse tf-idf bag-of-words vector: `(word, weight)` sorted by word (as
 /// [`dkslam_bow::BowDatabase::bow_vector`] gives it).
@@ -91,7 +92,7 @@ pub struct NewKeyframe {
     /// The keypoints.
     pub keypoints: Vec<Keypoint>,
     /// One binary descriptor per keypoint.
-    pub binary: Vec<BinaryDescriptor>,
+    pub binary: Vec<Descriptor256>,
     /// Float descriptors, `descriptor_dim` per keypoint, or empty when the extractor has none.
     pub descriptors: Vec<f32>,
     /// Length of one float descriptor (0 when `descriptors` is empty).
@@ -109,7 +110,7 @@ impl NewKeyframe {
         world_from_cam: Se3,
         camera: PinholeCamera,
         keypoints: Vec<Keypoint>,
-        binary: Vec<BinaryDescriptor>,
+        binary: Vec<Descriptor256>,
     ) -> Self {
         Self {
             timestamp_ns,
@@ -241,7 +242,7 @@ impl Keyframe {
         &self.data.keypoints
     }
     /// Its binary descriptors (one per keypoint).
-    pub fn binary_descriptors(&self) -> &[BinaryDescriptor] {
+    pub fn binary_descriptors(&self) -> &[Descriptor256] {
         &self.data.binary
     }
     /// The float descriptor of keypoint `i`, when the keyframe has float descriptors.
@@ -293,7 +294,7 @@ impl Keyframe {
     pub fn memory_bytes(&self) -> usize {
         std::mem::size_of::<Self>()
             + self.data.keypoints.capacity() * std::mem::size_of::<Keypoint>()
-            + self.data.binary.capacity() * std::mem::size_of::<BinaryDescriptor>()
+            + self.data.binary.capacity() * std::mem::size_of::<Descriptor256>()
             + self.data.descriptors.capacity() * std::mem::size_of::<f32>()
             + self
                 .data

@@ -3,7 +3,7 @@
 use nalgebra::Vector3;
 
 use crate::ids::{KeyframeId, LandmarkId};
-use crate::keyframe::BinaryDescriptor;
+use crate::keyframe::Descriptor256;
 
 /// A landmark in the map.
 #[derive(Clone, Debug, PartialEq)]
@@ -12,7 +12,7 @@ pub struct Landmark {
     pub(crate) point_in_world: Vector3<f64>,
     /// `(keyframe, keypoint index)`, sorted by keyframe, at most one per keyframe.
     pub(crate) observations: Vec<(KeyframeId, u32)>,
-    pub(crate) descriptor: BinaryDescriptor,
+    pub(crate) descriptor: Descriptor256,
     pub(crate) normal: Vector3<f64>,
     pub(crate) min_distance: f64,
     pub(crate) max_distance: f64,
@@ -48,7 +48,7 @@ impl Landmark {
     }
     /// The representative descriptor: of the observing keypoints' descriptors, the one with the
     /// least median Hamming distance to the others (ORB-SLAM's distinctive descriptor).
-    pub fn descriptor(&self) -> &BinaryDescriptor {
+    pub fn descriptor(&self) -> &Descriptor256 {
         &self.descriptor
     }
     /// Mean viewing direction (unit vector, world frame, from the cameras towards the point).
@@ -122,13 +122,13 @@ pub const DISTANCE_RANGE_HIGH: f64 = 1.2;
 
 /// Hamming distance of two 256-bit descriptors.
 #[inline]
-pub fn hamming(a: &BinaryDescriptor, b: &BinaryDescriptor) -> u32 {
+pub fn hamming(a: &Descriptor256, b: &Descriptor256) -> u32 {
     dkslam_base::hamming(a, b)
 }
 
 /// The descriptor with the least median Hamming distance to the others (`None` when empty).
 /// Ties go to the earliest, so the result depends only on the order of `descriptors`.
-pub fn representative_descriptor(descriptors: &[BinaryDescriptor]) -> Option<BinaryDescriptor> {
+pub fn representative_descriptor(descriptors: &[Descriptor256]) -> Option<Descriptor256> {
     let n = descriptors.len();
     if n <= 2 {
         return descriptors.first().copied();

@@ -83,7 +83,7 @@ pub use dkslam_bow::{BowParams, LoopResult};
 pub use error::{MapError, Result};
 pub use ids::{KeyframeId, LandmarkId};
 pub use io::{fuzzing, MAP_FORMAT_VERSION};
-pub use keyframe::{BinaryDescriptor, BowVector, Keyframe, Keypoint, NewKeyframe, Pyramid};
+pub use keyframe::{BowVector, Descriptor256, Keyframe, Keypoint, NewKeyframe, Pyramid};
 pub use landmark::{
     hamming, representative_descriptor, Landmark, DISTANCE_RANGE_HIGH, DISTANCE_RANGE_LOW,
 };

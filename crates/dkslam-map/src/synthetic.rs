@@ -12,7 +12,7 @@ use nalgebra::{Vector2, Vector3};
 
 use crate::error::Result;
 use crate::ids::KeyframeId;
-use crate::keyframe::{BinaryDescriptor, Keypoint, NewKeyframe, Pyramid};
+use crate::keyframe::{Descriptor256, Keypoint, NewKeyframe, Pyramid};
 use crate::map::Map;
 
 /// What to generate.
@@ -97,7 +97,7 @@ pub fn synthetic_map(spec: &SyntheticMapSpec) -> Result<Map> {
     // Landmarks and their observations (keyframe index, pixel, level, descriptor).
     struct Track {
         point: Vector3<f64>,
-        observations: Vec<(usize, Vector2<f64>, u8, BinaryDescriptor)>,
+        observations: Vec<(usize, Vector2<f64>, u8, Descriptor256)>,
     }
     let mut tracks = Vec::with_capacity(spec.landmarks);
     let mut per_kf = vec![0usize; spec.keyframes];
@@ -115,7 +115,7 @@ pub fn synthetic_map(spec: &SyntheticMapSpec) -> Result<Map> {
         let point = poses[home].transform_point(&point_in_cam);
         let length =
             2 + (rng.next_u64() % spec.max_track_length.saturating_sub(1).max(1) as u64) as usize;
-        let base: BinaryDescriptor = [
+        let base: Descriptor256 = [
             rng.next_u64(),
             rng.next_u64(),
             rng.next_u64(),
@@ -152,7 +152,7 @@ pub fn synthetic_map(spec: &SyntheticMapSpec) -> Result<Map> {
         .iter()
         .map(|&n| Vec::with_capacity(n.max(spec.keypoints_per_keyframe)))
         .collect();
-    let mut binary: Vec<Vec<BinaryDescriptor>> = per_kf
+    let mut binary: Vec<Vec<Descriptor256>> = per_kf
         .iter()
         .map(|&n| Vec::with_capacity(n.max(spec.keypoints_per_keyframe)))
         .collect();

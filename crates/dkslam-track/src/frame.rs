@@ -4,7 +4,7 @@
 use dkslam_features::matcher::GridIndex;
 use dkslam_features::{Features, ImageF32};
 use dkslam_geom::{PinholeCamera, Se3};
-use dkslam_map::{BinaryDescriptor, Keypoint, LandmarkId, NewKeyframe, Pyramid};
+use dkslam_map::{Descriptor256, Keypoint, LandmarkId, NewKeyframe, Pyramid};
 use nalgebra::Vector2;
 
 /// The map's description of the pyramid an extractor configuration builds.
@@ -28,7 +28,7 @@ pub struct Frame {
     /// Undistorted keypoints at level 0.
     pub keypoints: Vec<Keypoint>,
     /// Binary descriptors, one per keypoint.
-    pub binary: Vec<BinaryDescriptor>,
+    pub binary: Vec<Descriptor256>,
     /// Float descriptors (may be empty).
     pub descriptors: Vec<f32>,
     /// Length of a float descriptor (0 when there are none).
@@ -87,7 +87,7 @@ impl Frame {
             index,
             timestamp_ns,
             keypoints,
-            binary: features.binary.iter().map(|d| d.0).collect(),
+            binary: features.binary.clone(),
             descriptors: if descriptor_dim == 0 {
                 Vec::new()
             } else {

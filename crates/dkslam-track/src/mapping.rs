@@ -48,20 +48,7 @@ pub fn local_mapping(
     run_local_ba: bool,
 ) -> Result<(Vec<LandmarkId>, Option<LoopResult>)> {
     // BoW vector, and the database's loop result for loop closing.
-    let mut loop_result = None;
-    let descriptors = map
-        .keyframe(kf)
-        .map(|k| k.binary_descriptors().to_vec())
-        .unwrap_or_default();
-    if let Some(bow) = map.bow_mut() {
-        let out = bow.add_image(&descriptors);
-        let v = bow
-            .bow_vector(out.image)
-            .map(<[_]>::to_vec)
-            .unwrap_or_default();
-        map.set_keyframe_bow(kf, out.image, v)?;
-        loop_result = Some(out.result);
-    }
+    let loop_result = map.add_keyframe_to_bow(kf)?;
     let t = std::time::Instant::now();
     let cull = CullParams::default();
     let mut recent = map.cull_recent_landmarks(kf, &recent, &cull).still_recent;

@@ -2,7 +2,7 @@
 //! absolute Hamming thresholds, a ratio test, one-to-one assignment and an optional rotation
 //! consistency check.
 
-use dkslam_map::{hamming, BinaryDescriptor};
+use dkslam_map::{hamming, Descriptor256};
 
 use crate::frame::Frame;
 
@@ -74,9 +74,9 @@ fn keep_rotation_consistent(
 
 /// The best and second-best Hamming distance of `d` among `candidates`.
 fn best_two(
-    d: &BinaryDescriptor,
+    d: &Descriptor256,
     candidates: &[usize],
-    binary: &[BinaryDescriptor],
+    binary: &[Descriptor256],
 ) -> Option<(usize, u32, u32)> {
     let mut best = (usize::MAX, u32::MAX, u32::MAX);
     for &c in candidates {
@@ -139,7 +139,7 @@ pub struct Projected {
     /// Predicted pyramid level (the search radius scales with it).
     pub level: u8,
     /// The descriptor to match.
-    pub descriptor: BinaryDescriptor,
+    pub descriptor: Descriptor256,
     /// Orientation of the source keypoint, for the rotation check.
     pub angle: Option<f32>,
 }
@@ -197,7 +197,7 @@ pub fn search_by_projection(
 /// item, rotation check. Returns `(item position, keypoint)` pairs sorted by item.
 pub fn search_by_descriptor(
     frame: &Frame,
-    items: &[(usize, BinaryDescriptor, Option<f32>)],
+    items: &[(usize, Descriptor256, Option<f32>)],
     th: u32,
     ratio: f32,
     check_orientation: bool,

@@ -78,7 +78,7 @@ pub struct FrameOutcome {
     /// made from this frame, and the stage times.
     pub report: FrameReport,
     /// The loop closed at this frame: at its keyframe in sync mode; in async mode with the
-    /// loop thread ([`crate::SlamConfig::loop_thread`]), the loop of an earlier keyframe
+    /// loop thread ([`crate::Threading::Async`]'s `loop_thread`), the loop of an earlier keyframe
     /// ([`LoopClosure::current`]) written back before this frame was tracked.
     pub loop_closure: Option<Box<LoopClosure>>,
     /// Loop closing time on the tracking thread (detection, verification, correction; with

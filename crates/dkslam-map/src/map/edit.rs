@@ -84,6 +84,30 @@ impl Map {
         Ok(())
     }
 
+    /// Adds keyframe `id`'s binary descriptors to the map's BoW database as a new image, and
+    /// stores the image id and BoW vector on the keyframe ([`Map::set_keyframe_bow`]). Returns
+    /// the database's loop result for the image (the input of loop closing), or `None` when the
+    /// map has no BoW database.
+    ///
+    /// # Errors
+    /// [`MapError::UnknownKeyframe`].
+    pub fn add_keyframe_to_bow(
+        &mut self,
+        id: KeyframeId,
+    ) -> Result<Option<dkslam_bow::LoopResult>> {
+        let descriptors = self.kf(id)?.binary_descriptors().to_vec();
+        let Some(bow) = self.bow_mut() else {
+            return Ok(None);
+        };
+        let out = bow.add_image(&descriptors);
+        let v = bow
+            .bow_vector(out.image)
+            .map(<[_]>::to_vec)
+            .unwrap_or_default();
+        self.set_keyframe_bow(id, out.image, v)?;
+        Ok(Some(out.result))
+    }
+
     /// Sets the BoW vector and BoW image id of a keyframe (after it was added to the database).
     ///
     /// # Errors
@@ -581,7 +605,7 @@ impl Map {
         let Some(lm) = self.landmarks.get(&id) else {
             return;
         };
-        let descriptors: Vec<BinaryDescriptor> = lm
+        let descriptors: Vec<Descriptor256> = lm
             .observations
             .iter()
             .filter_map(|&(k, i)| {

@@ -11,7 +11,7 @@ use petgraph::Direction;
 
 use crate::error::{MapError, Result};
 use crate::ids::{KeyframeId, LandmarkId};
-use crate::keyframe::{BinaryDescriptor, Keyframe, NewKeyframe};
+use crate::keyframe::{Descriptor256, Keyframe, NewKeyframe};
 use crate::landmark::{representative_descriptor, Landmark};
 use crate::trajectory::{check_finite_pose, FrameRecord};
 

@@ -237,18 +237,7 @@ impl Initializer {
         }
         // BoW vectors of the two keyframes.
         for k in [k1, k2] {
-            let descriptors = map
-                .keyframe(k)
-                .map(|kf| kf.binary_descriptors().to_vec())
-                .unwrap_or_default();
-            if let Some(bow) = map.bow_mut() {
-                let out = bow.add_image(&descriptors);
-                let v = bow
-                    .bow_vector(out.image)
-                    .map(<[_]>::to_vec)
-                    .unwrap_or_default();
-                map.set_keyframe_bow(k, out.image, v)?;
-            }
+            map.add_keyframe_to_bow(k)?;
         }
         // Trajectory: frames before the first are untracked, the two keyframes tracked.
         for &ts in self

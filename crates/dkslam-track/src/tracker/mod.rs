@@ -141,10 +141,7 @@ impl Tracker {
         camera: PinholeCamera,
         home: &Mapper,
     ) -> Result<Self> {
-        check_usable(&home.map)?;
-        let mut t = Self::new(config, camera)?;
-        t.mode = ModeState::Localization(Vec::new());
-        Ok(t)
+        Self::in_map(config, camera, home, ModeState::Localization(Vec::new()))
     }
 
     /// A tracker that goes on mapping in the mapper's map (saved by an earlier run, same
@@ -162,9 +159,19 @@ impl Tracker {
         camera: PinholeCamera,
         home: &Mapper,
     ) -> Result<Self> {
+        Self::in_map(config, camera, home, ModeState::ContinuingInMap)
+    }
+
+    /// A tracker in `mode` in the mapper's map, refused unless relocalisation can work there.
+    fn in_map(
+        config: TrackerConfig,
+        camera: PinholeCamera,
+        home: &Mapper,
+        mode: ModeState,
+    ) -> Result<Self> {
         check_usable(&home.map)?;
         let mut t = Self::new(config, camera)?;
-        t.mode = ModeState::ContinuingInMap;
+        t.mode = mode;
         Ok(t)
     }
 

@@ -7,6 +7,10 @@ use super::home::{MappedKeyframe, Mapper};
 use super::Tracker;
 use crate::error::Result;
 use crate::mapping_thread::MappingThread;
+#[cfg(doc)]
+use crate::FrameReport;
+#[cfg(doc)]
+use dkslam_map::Map;
 
 impl Tracker {
     /// Runs the whole of each keyframe's local mapping on a mapping thread when `on` (the
