@@ -50,72 +50,7 @@ struct Cli {
 enum Command {
     /// Runs a sequence end to end; without --dataset, the built-in synthetic sequence (two
     /// orbits of the rendered room, 640x480, 600 frames, rendered on the fly).
-    Run {
-        /// Dataset kind and folder: `--dataset kitti PATH` (a KITTI odometry sequence folder
-        /// with image_0, times.txt, calib.txt), `euroc PATH` (mav0/), `tum PATH`.
-        #[arg(long, num_args = 2, value_names = ["KIND", "PATH"])]
-        dataset: Option<Vec<String>>,
-        /// The built-in synthetic sequence to render when no --dataset is given: room-orbit,
-        /// city-loop, exposure-jump, fast-motion, pure-rotation, static, textureless-corridor.
-        #[arg(long, default_value = "room-orbit")]
-        synthetic: String,
-        /// Speed factor of the synthetic sequence (frames scale with 1/speed).
-        #[arg(long, default_value_t = 1.0)]
-        speed: f64,
-        /// Configuration file (`dkslam config defaults` prints every field).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Camera from an ORB-SLAM3 settings file (`Camera1.fx`, ... or `Camera.fx`, ...;
-        /// PinHole only) instead of the dataset's calibration.
-        #[arg(long)]
-        camera: Option<PathBuf>,
-        /// Localisation only, in a map saved by an earlier run (its map.dkmap): no new
-        /// keyframes, no loop closing, poses in that map's frame.
-        #[arg(long, value_name = "MAP")]
-        localize_in: Option<PathBuf>,
-        /// Go on mapping in a map saved by an earlier run (the first frame is relocalised in
-        /// it; new keyframes and loops extend it, in its world frame).
-        #[arg(long, value_name = "MAP", conflicts_with = "localize_in")]
-        load_map: Option<PathBuf>,
-        /// Output folder.
-        #[arg(long, default_value = "out/run")]
-        out: PathBuf,
-        /// Process at most this many frames.
-        #[arg(long)]
-        frames: Option<usize>,
-        /// Start at this frame of the sequence (0-based), e.g. to go on with `--load-map`
-        /// where the saved run stopped.
-        #[arg(long, default_value_t = 0)]
-        start: usize,
-        /// Use the learned extractor (the bundled model unless the configuration names one).
-        #[arg(long)]
-        learned: bool,
-        /// Switch loop closing off.
-        #[arg(long)]
-        no_loop: bool,
-        /// Switch the photometric coarse stage on (the paper's coarse-to-fine tracking; off by
-        /// default, see docs/benchmarks.md "Tracking").
-        #[arg(long)]
-        coarse: bool,
-        /// Async mode: extraction, tracking and the global BA after a loop on their own threads
-        /// (the configuration's `mode = "async"` does the same; see also --local-ba-thread).
-        #[arg(long = "async")]
-        async_mode: bool,
-        /// Async mode with each keyframe's local BA on a mapping thread (the configuration's
-        /// `local_ba_thread = true`; docs/benchmarks.md, "End to end").
-        #[arg(long)]
-        local_ba_thread: bool,
-        /// Async mode with each keyframe's whole local mapping (triangulation, fusion,
-        /// culling, local BA) on a mapping thread while the next frames are tracked against a
-        /// snapshot of the map (the configuration's `mapping_thread = true`; docs/benchmarks.md,
-        /// "Mapping thread").
-        #[arg(long)]
-        mapping_thread: bool,
-        /// Write a rerun recording (.rrd: camera path, keyframes, map points, image with
-        /// keypoints) to this file; needs a build with `--features rerun`.
-        #[arg(long, value_name = "FILE.rrd")]
-        rerun: Option<PathBuf>,
-    },
+    Run(RunOptions),
     /// Configuration files.
     Config {
         #[command(subcommand)]
@@ -376,25 +311,7 @@ fn main() {
         .init();
     let cli = Cli::parse();
     let result = match &cli.command {
-        Command::Run {
-            dataset,
-            synthetic,
-            speed,
-            config,
-            camera,
-            localize_in,
-            load_map,
-            out,
-            frames,
-            start,
-            learned,
-            no_loop,
-            coarse,
-            async_mode,
-            local_ba_thread,
-            mapping_thread,
-            rerun,
-        } => {
+        Command::Run(given) => {
             // Ctrl-C stops after the current frame; everything up to it is still written.
             let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
             let flag = stop.clone();
@@ -404,24 +321,8 @@ fn main() {
                 eprintln!("dkslam: Ctrl-C handler not installed: {e}");
             }
             let opts = RunOptions {
-                dataset: dataset.clone(),
-                synthetic: synthetic.clone(),
-                speed: *speed,
-                config: config.clone(),
-                camera: camera.clone(),
-                localize_in: localize_in.clone(),
-                load_map: load_map.clone(),
-                out: out.clone(),
-                frames: *frames,
-                start: *start,
-                learned: *learned,
-                no_loop: *no_loop,
-                coarse: *coarse,
-                async_mode: *async_mode,
-                local_ba_thread: *local_ba_thread,
-                mapping_thread: *mapping_thread,
-                rerun: rerun.clone(),
                 stop: Some(stop),
+                ..given.clone()
             };
             runner::run(&opts).map(|s| {
                 out!("{}", s.text.trim_end());
@@ -470,5 +371,25 @@ fn main() {
     if let Err(e) = result {
         eprintln!("dkslam: error: {}", describe(&e));
         std::process::exit(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_options_default_to_what_the_command_line_defaults_to() {
+        let cli = Cli::try_parse_from(["dkslam", "run"]).expect("parse");
+        let Command::Run(given) = cli.command else {
+            panic!("not a run");
+        };
+        assert_eq!(format!("{given:?}"), format!("{:?}", RunOptions::default()));
+        let cli =
+            Cli::try_parse_from(["dkslam", "run", "--async", "--frames", "3"]).expect("parse");
+        let Command::Run(given) = cli.command else {
+            panic!("not a run");
+        };
+        assert!(given.async_mode && given.frames == Some(3));
     }
 }

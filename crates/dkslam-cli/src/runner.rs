@@ -19,47 +19,79 @@ use image::GrayImage;
 
 use dkslam::{ExtractorKind, Slam, SlamConfig};
 
-/// What `dkslam run` was asked to do.
-#[derive(Clone, Debug)]
+/// What `dkslam run` was asked to do: its command-line options (their help is these docs),
+/// and the fields of a run started from code (`RunOptions::default()` gives the command's
+/// defaults).
+#[derive(Clone, Debug, clap::Args)]
 pub struct RunOptions {
-    /// `[kind, path]` (kind: kitti, euroc, tum); `None`: the synthetic sequence.
+    /// Dataset kind and folder: `--dataset kitti PATH` (a KITTI odometry sequence folder
+    /// with image_0, times.txt, calib.txt), `euroc PATH` (mav0/), `tum PATH`; without it, the
+    /// synthetic sequence.
+    #[arg(long, num_args = 2, value_names = ["KIND", "PATH"])]
     pub dataset: Option<Vec<String>>,
-    /// Synthetic preset name (when no dataset).
+    /// The built-in synthetic sequence to render when no --dataset is given: room-orbit,
+    /// city-loop, exposure-jump, fast-motion, pure-rotation, static, textureless-corridor.
+    #[arg(long, default_value = "room-orbit")]
     pub synthetic: String,
-    /// Synthetic speed factor.
+    /// Speed factor of the synthetic sequence (frames scale with 1/speed).
+    #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
-    /// Configuration file.
+    /// Configuration file (`dkslam config defaults` prints every field).
+    #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Camera from an ORB-SLAM3 settings file instead of the dataset's calibration.
+    /// Camera from an ORB-SLAM3 settings file (`Camera1.fx`, ... or `Camera.fx`, ...;
+    /// PinHole only) instead of the dataset's calibration.
+    #[arg(long)]
     pub camera: Option<PathBuf>,
-    /// Localisation only, in the map saved at this path ([`dkslam::Slam::localize_in`]).
+    /// Localisation only, in a map saved by an earlier run (its map.dkmap): no new
+    /// keyframes, no loop closing, poses in that map's frame ([`dkslam::Slam::localize_in`]).
+    #[arg(long, value_name = "MAP")]
     pub localize_in: Option<PathBuf>,
-    /// Go on mapping in the map saved at this path ([`dkslam::Slam::load_map`]).
+    /// Go on mapping in a map saved by an earlier run (the first frame is relocalised in
+    /// it; new keyframes and loops extend it, in its world frame; [`dkslam::Slam::load_map`]).
+    #[arg(long, value_name = "MAP", conflicts_with = "localize_in")]
     pub load_map: Option<PathBuf>,
     /// Output folder.
+    #[arg(long, default_value = "out/run")]
     pub out: PathBuf,
-    /// At most this many frames.
+    /// Process at most this many frames.
+    #[arg(long)]
     pub frames: Option<usize>,
-    /// Start at this frame of the sequence (0-based; with `load_map`, to go on where the
-    /// saved run stopped).
+    /// Start at this frame of the sequence (0-based), e.g. to go on with `--load-map`
+    /// where the saved run stopped.
+    #[arg(long, default_value_t = 0)]
     pub start: usize,
-    /// Use the learned extractor.
+    /// Use the learned extractor (the bundled model unless the configuration names one).
+    #[arg(long)]
     pub learned: bool,
-    /// Loop closing off.
+    /// Switch loop closing off.
+    #[arg(long)]
     pub no_loop: bool,
-    /// Coarse stage on.
+    /// Switch the photometric coarse stage on (the paper's coarse-to-fine tracking; off by
+    /// default, see docs/benchmarks.md "Tracking").
+    #[arg(long)]
     pub coarse: bool,
-    /// Async mode ([`dkslam::AsyncSlam`]) whatever the configuration says.
+    /// Async mode ([`dkslam::AsyncSlam`]): extraction, tracking and the global BA after a loop
+    /// on their own threads (the configuration's `[threading] kind = "async"` does the same;
+    /// see also --local-ba-thread).
+    #[arg(long = "async")]
     pub async_mode: bool,
-    /// Async mode with the local BA on a thread of its own
-    /// ([`dkslam::LocalMapping::LocalBaThread`]).
+    /// Async mode with each keyframe's local BA on a thread of its own (the configuration's
+    /// `local_mapping = "local-ba-thread"`; docs/benchmarks.md, "End to end").
+    #[arg(long)]
     pub local_ba_thread: bool,
-    /// Async mode with the whole of local mapping on a mapping thread
-    /// ([`dkslam::LocalMapping::MappingThread`]; it supersedes `local_ba_thread`).
+    /// Async mode with each keyframe's whole local mapping (triangulation, fusion, culling,
+    /// local BA) on a mapping thread while the next frames are tracked against a snapshot of
+    /// the map (the configuration's `local_mapping = "mapping-thread"`; it supersedes
+    /// --local-ba-thread; docs/benchmarks.md, "Mapping thread").
+    #[arg(long)]
     pub mapping_thread: bool,
-    /// Write a rerun recording of the run here (needs the `rerun` cargo feature).
+    /// Write a rerun recording (.rrd: camera path, keyframes, map points, image with
+    /// keypoints) to this file; needs a build with `--features rerun`.
+    #[arg(long, value_name = "FILE.rrd")]
     pub rerun: Option<PathBuf>,
     /// Stop (cleanly) when this flag is set, e.g. by a Ctrl-C handler.
+    #[arg(skip)]
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 

@@ -19,6 +19,29 @@ pub struct Keypoint {
     pub angle: Option<f32>,
 }
 
+impl Keypoint {
+    /// A keypoint detected at pixel `(x, y)` of pyramid `level`, whose scale relative to level
+    /// 0 is `scale`: its position is moved from the level's pixel centre to level 0's (the
+    /// area-resampling convention of the pyramid).
+    pub fn at_level(
+        x: u32,
+        y: u32,
+        level: usize,
+        scale: f32,
+        score: f32,
+        angle: Option<f32>,
+    ) -> Self {
+        Self {
+            x: (x as f32 + 0.5) * scale - 0.5,
+            y: (y as f32 + 0.5) * scale - 0.5,
+            level: level as u8,
+            scale,
+            score,
+            angle,
+        }
+    }
+}
+
 /// Keypoints of one image with their descriptors (same order).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Features {

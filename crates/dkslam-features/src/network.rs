@@ -291,15 +291,8 @@ impl FeatureExtractor for NetworkExtractor {
             let pts: Vec<(f32, f32)> = chosen.iter().map(|c| (c.x as f32, c.y as f32)).collect();
             let (floats, bins) = describe(&desc, hc, wc, &pts);
             for c in &chosen {
-                out.keypoints.push(Keypoint {
-                    // Level pixel centre to level-0 pixel centre (area resampling convention).
-                    x: (c.x as f32 + 0.5) * scale - 0.5,
-                    y: (c.y as f32 + 0.5) * scale - 0.5,
-                    level: level as u8,
-                    scale,
-                    score: c.score,
-                    angle: None,
-                });
+                out.keypoints
+                    .push(Keypoint::at_level(c.x, c.y, level, scale, c.score, None));
             }
             out.descriptors.extend(floats);
             out.binary.extend(bins);

@@ -260,14 +260,14 @@ impl FeatureExtractor for OrbExtractor {
                         d.set_bit(i, true);
                     }
                 }
-                out.keypoints.push(Keypoint {
-                    x: (c.x as f32 + 0.5) * scale - 0.5,
-                    y: (c.y as f32 + 0.5) * scale - 0.5,
-                    level: level as u8,
+                out.keypoints.push(Keypoint::at_level(
+                    c.x,
+                    c.y,
+                    level,
                     scale,
-                    score: c.score,
-                    angle: Some(angle),
-                });
+                    c.score,
+                    Some(angle),
+                ));
                 out.binary.push(d);
             }
         }
