@@ -27,18 +27,6 @@ macro_rules! out {
 
 /// The error and its causes, each cause once (an I/O error's message often repeats its
 /// source's).
-fn describe(e: &anyhow::Error) -> String {
-    let mut text = e.to_string();
-    for cause in e.chain().skip(1) {
-        let c = cause.to_string();
-        if !text.contains(&c) {
-            text.push_str(": ");
-            text.push_str(&c);
-        }
-    }
-    text
-}
-
 #[derive(Parser, Debug)]
 #[command(name = "dkslam", version, about = "DK-SLAM monocular visual SLAM")]
 struct Cli {
@@ -369,7 +357,7 @@ fn main() {
         Command::SetupOrt { dest, force } => setup_ort(dest.as_deref(), *force),
     };
     if let Err(e) = result {
-        eprintln!("dkslam: error: {}", describe(&e));
+        eprintln!("dkslam: error: {}", runner::describe_error(&e));
         std::process::exit(1);
     }
 }

@@ -90,6 +90,12 @@ pub struct RunOptions {
     /// keypoints) to this file; needs a build with `--features rerun`.
     #[arg(long, value_name = "FILE.rrd")]
     pub rerun: Option<PathBuf>,
+    /// What to do with a frame whose image cannot be used (it does not decode, is half
+    /// written, or has another size): `skip` it with a warning, marked lost with its reason in
+    /// timings.csv, and go on; or `stop` the run there, with exit status 1 after every output
+    /// of the frames before it is written.
+    #[arg(long, value_enum, default_value_t = OnBadFrame::Skip)]
+    pub on_bad_frame: OnBadFrame,
     /// Stop (cleanly) when this flag is set, e.g. by a Ctrl-C handler.
     #[arg(skip)]
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
@@ -115,9 +121,35 @@ impl Default for RunOptions {
             local_ba_thread: false,
             mapping_thread: false,
             rerun: None,
+            on_bad_frame: OnBadFrame::Skip,
             stop: None,
         }
     }
+}
+
+/// An error with its causes, each said once (a cause whose text the message already holds is
+/// left out).
+pub fn describe_error(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            text.push_str(": ");
+            text.push_str(&c);
+        }
+    }
+    text
+}
+
+/// `--on-bad-frame`: what a run does with a frame whose image cannot be used.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnBadFrame {
+    /// Warn, mark the frame lost (`BadFrame` with its reason in timings.csv) and go on.
+    #[default]
+    Skip,
+    /// End the run at the frame (exit status 1), after writing every output of the frames
+    /// before it.
+    Stop,
 }
 
 /// What a run did.
@@ -167,18 +199,19 @@ impl Source<'_> {
             Self::Synthetic { seq, .. } => seq.len(),
         }
     }
-    /// Frame `i`: its index in the sequence, timestamp and image.
-    fn frame(&mut self, i: usize) -> Result<(u64, i64, GrayImage)> {
+    /// Frame `i`: its index in the sequence, timestamp and image (or why the image cannot be
+    /// read: the frame itself is still there).
+    fn frame(&mut self, i: usize) -> Result<(u64, i64, Result<GrayImage>)> {
         match self {
             Self::Dataset(d) => {
                 let f = d.frame(i).context("frame index past the end")?;
-                let image = f.load_gray().with_context(|| format!("frame {i}"))?;
+                let image = f.load_gray().with_context(|| format!("frame {i}"));
                 Ok((f.index as u64, f.timestamp_ns, image))
             }
             Self::Synthetic { seq, renderer, .. } => Ok((
                 i as u64,
                 seq.timestamps_ns[i],
-                seq.render_frame(renderer, i),
+                Ok(seq.render_frame(renderer, i)),
             )),
         }
     }
@@ -190,7 +223,9 @@ impl Source<'_> {
     }
 }
 
-fn open_dataset(v: &[String]) -> Result<Box<dyn Dataset>> {
+/// Opens `--dataset KIND PATH`; `camera` (from `--camera`) is the one a TUM folder is read
+/// with, whatever its name says.
+fn open_dataset(v: &[String], camera: Option<PinholeCamera>) -> Result<Box<dyn Dataset>> {
     let [kind, path] = v else {
         bail!("--dataset needs KIND PATH");
     };
@@ -212,7 +247,7 @@ fn open_dataset(v: &[String]) -> Result<Box<dyn Dataset>> {
             Box::new(EurocMav::open(&path).with_context(|| format!("opening {}", path.display()))?)
         }
         Kind::Tum => Box::new(
-            TumRgbd::open(&path, None).with_context(|| format!("opening {}", path.display()))?,
+            TumRgbd::open(&path, camera).with_context(|| format!("opening {}", path.display()))?,
         ),
     })
 }
@@ -249,6 +284,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         local_ba_thread,
         mapping_thread,
         rerun,
+        on_bad_frame,
         stop,
     } = opts;
     let (speed, frames, learned, no_loop, coarse) = (*speed, *frames, *learned, *no_loop, *coarse);
@@ -291,10 +327,16 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     }
     let concurrent_mapping = cfg.threading.local_mapping() == dkslam::LocalMapping::MappingThread;
     let local_ba_thread = cfg.threading.local_mapping() == dkslam::LocalMapping::LocalBaThread;
+    // The camera of `--camera`, read first: a reader that needs one to open the folder (TUM)
+    // takes it.
+    let user_camera = camera_file
+        .as_ref()
+        .map(|p| dkslam_data::calib::read_orbslam3_settings(p))
+        .transpose()?;
     let seq;
     let textures;
     let mut data = match dataset {
-        Some(d) => Source::Dataset(open_dataset(d)?),
+        Some(d) => Source::Dataset(open_dataset(d, user_camera)?),
         None => {
             let preset: Preset = synthetic
                 .parse()
@@ -315,8 +357,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         }
     };
     let mut camera = data.camera();
-    if let Some(p) = camera_file {
-        let c = dkslam_data::calib::read_orbslam3_settings(p)?;
+    if let (Some(p), Some(c)) = (camera_file, user_camera) {
         if (c.width, c.height) != (camera.width, camera.height) {
             bail!(
                 "{}: the camera is {}x{}, the images of {} are {}x{}",
@@ -472,6 +513,10 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         Driver::Sync(Box::new(slam))
     };
     let mut submit_error = None;
+    let (width, height) = (camera.width, camera.height);
+    // `--on-bad-frame stop`: the frame that ended the run, and why.
+    let mut bad_stop: Option<String> = None;
+    let mut skipped = 0usize;
     for k in first..end {
         if stopped() {
             eprintln!(
@@ -482,6 +527,41 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             break;
         }
         let (frame_index, timestamp_ns, image) = data.frame(k)?;
+        let image = image.and_then(|im| {
+            if im.dimensions() == (width, height) {
+                Ok(im)
+            } else {
+                bail!(
+                    "frame {k}: image is {}x{}, the camera is {width}x{height}",
+                    im.width(),
+                    im.height()
+                )
+            }
+        });
+        let image = match image {
+            Ok(im) => im,
+            Err(e) if *on_bad_frame == OnBadFrame::Stop => {
+                bad_stop = Some(describe_error(&e));
+                break;
+            }
+            Err(e) => {
+                let reason = describe_error(&e);
+                eprintln!("dkslam: warning: {reason}: skipped, marked lost (--on-bad-frame stop ends the run at such a frame)");
+                skipped += 1;
+                index_of.insert(timestamp_ns, frame_index);
+                inputs.push((frame_index, timestamp_ns));
+                match &mut driver {
+                    Driver::Sync(slam) => record(&slam.skip_frame(timestamp_ns, &reason)?)?,
+                    Driver::Async(run) => {
+                        if let Err(e) = run.skip_frame(timestamp_ns, &reason) {
+                            submit_error = Some(e);
+                            break;
+                        }
+                    }
+                }
+                continue;
+            }
+        };
         match &mut driver {
             Driver::Sync(slam) => {
                 let o = slam.process(&image, timestamp_ns)?;
@@ -530,24 +610,26 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     // KITTI: one line per input frame, as kitti-odom-eval and evo's `kitti` mode expect; a frame
     // without a pose in the final map (untracked, or in an earlier map) repeats the previous
     // pose (the first pose for frames before it). TUM: tracked frames only, with timestamps.
+    // Without any pose (nothing tracked) the file is written empty: there is no pose to
+    // repeat, and a made-up one would be scored as if it had been estimated.
     let by_index: BTreeMap<u64, Se3> = poses.iter().map(|&(i, _, p)| (i, p)).collect();
+    let mut every = Vec::with_capacity(n);
     if let Some(&first) = by_index.values().next() {
         let mut last = first;
-        let mut every = Vec::with_capacity(n);
         for &(i, t) in &inputs {
             if let Some(p) = by_index.get(&i) {
                 last = *p;
             }
             every.push((i, t, last));
         }
-        let mut kitti = to_trajectory(&every);
-        kitti.explicit_frames = false;
-        write_trajectory(
-            &out.join("trajectory_kitti.txt"),
-            &kitti,
-            TrajectoryFormat::Kitti,
-        )?;
     }
+    let mut kitti = to_trajectory(&every);
+    kitti.explicit_frames = false;
+    write_trajectory(
+        &out.join("trajectory_kitti.txt"),
+        &kitti,
+        TrajectoryFormat::Kitti,
+    )?;
     let kfs: Vec<(u64, i64, Se3)> = slam
         .keyframe_trajectory()
         .into_iter()
@@ -560,8 +642,13 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     )?;
     slam.save_map(&out.join("map.dkmap"))?;
     let mut summary = format!(
-        "sequence {}\nframes {n}\ntracked {tracked} ({:.1} %)\nmaps {}\nframes in the final map {}\nkeyframes {}\nlandmarks {}\nloops {}\nwall {:.1} s ({:.2} frames/s)\n",
+        "sequence {}\nframes {n}{}\ntracked {tracked} ({:.1} %)\nmaps {}\nframes in the final map {}\nkeyframes {}\nlandmarks {}\nloops {}\nwall {:.1} s ({:.2} frames/s)\n",
         data.name(),
+        if skipped > 0 {
+            format!(" ({skipped} with an unusable image, skipped)")
+        } else {
+            String::new()
+        },
         100.0 * tracked as f64 / n.max(1) as f64,
         slam.archived_maps().len() + 1,
         poses.len(),
@@ -581,6 +668,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "mapping_thread": concurrent_mapping,
         "frames": n,
         "tracked": tracked,
+        "bad_frames_skipped": skipped,
         "maps": slam.archived_maps().len() + 1,
         "final_map_frames": poses.len(),
         "keyframes": slam.map().num_keyframes(),
@@ -654,6 +742,13 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     std::fs::write(out.join("summary.txt"), &summary)
         .with_context(|| format!("writing {}", out.join("summary.txt").display()))?;
     eprintln!("wrote {}", out.display());
+    if let Some(reason) = bad_stop {
+        bail!(
+            "{reason} (--on-bad-frame stop: the run ended there; the outputs of the {n} frames \
+             before it are written in {})",
+            out.display()
+        );
+    }
     Ok(RunSummary {
         text: summary,
         json,
@@ -682,6 +777,18 @@ fn add_rerun_observer(_slam: &mut Slam, path: &std::path::Path) -> Result<()> {
 /// `TwoView(LowParallax{model:Homography;parallax_deg:0.41})`). Empty for tracked frames.
 fn csv_reason(state: &dkslam_track::TrackingState) -> String {
     use dkslam_track::TrackingState;
+    if let TrackingState::Lost(dkslam_track::LostReason::BadFrame { reason }) = state {
+        // The reader's message as it is, in one field.
+        let r: String = reason
+            .chars()
+            .map(|c| match c {
+                ',' => ';',
+                '"' | '\n' | '\r' => ' ',
+                c => c,
+            })
+            .collect();
+        return format!("BadFrame: {r}");
+    }
     let reason = match state {
         TrackingState::NotInitialised(s) => format!("{s:?}"),
         TrackingState::Lost(r) => format!("{r:?}"),

@@ -406,3 +406,183 @@ fn an_installed_dkslam_finds_onnxruntime_in_the_user_cache() {
     assert_success(&o);
     assert!(tmp.path().join("out2/summary.json").is_file());
 }
+
+/// The room orbit rendered at 320x240, `frames` frames, in KITTI layout under `dir/seq`.
+fn room_orbit_kitti(dir: &Path, frames: usize) -> PathBuf {
+    use dkslam_data::synth::{write_sequence, Layouts, Preset, Sequence, SequenceSpec};
+    let mut spec = SequenceSpec::new(Preset::RoomOrbit);
+    (spec.width, spec.height, spec.frames, spec.texture_size) = (320, 240, Some(frames), 256);
+    let seq = Sequence::new(&spec).expect("sequence");
+    let dst = dir.join("seq");
+    let layouts = Layouts {
+        kitti: true,
+        euroc: false,
+    };
+    write_sequence(&seq, &dst, layouts, |_, _| {}).expect("rendered");
+    dst
+}
+
+#[test]
+fn a_corrupt_frame_mid_run_is_skipped_or_ends_the_run_with_every_output_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = room_orbit_kitti(dir.path(), 44);
+    // Frame 36 is cut short, as a copy interrupted mid-file leaves it.
+    let png = seq.join("image_0/000036.png");
+    let bytes = std::fs::read(&png).unwrap();
+    std::fs::write(&png, &bytes[..bytes.len() / 3]).unwrap();
+    let seq_arg = seq.to_str().unwrap();
+
+    // skip (the default): a warning, the frame lost with its reason, the run goes on.
+    let o = run_in(dir.path(), &["--dataset", "kitti", seq_arg], "skip");
+    assert_success(&o);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("warning") && err.contains("000036.png"),
+        "{err}"
+    );
+    let out = dir.path().join("skip");
+    let timings = std::fs::read_to_string(out.join("timings.csv")).unwrap();
+    assert_eq!(timings.lines().count(), 45, "header + one line per frame");
+    let row = timings.lines().nth(37).unwrap();
+    assert!(
+        row.starts_with("36,") && row.contains(",Lost,") && row.contains("BadFrame"),
+        "{row}"
+    );
+    assert_eq!(row.split(',').count(), 14, "one reason field: {row}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames"], 44);
+    assert_eq!(summary["bad_frames_skipped"], 1);
+    // Tracking goes on across the gap (this sequence initialises at frame 20 at this size).
+    assert!(summary["tracked"].as_u64().unwrap() >= 20, "{summary}");
+    for row in timings.lines().skip(38) {
+        assert!(row.contains(",Ok,"), "after the bad frame: {row}");
+    }
+    let kitti = std::fs::read_to_string(out.join("trajectory_kitti.txt")).unwrap();
+    assert_eq!(
+        kitti.lines().count(),
+        44,
+        "one line per frame, the bad one too"
+    );
+
+    // stop: status 1 naming the frame, after every output of the frames before it.
+    let o = run_in(
+        dir.path(),
+        &["--dataset", "kitti", seq_arg, "--on-bad-frame", "stop"],
+        "stop",
+    );
+    assert_refused(&o, &["000036.png", "--on-bad-frame stop"]);
+    let out = dir.path().join("stop");
+    for f in [
+        "trajectory_tum.txt",
+        "trajectory_kitti.txt",
+        "keyframes_tum.txt",
+        "map.dkmap",
+        "timings.csv",
+        "summary.txt",
+        "summary.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames"], 36);
+    let kitti = std::fs::read_to_string(out.join("trajectory_kitti.txt")).unwrap();
+    assert_eq!(kitti.lines().count(), 36);
+}
+
+#[test]
+fn a_run_that_tracks_nothing_still_writes_every_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = room_orbit_kitti(dir.path(), 6);
+    // Every frame black: nothing to track.
+    let first = image::open(seq.join("image_0/000000.png"))
+        .unwrap()
+        .to_luma8();
+    let black = image::GrayImage::new(first.width(), first.height());
+    for i in 0..6 {
+        black.save(seq.join(format!("image_0/{i:06}.png"))).unwrap();
+    }
+    let summary = run_ok(
+        dir.path(),
+        &["--dataset", "kitti", seq.to_str().unwrap()],
+        "black",
+    );
+    assert_eq!(summary["tracked"], 0);
+    let out = dir.path().join("black");
+    for f in [
+        "trajectory_tum.txt",
+        "trajectory_kitti.txt",
+        "keyframes_tum.txt",
+        "map.dkmap",
+        "timings.csv",
+        "summary.txt",
+        "summary.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // No pose to repeat: the KITTI file is there, empty, rather than made up.
+    assert_eq!(
+        std::fs::read_to_string(out.join("trajectory_kitti.txt")).unwrap(),
+        ""
+    );
+}
+
+#[test]
+fn the_given_camera_opens_a_tum_folder_of_any_name_and_size() {
+    let dir = tempfile::tempdir().unwrap();
+    // A TUM-layout folder (rgb.txt, rgb/) whose name says no freiburg sensor, of 320x240 images
+    // (no TUM sensor has that size).
+    let seq = dir.path().join("my_desk");
+    std::fs::create_dir_all(seq.join("rgb")).unwrap();
+    let src = root().join("fixtures/synth/city-loop/image_0");
+    let mut list = String::from("# color images\n# timestamp filename\n");
+    for i in 0..5 {
+        let t = format!("1305031102.{:06}", 100_000 + 33_333 * i);
+        std::fs::copy(
+            src.join(format!("{i:06}.png")),
+            seq.join(format!("rgb/{t}.png")),
+        )
+        .unwrap();
+        list.push_str(&format!("{t} rgb/{t}.png\n"));
+    }
+    std::fs::write(seq.join("rgb.txt"), list).unwrap();
+    let settings = dir.path().join("cam.yaml");
+    std::fs::write(
+        &settings,
+        "%YAML:1.0\nCamera.type: \"PinHole\"\nCamera1.fx: 249.6\nCamera1.fy: 249.6\nCamera1.cx: 159.5\nCamera1.cy: 119.5\nCamera.width: 320\nCamera.height: 240\n",
+    )
+    .unwrap();
+    let seq_arg = seq.to_str().unwrap();
+    // Without a camera the name is the problem, and the message says so.
+    let o = run_in(dir.path(), &["--dataset", "tum", seq_arg], "none");
+    assert_refused(&o, &["freiburg"]);
+    // With one, the folder opens at its own size.
+    let summary = run_ok(
+        dir.path(),
+        &[
+            "--dataset",
+            "tum",
+            seq_arg,
+            "--camera",
+            settings.to_str().unwrap(),
+        ],
+        "given",
+    );
+    assert_eq!(summary["frames"], 5);
+    // Renamed as a freiburg sequence, the given camera still wins over the name's 640x480.
+    let fr1 = dir.path().join("rgbd_dataset_freiburg1_desk");
+    std::fs::rename(&seq, &fr1).unwrap();
+    let summary = run_ok(
+        dir.path(),
+        &[
+            "--dataset",
+            "tum",
+            fr1.to_str().unwrap(),
+            "--camera",
+            settings.to_str().unwrap(),
+        ],
+        "fr1",
+    );
+    assert_eq!(summary["frames"], 5);
+}

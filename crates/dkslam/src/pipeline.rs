@@ -80,6 +80,18 @@ pub(crate) fn merge_global_ba(
     Ok(Some(r))
 }
 
+/// What the caller hands to the extraction thread.
+enum Input {
+    Image(usize, GrayImage, i64),
+    Skip(i64, String),
+}
+
+/// What the extraction thread hands to the tracking thread.
+enum Work {
+    Frame(Extracted),
+    Skip(i64, String),
+}
+
 /// The SLAM system in async mode: [`AsyncSlam::submit`] hands an image over and returns at
 /// once (it blocks only while [`QUEUE_FRAMES`] images wait for extraction); the outcomes come
 /// back in frame order through [`AsyncSlam::try_recv`] / [`AsyncSlam::recv`];
@@ -104,7 +116,7 @@ pub(crate) fn merge_global_ba(
 pub struct AsyncSlam {
     input: InputCheck,
     extractor_name: String,
-    images: Option<SyncSender<(usize, GrayImage, i64)>>,
+    images: Option<SyncSender<Input>>,
     outcomes: Receiver<crate::Result<FrameOutcome>>,
     extraction: Option<JoinHandle<Box<dyn FeatureExtractor>>>,
     tracking: Option<JoinHandle<Core>>,
@@ -155,15 +167,20 @@ impl AsyncSlam {
             LocalMapping::LocalBaThread => core.run_local_ba_on_a_thread()?,
             LocalMapping::MappingThread => core.run_local_mapping_on_a_thread()?,
         }
-        let (images, image_rx) = mpsc::sync_channel::<(usize, GrayImage, i64)>(QUEUE_FRAMES);
-        let (features, feature_rx) = mpsc::sync_channel::<crate::Result<Extracted>>(QUEUE_FRAMES);
+        let (images, image_rx) = mpsc::sync_channel::<Input>(QUEUE_FRAMES);
+        let (features, feature_rx) = mpsc::sync_channel::<crate::Result<Work>>(QUEUE_FRAMES);
         let (outcome_tx, outcomes) = mpsc::channel();
         let spawn_error = |what: &str, e: std::io::Error| {
             SlamError::Pipeline(format!("cannot start the {what} thread: {e}"))
         };
         let extraction = dkslam_base::thread::spawn("extract", move || {
-            for (index, image, timestamp_ns) in image_rx {
-                let e = extract(extractor.as_mut(), index, &image, timestamp_ns);
+            for input in image_rx {
+                let e = match input {
+                    Input::Image(index, image, timestamp_ns) => {
+                        extract(extractor.as_mut(), index, &image, timestamp_ns).map(Work::Frame)
+                    }
+                    Input::Skip(timestamp_ns, reason) => Ok(Work::Skip(timestamp_ns, reason)),
+                };
                 let failed = e.is_err();
                 if features.send(e).is_err() || failed {
                     break;
@@ -174,7 +191,10 @@ impl AsyncSlam {
         .map_err(|e| spawn_error("extraction", e))?;
         let tracking = dkslam_base::thread::spawn("track", move || {
             for e in feature_rx {
-                let out = e.and_then(|e| core.process(e));
+                let out = e.and_then(|w| match w {
+                    Work::Frame(e) => core.process(e),
+                    Work::Skip(timestamp_ns, reason) => Ok(core.skip(timestamp_ns, &reason)),
+                });
                 let failed = out.is_err();
                 if outcome_tx.send(out).is_err() || failed {
                     break;
@@ -223,9 +243,33 @@ impl AsyncSlam {
         let (w, h) = (image.width(), image.height());
         let mut check = self.input;
         let index = check.admit(w, h, timestamp_ns)?;
-        sender.send((index, image, timestamp_ns)).map_err(|_| {
-            SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
-        })?;
+        sender
+            .send(Input::Image(index, image, timestamp_ns))
+            .map_err(|_| {
+                SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
+            })?;
+        self.input = check;
+        self.pending += 1;
+        Ok(())
+    }
+
+    /// Hands over a frame whose image could not be used, as [`Slam::skip_frame`] does: its
+    /// outcome comes back in order, untracked.
+    ///
+    /// # Errors
+    /// [`SlamError::Timestamp`] at once; [`SlamError::Pipeline`] when the pipeline has stopped.
+    pub fn skip_frame(&mut self, timestamp_ns: i64, reason: &str) -> crate::Result<()> {
+        let sender = self
+            .images
+            .as_ref()
+            .ok_or_else(|| SlamError::Pipeline("finished".into()))?;
+        let mut check = self.input;
+        check.admit_skipped(timestamp_ns)?;
+        sender
+            .send(Input::Skip(timestamp_ns, reason.to_string()))
+            .map_err(|_| {
+                SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
+            })?;
         self.input = check;
         self.pending += 1;
         Ok(())

@@ -142,6 +142,22 @@ impl InputCheck {
         Ok(index)
     }
 
+    /// The index of a frame that comes without a usable image ([`Slam::skip_frame`]): only
+    /// its timestamp is checked.
+    pub(crate) fn admit_skipped(&mut self, timestamp_ns: i64) -> crate::Result<usize> {
+        let index = self.frames;
+        if let Some(previous_ns) = self.last_timestamp.filter(|&p| timestamp_ns <= p) {
+            return Err(SlamError::Timestamp {
+                index,
+                timestamp_ns,
+                previous_ns,
+            });
+        }
+        self.frames += 1;
+        self.last_timestamp = Some(timestamp_ns);
+        Ok(index)
+    }
+
     pub(crate) fn frames(&self) -> usize {
         self.frames
     }
@@ -267,6 +283,11 @@ impl Core {
             }
             outcome.loop_time += t;
         }
+        Ok(self.finish_frame(outcome))
+    }
+
+    /// The end of every frame: the state change and the frame go to the observers.
+    fn finish_frame(&mut self, mut outcome: FrameOutcome) -> FrameOutcome {
         if self
             .last_state
             .as_ref()
@@ -288,7 +309,22 @@ impl Core {
         for o in &mut self.observers {
             o.frame(&outcome);
         }
-        Ok(outcome)
+        outcome
+    }
+
+    /// A frame whose image could not be used ([`Slam::skip_frame`]): untracked, in its place.
+    pub(crate) fn skip(&mut self, timestamp_ns: i64, reason: &str) -> FrameOutcome {
+        let report = self
+            .tracker
+            .skip_frame(&mut self.mapper, timestamp_ns, reason);
+        self.finish_frame(FrameOutcome {
+            report,
+            loop_closure: None,
+            loop_time: Duration::ZERO,
+            global_ba_merged: None,
+            map_keyframes: 0,
+            loops_closed: 0,
+        })
     }
 
     /// Keyframes mapped (in place, or back from the mapping thread; the map must be here):
@@ -576,6 +612,20 @@ impl Slam {
             .admit(image.width(), image.height(), timestamp_ns)?;
         let e = extract(self.extractor.as_mut(), index, image, timestamp_ns)?;
         self.core.process(e)
+    }
+
+    /// Records a frame whose image could not be used (a file that does not decode, half
+    /// written, of the wrong size) so that the run goes on: the frame keeps its index and its
+    /// place in the trajectory, untracked, with
+    /// [`dkslam_track::LostReason::BadFrame`] and `reason` in its report. A frame that
+    /// [`Slam::process`] refused (an error) may be given here instead; the `Slam` is unchanged
+    /// by the refusal either way.
+    ///
+    /// # Errors
+    /// [`SlamError::Timestamp`] when `timestamp_ns` is not after the previous frame's.
+    pub fn skip_frame(&mut self, timestamp_ns: i64, reason: &str) -> crate::Result<FrameOutcome> {
+        self.input.admit_skipped(timestamp_ns)?;
+        Ok(self.core.skip(timestamp_ns, reason))
     }
 
     /// Every frame of the current map, `(timestamp, world_from_cam)` (`None` when not tracked),

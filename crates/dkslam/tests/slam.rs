@@ -431,3 +431,69 @@ fn the_rerun_observer_writes_a_recording() {
     let e = dkslam::RerunObserver::create(&bad, &seq.camera, 1).unwrap_err();
     assert!(e.to_string().contains("missing"), "{e}");
 }
+
+#[test]
+fn a_bad_image_mid_run_is_refused_then_skipped_and_tracking_goes_on() {
+    let seq = sequence(40);
+    let bad = 25;
+    let config = || SlamConfig {
+        loop_closing: dkslam_loop::LoopConfig {
+            enabled: false,
+            ..Default::default()
+        },
+        ..SlamConfig::default()
+    };
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let images: Vec<_> = (0..seq.len())
+        .map(|i| seq.render_frame(&mut renderer, i))
+        .collect();
+    let ts = &seq.timestamps_ns;
+
+    // Sync: the library refuses the bad image with a typed error and stays as it was.
+    let mut slam = Slam::new(config(), seq.camera).unwrap();
+    let mut outcomes = Vec::new();
+    for (i, image) in images.iter().enumerate() {
+        if i == bad {
+            let small = image::GrayImage::new(10, 10);
+            match slam.process(&small, ts[i]) {
+                Err(SlamError::ImageSize { index, .. }) => assert_eq!(index, bad),
+                other => panic!("{other:?}"),
+            }
+            assert_eq!(slam.frames(), bad, "the refused image took no index");
+            outcomes.push(slam.skip_frame(ts[i], "unreadable").unwrap());
+            continue;
+        }
+        outcomes.push(slam.process(image, ts[i]).unwrap());
+    }
+    let skipped = &outcomes[bad].report;
+    assert_eq!(skipped.index, bad);
+    assert!(matches!(
+        &skipped.state,
+        TrackingState::Lost(dkslam_track::LostReason::BadFrame { reason }) if reason == "unreadable"
+    ));
+    // Tracking goes on across the gap.
+    assert!(outcomes[bad + 1..]
+        .iter()
+        .all(|o| o.report.state.is_tracked()));
+    let trajectory = slam.trajectory();
+    assert_eq!(trajectory.len(), seq.len(), "every frame keeps its place");
+    assert_eq!(trajectory[bad], (ts[bad], None));
+    // A skipped frame must still come in time order.
+    assert!(matches!(
+        slam.skip_frame(ts[bad], "again"),
+        Err(SlamError::Timestamp { .. })
+    ));
+
+    // Async: the same frames give the same trajectory.
+    let mut run = dkslam::AsyncSlam::new(config(), seq.camera).unwrap();
+    for (i, image) in images.iter().enumerate() {
+        if i == bad {
+            run.skip_frame(ts[i], "unreadable").unwrap();
+        } else {
+            run.submit(image.clone(), ts[i]).unwrap();
+        }
+    }
+    let (async_slam, _) = run.finish().unwrap();
+    assert_eq!(async_slam.trajectory(), trajectory);
+}

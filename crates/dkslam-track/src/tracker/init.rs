@@ -47,6 +47,11 @@ pub(crate) enum InitStep {
 }
 
 impl Initializer {
+    /// A frame skipped before the map exists: recorded as untracked once it does.
+    pub(crate) fn skipped(&mut self, timestamp_ns: i64) {
+        self.pending_untracked.push(timestamp_ns);
+    }
+
     /// Forgets the attempt (after a reset).
     pub(crate) fn clear_first(&mut self) {
         self.first = None;

@@ -621,6 +621,43 @@ impl Tracker {
         }
     }
 
+    /// A frame whose image could not be used (an unreadable file in the middle of a
+    /// sequence): it takes the next frame index and its place in the trajectory as an
+    /// untracked frame, so that the motion model spans the gap and the KITTI trajectory keeps
+    /// one line per frame. It does not count as lost for [`TrackerConfig::reset_after_lost_frames`]:
+    /// nothing was tried.
+    pub fn skip_frame(
+        &mut self,
+        home: &mut Mapper,
+        timestamp_ns: i64,
+        reason: &str,
+    ) -> FrameReport {
+        let index = self.frames_seen;
+        self.frames_seen += 1;
+        match &mut self.mode {
+            ModeState::Localization(log) => log.push((timestamp_ns, None)),
+            _ if self.last.is_none() && home.map.is_empty() => {
+                self.init.skipped(timestamp_ns);
+            }
+            _ => home.map.record_lost_frame(timestamp_ns),
+        }
+        FrameReport {
+            index,
+            timestamp_ns,
+            state: TrackingState::Lost(LostReason::BadFrame {
+                reason: reason.to_string(),
+            }),
+            world_from_cam: None,
+            keypoints: 0,
+            tracked: 0,
+            keyframe: None,
+            mapped: None,
+            loop_query: None,
+            local_ba_merged: None,
+            times: StageTimes::default(),
+        }
+    }
+
     /// Local-map tracking ([`View::track_local_map`]); its reference keyframe and its counts
     /// go into the tracker and the map.
     fn track_local_map(

@@ -77,6 +77,13 @@ pub enum LostReason {
     StillLost,
     /// Localisation mode: no keyframe of the map matched the frame well enough.
     NotRelocalised,
+    /// The frame's image could not be used (unreadable or corrupt file, wrong size): it was
+    /// skipped ([`crate::Tracker::skip_frame`]) and keeps its place in the trajectory,
+    /// untracked.
+    BadFrame {
+        /// Why, as the reader said it.
+        reason: String,
+    },
 }
 
 /// The tracking state after a frame.
