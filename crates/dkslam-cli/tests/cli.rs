@@ -201,10 +201,13 @@ fn eval_reports_ate_rpe_and_kitti_errors_and_names_bad_files() {
 }
 
 #[test]
-fn two_runs_write_byte_identical_trajectories() {
-    let run = || {
+fn sync_runs_are_byte_identical_with_one_and_two_threads() {
+    // RAYON_NUM_THREADS sets the pool of the BA solver, the matcher, the H/F RANSAC and the
+    // renderer; none of them may change a result.
+    let run = |threads: &str| {
         let out = tempfile::tempdir().unwrap();
         let status = dkslam()
+            .env("RAYON_NUM_THREADS", threads)
             .args([
                 "run",
                 "--synthetic",
@@ -216,15 +219,27 @@ fn two_runs_write_byte_identical_trajectories() {
             .arg(out.path())
             .output()
             .unwrap();
-        assert!(status.status.success());
+        assert_success(&status);
         let read = |f: &str| std::fs::read(out.path().join(f)).unwrap();
-        (read("trajectory_tum.txt"), read("keyframes_tum.txt"))
+        [
+            "trajectory_tum.txt",
+            "trajectory_kitti.txt",
+            "keyframes_tum.txt",
+            "map.dkmap",
+        ]
+        .map(read)
     };
-    let (a, ak) = run();
-    let (b, bk) = run();
-    assert!(!a.is_empty() && !ak.is_empty());
-    assert!(a == b, "trajectories differ");
-    assert!(ak == bk, "keyframe trajectories differ");
+    let one = run("1");
+    let two = run("2");
+    let again = run("2");
+    assert!(one.iter().all(|f| !f.is_empty()));
+    for (k, name) in ["trajectory_tum", "trajectory_kitti", "keyframes_tum", "map"]
+        .iter()
+        .enumerate()
+    {
+        assert!(one[k] == two[k], "{name} differs between 1 and 2 threads");
+        assert!(two[k] == again[k], "{name} differs between two runs");
+    }
 }
 
 #[test]
