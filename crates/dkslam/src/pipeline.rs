@@ -43,6 +43,10 @@ use dkslam_features::FeatureExtractor;
 use dkslam_map::{map_ba_options, BaExportOptions, BaImportReport, BaSelection, BaWorker, Map};
 use image::GrayImage;
 
+use std::time::Instant;
+
+use dkslam_track::LostReason;
+
 use crate::slam::{extract, Core, Extracted, FrameOutcome, InputCheck, Slam, SlamError};
 use crate::{LocalMapping, SlamConfig, Threading};
 
@@ -82,14 +86,16 @@ pub(crate) fn merge_global_ba(
 
 /// What the caller hands to the extraction thread.
 enum Input {
-    Image(usize, GrayImage, i64),
-    Skip(i64, String),
+    /// A frame: its index, image, timestamp, when it was handed over, and the timestamps of
+    /// the frames dropped just before it ([`AsyncSlam::try_submit`]).
+    Image(usize, GrayImage, i64, Instant, Vec<i64>),
+    Skip(i64, LostReason),
 }
 
 /// What the extraction thread hands to the tracking thread.
 enum Work {
-    Frame(Extracted),
-    Skip(i64, String),
+    Frame(Extracted, Vec<i64>),
+    Skip(i64, LostReason),
 }
 
 /// The SLAM system in async mode: [`AsyncSlam::submit`] hands an image over and returns at
@@ -121,6 +127,8 @@ pub struct AsyncSlam {
     extraction: Option<JoinHandle<Box<dyn FeatureExtractor>>>,
     tracking: Option<JoinHandle<Core>>,
     pending: usize,
+    /// Frames [`AsyncSlam::try_submit`] dropped since the last frame handed over.
+    dropped: Vec<i64>,
 }
 
 impl std::fmt::Debug for AsyncSlam {
@@ -176,8 +184,11 @@ impl AsyncSlam {
         let extraction = dkslam_base::thread::spawn("extract", move || {
             for input in image_rx {
                 let e = match input {
-                    Input::Image(index, image, timestamp_ns) => {
-                        extract(extractor.as_mut(), index, &image, timestamp_ns).map(Work::Frame)
+                    Input::Image(index, image, timestamp_ns, submitted, dropped) => {
+                        extract(extractor.as_mut(), index, &image, timestamp_ns).map(|mut e| {
+                            e.submitted = submitted;
+                            Work::Frame(e, dropped)
+                        })
                     }
                     Input::Skip(timestamp_ns, reason) => Ok(Work::Skip(timestamp_ns, reason)),
                 };
@@ -192,8 +203,14 @@ impl AsyncSlam {
         let tracking = dkslam_base::thread::spawn("track", move || {
             for e in feature_rx {
                 let out = e.and_then(|w| match w {
-                    Work::Frame(e) => core.process(e),
-                    Work::Skip(timestamp_ns, reason) => Ok(core.skip(timestamp_ns, &reason)),
+                    Work::Frame(e, dropped) => {
+                        // The frames dropped before this one come out first, in their order.
+                        for t in dropped {
+                            let _ = outcome_tx.send(Ok(core.skip(t, LostReason::Dropped)));
+                        }
+                        core.process(e)
+                    }
+                    Work::Skip(timestamp_ns, reason) => Ok(core.skip(timestamp_ns, reason)),
                 });
                 let failed = out.is_err();
                 if outcome_tx.send(out).is_err() || failed {
@@ -211,6 +228,7 @@ impl AsyncSlam {
             extraction: Some(extraction),
             tracking: Some(tracking),
             pending: 0,
+            dropped: Vec::new(),
         })
     }
 
@@ -243,11 +261,11 @@ impl AsyncSlam {
         let (w, h) = (image.width(), image.height());
         let mut check = self.input;
         let index = check.admit(w, h, timestamp_ns)?;
-        sender
-            .send(Input::Image(index, image, timestamp_ns))
-            .map_err(|_| {
-                SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
-            })?;
+        let dropped = std::mem::take(&mut self.dropped);
+        let input = Input::Image(index, image, timestamp_ns, Instant::now(), dropped);
+        sender.send(input).map_err(|_| {
+            SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
+        })?;
         self.input = check;
         self.pending += 1;
         Ok(())
@@ -266,13 +284,61 @@ impl AsyncSlam {
         let mut check = self.input;
         check.admit_skipped(timestamp_ns)?;
         sender
-            .send(Input::Skip(timestamp_ns, reason.to_string()))
+            .send(Input::Skip(
+                timestamp_ns,
+                LostReason::BadFrame {
+                    reason: reason.to_string(),
+                },
+            ))
             .map_err(|_| {
                 SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
             })?;
         self.input = check;
         self.pending += 1;
         Ok(())
+    }
+
+    /// Hands one image over if the pipeline can take it now, without waiting: for a live
+    /// camera that must not be held up. When [`QUEUE_FRAMES`] images already wait for
+    /// extraction, the frame is dropped instead and `Ok(false)` says so; it keeps its index and
+    /// its place in the trajectory, and its outcome comes back in order, untracked, with
+    /// [`LostReason::Dropped`]. Nothing is dropped silently, and the queues stay bounded.
+    /// [`FrameOutcome::latency`] shows how long the frames that were taken waited.
+    ///
+    /// # Errors
+    /// As [`AsyncSlam::submit`].
+    pub fn try_submit(&mut self, image: GrayImage, timestamp_ns: i64) -> crate::Result<bool> {
+        let sender = self
+            .images
+            .as_ref()
+            .ok_or_else(|| SlamError::Pipeline("finished".into()))?;
+        let (w, h) = (image.width(), image.height());
+        let mut check = self.input;
+        let index = check.admit(w, h, timestamp_ns)?;
+        let dropped = std::mem::take(&mut self.dropped);
+        let input = Input::Image(index, image, timestamp_ns, Instant::now(), dropped);
+        let taken = match sender.try_send(input) {
+            Ok(()) => true,
+            Err(mpsc::TrySendError::Full(Input::Image(.., dropped))) => {
+                self.dropped = dropped;
+                self.dropped.push(timestamp_ns);
+                false
+            }
+            Err(_) => {
+                return Err(SlamError::Pipeline(
+                    "the pipeline stopped; recv or finish gives the reason".into(),
+                ))
+            }
+        };
+        self.input = check;
+        self.pending += 1;
+        Ok(taken)
+    }
+
+    /// Frames dropped by [`AsyncSlam::try_submit`] whose outcome has not been handed to the
+    /// pipeline yet (they go with the next frame taken, or at [`AsyncSlam::finish`]).
+    pub fn dropped_pending(&self) -> usize {
+        self.dropped.len()
     }
 
     /// The next outcome if one is ready.
@@ -299,6 +365,12 @@ impl AsyncSlam {
     /// # Errors
     /// The first error among those outcomes; [`SlamError::Pipeline`] when a thread panicked.
     pub fn finish(mut self) -> crate::Result<(Slam, Vec<FrameOutcome>)> {
+        // Frames dropped after the last one taken still get their outcome.
+        if let Some(sender) = self.images.as_ref() {
+            for t in std::mem::take(&mut self.dropped) {
+                let _ = sender.send(Input::Skip(t, LostReason::Dropped));
+            }
+        }
         self.images = None;
         let mut rest = Vec::new();
         let mut first_error = None;

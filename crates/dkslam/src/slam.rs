@@ -9,7 +9,7 @@ use dkslam_features::{
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome, LoopWorker};
 use dkslam_map::{BaImportReport, BaWorker, KeyframeId, Map, Pyramid};
-use dkslam_track::{pyramid_of, FrameReport, Mapper, Tracker, TrackingState};
+use dkslam_track::{pyramid_of, FrameReport, LostReason, Mapper, Tracker, TrackingState};
 use image::GrayImage;
 
 use crate::pipeline::{merge_global_ba, start_global_ba};
@@ -92,6 +92,11 @@ pub struct FrameOutcome {
     pub map_keyframes: usize,
     /// Loops closed so far.
     pub loops_closed: usize,
+    /// From the moment the image was handed over ([`Slam::process`], [`crate::AsyncSlam::submit`])
+    /// to the end of its tracking and mapping: in async mode it includes the time the frame
+    /// waited in the queues, so a caller feeding frames faster than they are processed sees
+    /// the delay grow here (zero for a skipped or dropped frame).
+    pub latency: Duration,
 }
 
 /// Checks the frames given: the camera's size, increasing timestamps; counts them.
@@ -171,6 +176,8 @@ pub(crate) struct Extracted {
     pub(crate) image: ImageF32,
     pub(crate) timestamp_ns: i64,
     pub(crate) extract_time: Duration,
+    /// When the caller handed the image over, for [`FrameOutcome::latency`].
+    pub(crate) submitted: Instant,
 }
 
 /// Extracts one image's features.
@@ -188,6 +195,7 @@ pub(crate) fn extract(
         image: ImageF32::from_gray(image),
         timestamp_ns,
         extract_time: t.elapsed(),
+        submitted: t,
     })
 }
 
@@ -270,6 +278,7 @@ impl Core {
             global_ba_merged,
             map_keyframes: 0,
             loops_closed: 0,
+            latency: Duration::ZERO,
         };
         if let Some(kf) = outcome.report.mapped {
             let epoch = self.epoch();
@@ -283,6 +292,7 @@ impl Core {
             }
             outcome.loop_time += t;
         }
+        outcome.latency = e.submitted.elapsed();
         Ok(self.finish_frame(outcome))
     }
 
@@ -313,7 +323,7 @@ impl Core {
     }
 
     /// A frame whose image could not be used ([`Slam::skip_frame`]): untracked, in its place.
-    pub(crate) fn skip(&mut self, timestamp_ns: i64, reason: &str) -> FrameOutcome {
+    pub(crate) fn skip(&mut self, timestamp_ns: i64, reason: LostReason) -> FrameOutcome {
         let report = self
             .tracker
             .skip_frame(&mut self.mapper, timestamp_ns, reason);
@@ -324,6 +334,7 @@ impl Core {
             global_ba_merged: None,
             map_keyframes: 0,
             loops_closed: 0,
+            latency: Duration::ZERO,
         })
     }
 
@@ -625,6 +636,9 @@ impl Slam {
     /// [`SlamError::Timestamp`] when `timestamp_ns` is not after the previous frame's.
     pub fn skip_frame(&mut self, timestamp_ns: i64, reason: &str) -> crate::Result<FrameOutcome> {
         self.input.admit_skipped(timestamp_ns)?;
+        let reason = LostReason::BadFrame {
+            reason: reason.to_string(),
+        };
         Ok(self.core.skip(timestamp_ns, reason))
     }
 

@@ -497,3 +497,46 @@ fn a_bad_image_mid_run_is_refused_then_skipped_and_tracking_goes_on() {
     let (async_slam, _) = run.finish().unwrap();
     assert_eq!(async_slam.trajectory(), trajectory);
 }
+
+#[test]
+fn try_submit_drops_frames_when_the_pipeline_is_busy_and_says_so() {
+    let seq = sequence(30);
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let images: Vec<_> = (0..seq.len())
+        .map(|i| seq.render_frame(&mut renderer, i))
+        .collect();
+    let mut run = dkslam::AsyncSlam::new(SlamConfig::default(), seq.camera).unwrap();
+    // A flood: every frame offered at once, as a camera faster than the machine would.
+    let mut taken = Vec::new();
+    for (i, image) in images.into_iter().enumerate() {
+        taken.push(run.try_submit(image, seq.timestamps_ns[i]).unwrap());
+    }
+    assert_eq!(run.pending(), seq.len());
+    let (slam, outcomes) = run.finish().unwrap();
+    let dropped = taken.iter().filter(|t| !**t).count();
+    assert!(
+        dropped > 0,
+        "30 frames at once into a queue of 2 must drop some"
+    );
+    assert!(taken[0], "an idle pipeline takes the first frame");
+    // Every frame comes out once, in order; each dropped one says so.
+    assert_eq!(outcomes.len(), seq.len());
+    for (i, o) in outcomes.iter().enumerate() {
+        assert_eq!(o.report.index, i);
+        let is_dropped = matches!(
+            o.report.state,
+            TrackingState::Lost(dkslam_track::LostReason::Dropped)
+        );
+        assert_eq!(is_dropped, !taken[i], "frame {i}");
+        if taken[i] {
+            assert!(o.latency > std::time::Duration::ZERO, "frame {i}");
+        }
+    }
+    // Once a map exists, the frames after its first keep their places (dropped ones too).
+    let trajectory = slam.trajectory();
+    if let Some(first) = trajectory.first() {
+        let from = seq.timestamps_ns.iter().position(|t| *t == first.0).unwrap();
+        assert_eq!(trajectory.len(), seq.len() - from);
+    }
+}

@@ -622,7 +622,8 @@ impl Tracker {
     }
 
     /// A frame whose image could not be used (an unreadable file in the middle of a
-    /// sequence): it takes the next frame index and its place in the trajectory as an
+    /// sequence, [`LostReason::BadFrame`]) or that was never handed over
+    /// ([`LostReason::Dropped`]), with that `reason`: it takes the next frame index and its place in the trajectory as an
     /// untracked frame, so that the motion model spans the gap and the KITTI trajectory keeps
     /// one line per frame. It does not count as lost for [`TrackerConfig::reset_after_lost_frames`]:
     /// nothing was tried.
@@ -630,7 +631,7 @@ impl Tracker {
         &mut self,
         home: &mut Mapper,
         timestamp_ns: i64,
-        reason: &str,
+        reason: LostReason,
     ) -> FrameReport {
         let index = self.frames_seen;
         self.frames_seen += 1;
@@ -644,9 +645,7 @@ impl Tracker {
         FrameReport {
             index,
             timestamp_ns,
-            state: TrackingState::Lost(LostReason::BadFrame {
-                reason: reason.to_string(),
-            }),
+            state: TrackingState::Lost(reason),
             world_from_cam: None,
             keypoints: 0,
             tracked: 0,

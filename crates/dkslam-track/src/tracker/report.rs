@@ -84,6 +84,9 @@ pub enum LostReason {
         /// Why, as the reader said it.
         reason: String,
     },
+    /// The frame was dropped before tracking: the async pipeline was busy when it came
+    /// (`dkslam::AsyncSlam::try_submit`). It keeps its place in the trajectory, untracked.
+    Dropped,
 }
 
 /// The tracking state after a frame.
