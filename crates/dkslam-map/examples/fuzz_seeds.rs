@@ -4,7 +4,7 @@
 //! landmarks).
 //!
 //! ```text
-//! cargo run -p dkslam-map --example fuzz_seeds -- crates/dkslam-map/fuzz/corpus/load_map
+//! cargo run -p dkslam-map --example fuzz_seeds -- crates/dkslam-fuzz/seeds/map_file
 //! ```
 
 use std::path::PathBuf;

@@ -536,7 +536,11 @@ fn try_submit_drops_frames_when_the_pipeline_is_busy_and_says_so() {
     // Once a map exists, the frames after its first keep their places (dropped ones too).
     let trajectory = slam.trajectory();
     if let Some(first) = trajectory.first() {
-        let from = seq.timestamps_ns.iter().position(|t| *t == first.0).unwrap();
+        let from = seq
+            .timestamps_ns
+            .iter()
+            .position(|t| *t == first.0)
+            .unwrap();
         assert_eq!(trajectory.len(), seq.len() - from);
     }
 }

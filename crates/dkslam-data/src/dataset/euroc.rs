@@ -150,9 +150,13 @@ impl Dataset for EurocMav {
 /// `cam0/data.csv`: `timestamp_ns,filename` lines (`#` comments, an optional header), every
 /// file present in `image_dir`, timestamps increasing, at least one frame.
 fn read_image_index(csv: &Path, image_dir: &Path) -> Result<Vec<Frame>> {
-    let text = read_text(csv)?;
+    parse_image_index(&read_text(csv)?, csv, image_dir)
+}
+
+/// [`read_image_index`] of text read from `csv`.
+pub(crate) fn parse_image_index(text: &str, csv: &Path, image_dir: &Path) -> Result<Vec<Frame>> {
     let mut frames = FrameList::default();
-    for (line_no, line) in entry_lines(&text) {
+    for (line_no, line) in entry_lines(text) {
         // A header without '#' (some tools write one) is skipped if it comes first.
         if frames.is_empty() && line.starts_with(|c: char| c.is_ascii_alphabetic()) {
             continue;

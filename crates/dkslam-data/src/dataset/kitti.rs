@@ -228,7 +228,11 @@ fn list_images(image_dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// `times.txt`: one timestamp in seconds per non-empty line, strictly increasing.
 fn read_times(path: &Path) -> Result<Vec<i64>> {
-    let text = read_text(path)?;
+    parse_times(&read_text(path)?, path)
+}
+
+/// [`read_times`] of text read from `path`.
+pub(crate) fn parse_times(text: &str, path: &Path) -> Result<Vec<i64>> {
     let mut times = Vec::new();
     let mut lines = Vec::new();
     for (i, raw) in text.lines().enumerate() {

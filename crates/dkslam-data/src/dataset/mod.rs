@@ -402,3 +402,36 @@ mod tests {
         assert_ne!(folder_name(Path::new(".")), ".");
     }
 }
+
+/// The text parsers of the dataset readers, for the fuzz targets (`crates/dkslam-fuzz`) and
+/// their replay tests: each takes the text of one file and never touches the disk except to
+/// check that listed images exist.
+pub mod fuzzing {
+    use std::path::Path;
+
+    use crate::Result;
+
+    /// KITTI `times.txt`: the timestamps (ns).
+    ///
+    /// # Errors
+    /// The reader's errors, naming `path` and the line.
+    pub fn kitti_times(text: &str, path: &Path) -> Result<Vec<i64>> {
+        super::kitti::parse_times(text, path)
+    }
+
+    /// EuRoC `cam0/data.csv`, images looked up in `image_dir`: the frame count.
+    ///
+    /// # Errors
+    /// The reader's errors, naming `csv` and the line.
+    pub fn euroc_image_index(text: &str, csv: &Path, image_dir: &Path) -> Result<usize> {
+        super::euroc::parse_image_index(text, csv, image_dir).map(|f| f.len())
+    }
+
+    /// TUM `rgb.txt`, images looked up in `dir`: the frame count.
+    ///
+    /// # Errors
+    /// The reader's errors, naming `list` and the line.
+    pub fn tum_rgb_list(text: &str, list: &Path, dir: &Path) -> Result<usize> {
+        super::tum::parse_rgb_list(text, list, dir).map(|f| f.len())
+    }
+}

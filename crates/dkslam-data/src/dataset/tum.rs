@@ -161,9 +161,13 @@ impl Dataset for TumRgbd {
 /// `rgb.txt`: `timestamp filename` lines (`#` comments), files relative to `dir`, timestamps
 /// increasing, at least one frame.
 fn read_rgb_list(list: &Path, dir: &Path) -> Result<Vec<Frame>> {
-    let text = read_text(list)?;
+    parse_rgb_list(&read_text(list)?, list, dir)
+}
+
+/// [`read_rgb_list`] of text read from `list`.
+pub(crate) fn parse_rgb_list(text: &str, list: &Path, dir: &Path) -> Result<Vec<Frame>> {
     let mut frames = FrameList::default();
-    for (line_no, line) in entry_lines(&text) {
+    for (line_no, line) in entry_lines(text) {
         let fields: Vec<&str> = line.split_whitespace().collect();
         let (stamp, file) = two_fields(&fields, list, line_no, "columns (timestamp filename)")?;
         let timestamp_ns = parse_seconds_to_ns(stamp).ok_or_else(|| {
