@@ -44,6 +44,24 @@ fn saved_map_runs(
     (first, run_ok(dir, &second_args, "second"))
 }
 
+/// Every file a run writes.
+const OUTPUTS: [&str; 7] = [
+    "trajectory_tum.txt",
+    "trajectory_kitti.txt",
+    "keyframes_tum.txt",
+    "map.dkmap",
+    "timings.csv",
+    "summary.txt",
+    "summary.json",
+];
+
+/// Asserts that the run into `out` wrote every one of [`OUTPUTS`].
+fn assert_every_output(out: &Path) {
+    for f in OUTPUTS {
+        assert!(out.join(f).is_file(), "{f} missing in {}", out.display());
+    }
+}
+
 /// Asserts that `o` succeeded, showing its stderr when not.
 fn assert_success(o: &Output) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -488,17 +506,7 @@ fn a_corrupt_frame_mid_run_is_skipped_or_ends_the_run_with_every_output_written(
     );
     assert_refused(&o, &["000036.png", "--on-bad-frame stop"]);
     let out = dir.path().join("stop");
-    for f in [
-        "trajectory_tum.txt",
-        "trajectory_kitti.txt",
-        "keyframes_tum.txt",
-        "map.dkmap",
-        "timings.csv",
-        "summary.txt",
-        "summary.json",
-    ] {
-        assert!(out.join(f).is_file(), "{f} missing");
-    }
+    assert_every_output(&out);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["frames"], 36);
@@ -525,17 +533,7 @@ fn a_run_that_tracks_nothing_still_writes_every_output() {
     );
     assert_eq!(summary["tracked"], 0);
     let out = dir.path().join("black");
-    for f in [
-        "trajectory_tum.txt",
-        "trajectory_kitti.txt",
-        "keyframes_tum.txt",
-        "map.dkmap",
-        "timings.csv",
-        "summary.txt",
-        "summary.json",
-    ] {
-        assert!(out.join(f).is_file(), "{f} missing");
-    }
+    assert_every_output(&out);
     // No pose to repeat: the KITTI file is there, empty, rather than made up.
     assert_eq!(
         std::fs::read_to_string(out.join("trajectory_kitti.txt")).unwrap(),

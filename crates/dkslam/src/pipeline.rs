@@ -85,17 +85,27 @@ pub(crate) fn merge_global_ba(
 }
 
 /// What the caller hands to the extraction thread.
-enum Input {
-    /// A frame: its index, image, timestamp, when it was handed over, and the timestamps of
-    /// the frames dropped just before it ([`AsyncSlam::try_submit`]).
-    Image(usize, GrayImage, i64, Instant, Vec<i64>),
-    Skip(i64, LostReason),
+struct Input {
+    index: usize,
+    timestamp_ns: i64,
+    /// When it was handed over.
+    submitted: Instant,
+    /// The timestamps of the frames dropped just before it ([`AsyncSlam::try_submit`]), whose
+    /// outcomes come out first.
+    dropped: Vec<i64>,
+    item: Item,
 }
 
-/// What the extraction thread hands to the tracking thread.
+/// A frame's image, or why it has none.
+enum Item {
+    Image(GrayImage),
+    Skip(LostReason),
+}
+
+/// What the extraction thread hands to the tracking thread, with the frames dropped before.
 enum Work {
     Frame(Extracted, Vec<i64>),
-    Skip(i64, LostReason),
+    Skip(i64, LostReason, Vec<i64>),
 }
 
 /// The SLAM system in async mode: [`AsyncSlam::submit`] hands an image over and returns at
@@ -183,14 +193,20 @@ impl AsyncSlam {
         };
         let extraction = dkslam_base::thread::spawn("extract", move || {
             for input in image_rx {
-                let e = match input {
-                    Input::Image(index, image, timestamp_ns, submitted, dropped) => {
-                        extract(extractor.as_mut(), index, &image, timestamp_ns).map(|mut e| {
+                let Input {
+                    index,
+                    timestamp_ns,
+                    submitted,
+                    dropped,
+                    item,
+                } = input;
+                let e = match item {
+                    Item::Image(image) => extract(extractor.as_mut(), index, &image, timestamp_ns)
+                        .map(|mut e| {
                             e.submitted = submitted;
                             Work::Frame(e, dropped)
-                        })
-                    }
-                    Input::Skip(timestamp_ns, reason) => Ok(Work::Skip(timestamp_ns, reason)),
+                        }),
+                    Item::Skip(reason) => Ok(Work::Skip(timestamp_ns, reason, dropped)),
                 };
                 let failed = e.is_err();
                 if features.send(e).is_err() || failed {
@@ -202,15 +218,18 @@ impl AsyncSlam {
         .map_err(|e| spawn_error("extraction", e))?;
         let tracking = dkslam_base::thread::spawn("track", move || {
             for e in feature_rx {
-                let out = e.and_then(|w| match w {
-                    Work::Frame(e, dropped) => {
-                        // The frames dropped before this one come out first, in their order.
-                        for t in dropped {
-                            let _ = outcome_tx.send(Ok(core.skip(t, LostReason::Dropped)));
-                        }
-                        core.process(e)
+                let out = e.and_then(|w| {
+                    let dropped = match &w {
+                        Work::Frame(_, d) | Work::Skip(_, _, d) => d.clone(),
+                    };
+                    // The frames dropped before this one come out first, in their order.
+                    for t in dropped {
+                        let _ = outcome_tx.send(Ok(core.skip(t, LostReason::Dropped)));
                     }
-                    Work::Skip(timestamp_ns, reason) => Ok(core.skip(timestamp_ns, reason)),
+                    match w {
+                        Work::Frame(e, _) => core.process(e),
+                        Work::Skip(timestamp_ns, reason, _) => Ok(core.skip(timestamp_ns, reason)),
+                    }
                 });
                 let failed = out.is_err();
                 if outcome_tx.send(out).is_err() || failed {
@@ -254,21 +273,10 @@ impl AsyncSlam {
     /// when the pipeline has stopped (the error that stopped it comes out of
     /// [`AsyncSlam::recv`] or [`AsyncSlam::finish`]).
     pub fn submit(&mut self, image: GrayImage, timestamp_ns: i64) -> crate::Result<()> {
-        let sender = self
-            .images
-            .as_ref()
-            .ok_or_else(|| SlamError::Pipeline("finished".into()))?;
         let (w, h) = (image.width(), image.height());
-        let mut check = self.input;
-        let index = check.admit(w, h, timestamp_ns)?;
-        let dropped = std::mem::take(&mut self.dropped);
-        let input = Input::Image(index, image, timestamp_ns, Instant::now(), dropped);
-        sender.send(input).map_err(|_| {
-            SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
-        })?;
-        self.input = check;
-        self.pending += 1;
-        Ok(())
+        let admit = |c: &mut InputCheck| c.admit(w, h, timestamp_ns);
+        self.hand_over(timestamp_ns, admit, Item::Image(image), true)
+            .map(|_| ())
     }
 
     /// Hands over a frame whose image could not be used, as [`Slam::skip_frame`] does: its
@@ -277,25 +285,12 @@ impl AsyncSlam {
     /// # Errors
     /// [`SlamError::Timestamp`] at once; [`SlamError::Pipeline`] when the pipeline has stopped.
     pub fn skip_frame(&mut self, timestamp_ns: i64, reason: &str) -> crate::Result<()> {
-        let sender = self
-            .images
-            .as_ref()
-            .ok_or_else(|| SlamError::Pipeline("finished".into()))?;
-        let mut check = self.input;
-        check.admit_skipped(timestamp_ns)?;
-        sender
-            .send(Input::Skip(
-                timestamp_ns,
-                LostReason::BadFrame {
-                    reason: reason.to_string(),
-                },
-            ))
-            .map_err(|_| {
-                SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into())
-            })?;
-        self.input = check;
-        self.pending += 1;
-        Ok(())
+        let reason = LostReason::BadFrame {
+            reason: reason.to_string(),
+        };
+        let admit = |c: &mut InputCheck| c.admit_skipped(timestamp_ns);
+        self.hand_over(timestamp_ns, admit, Item::Skip(reason), true)
+            .map(|_| ())
     }
 
     /// Hands one image over if the pipeline can take it now, without waiting: for a live
@@ -308,26 +303,46 @@ impl AsyncSlam {
     /// # Errors
     /// As [`AsyncSlam::submit`].
     pub fn try_submit(&mut self, image: GrayImage, timestamp_ns: i64) -> crate::Result<bool> {
+        let (w, h) = (image.width(), image.height());
+        let admit = |c: &mut InputCheck| c.admit(w, h, timestamp_ns);
+        self.hand_over(timestamp_ns, admit, Item::Image(image), false)
+    }
+
+    /// Admits a frame and hands it to the extraction thread with the frames dropped before
+    /// it; `wait`: block while the queue is full, else drop the frame then (`Ok(false)`).
+    fn hand_over(
+        &mut self,
+        timestamp_ns: i64,
+        admit: impl FnOnce(&mut InputCheck) -> crate::Result<usize>,
+        item: Item,
+        wait: bool,
+    ) -> crate::Result<bool> {
+        let stopped =
+            || SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into());
         let sender = self
             .images
             .as_ref()
             .ok_or_else(|| SlamError::Pipeline("finished".into()))?;
-        let (w, h) = (image.width(), image.height());
         let mut check = self.input;
-        let index = check.admit(w, h, timestamp_ns)?;
-        let dropped = std::mem::take(&mut self.dropped);
-        let input = Input::Image(index, image, timestamp_ns, Instant::now(), dropped);
-        let taken = match sender.try_send(input) {
-            Ok(()) => true,
-            Err(mpsc::TrySendError::Full(Input::Image(.., dropped))) => {
-                self.dropped = dropped;
-                self.dropped.push(timestamp_ns);
-                false
-            }
-            Err(_) => {
-                return Err(SlamError::Pipeline(
-                    "the pipeline stopped; recv or finish gives the reason".into(),
-                ))
+        let input = Input {
+            index: admit(&mut check)?,
+            timestamp_ns,
+            submitted: Instant::now(),
+            dropped: std::mem::take(&mut self.dropped),
+            item,
+        };
+        let taken = if wait {
+            sender.send(input).map_err(|_| stopped())?;
+            true
+        } else {
+            match sender.try_send(input) {
+                Ok(()) => true,
+                Err(mpsc::TrySendError::Full(input)) => {
+                    self.dropped = input.dropped;
+                    self.dropped.push(timestamp_ns);
+                    false
+                }
+                Err(mpsc::TrySendError::Disconnected(_)) => return Err(stopped()),
             }
         };
         self.input = check;
@@ -367,8 +382,15 @@ impl AsyncSlam {
     pub fn finish(mut self) -> crate::Result<(Slam, Vec<FrameOutcome>)> {
         // Frames dropped after the last one taken still get their outcome.
         if let Some(sender) = self.images.as_ref() {
-            for t in std::mem::take(&mut self.dropped) {
-                let _ = sender.send(Input::Skip(t, LostReason::Dropped));
+            let dropped = std::mem::take(&mut self.dropped);
+            if let Some((&last, before)) = dropped.split_last() {
+                let _ = sender.send(Input {
+                    index: usize::MAX,
+                    timestamp_ns: last,
+                    submitted: Instant::now(),
+                    dropped: before.to_vec(),
+                    item: Item::Skip(LostReason::Dropped),
+                });
             }
         }
         self.images = None;

@@ -135,16 +135,7 @@ impl InputCheck {
                 camera_height: self.height,
             });
         }
-        if let Some(previous_ns) = self.last_timestamp.filter(|&p| timestamp_ns <= p) {
-            return Err(SlamError::Timestamp {
-                index,
-                timestamp_ns,
-                previous_ns,
-            });
-        }
-        self.frames += 1;
-        self.last_timestamp = Some(timestamp_ns);
-        Ok(index)
+        self.admit_skipped(timestamp_ns)
     }
 
     /// The index of a frame that comes without a usable image ([`Slam::skip_frame`]): only
