@@ -338,10 +338,17 @@ impl<const W: usize> BowDatabase<W> {
             )));
         }
         let len = r.u64()?;
-        if len != (bytes.len() as u64).saturating_sub(r.d.pos() as u64 + 8) {
+        // What follows the header: the payload and its 8-byte checksum.
+        let rest = bytes.len() - r.d.pos();
+        if rest < 8 {
+            return Err(r.err(format!(
+                "truncated: {rest} bytes after the header, too few for the checksum"
+            )));
+        }
+        if len != (rest - 8) as u64 {
             return Err(r.err(format!(
                 "payload of {len} bytes announced, {} present (truncated or extended file)",
-                (bytes.len() as u64).saturating_sub(r.d.pos() as u64 + 8)
+                rest - 8
             )));
         }
         let payload = &bytes[r.d.pos()..r.d.pos() + len as usize];

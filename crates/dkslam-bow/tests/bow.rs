@@ -259,6 +259,17 @@ fn a_saved_database_loads_and_answers_identically() {
         .expect_err("width")
         .to_string();
     assert!(e.contains("274877906880 bits"), "{e}");
+    // A header that announces an empty payload with fewer than the 8 checksum bytes after
+    // it (found by the `bow_file` fuzz target: it panicked reading the checksum).
+    for cut in 0..8 {
+        let mut short = bytes[..24].to_vec();
+        short[16..24].copy_from_slice(&0u64.to_le_bytes());
+        short.extend(std::iter::repeat_n(0xFF, cut));
+        let e = BowDatabase::<4>::from_bytes(&short, &path)
+            .expect_err("short checksum")
+            .to_string();
+        assert!(e.contains("truncated"), "{cut}: {e}");
+    }
     let e = BowDatabase::<4>::load(&dir.path().join("missing.bin"))
         .expect_err("missing")
         .to_string();
