@@ -306,13 +306,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     if async_mode || *local_ba_thread || *mapping_thread {
         // The flags make the run async and choose where keyframes are mapped; the file's
         // loop-thread choice stays.
-        let (file_mapping, loop_thread) = match cfg.threading {
-            dkslam::Threading::Sync => (dkslam::LocalMapping::InPlace, true),
-            dkslam::Threading::Async {
-                local_mapping,
-                loop_thread,
-            } => (local_mapping, loop_thread),
-        };
+        let (file_mapping, loop_thread) = cfg.threading.async_threads();
         let local_mapping = if *mapping_thread {
             dkslam::LocalMapping::MappingThread
         } else if *local_ba_thread && file_mapping == dkslam::LocalMapping::InPlace {

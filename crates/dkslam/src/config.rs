@@ -177,6 +177,19 @@ impl Threading {
         }
     }
 
+    /// The thread choices of an async run, `(local_mapping, loop_thread)`: the configured
+    /// ones, or in sync mode the async defaults (in place, loop thread on), for a run made
+    /// async by [`crate::AsyncSlam`] or a command-line flag.
+    pub fn async_threads(self) -> (LocalMapping, bool) {
+        match self {
+            Self::Sync => (LocalMapping::InPlace, true),
+            Self::Async {
+                local_mapping,
+                loop_thread,
+            } => (local_mapping, loop_thread),
+        }
+    }
+
     /// Where keyframes are mapped: always in place in sync mode.
     pub fn local_mapping(self) -> LocalMapping {
         match self {

@@ -38,17 +38,15 @@
 
 use std::sync::mpsc::{self, Receiver, SyncSender};
 use std::thread::JoinHandle;
+use std::time::Instant;
 
 use dkslam_features::FeatureExtractor;
 use dkslam_map::{map_ba_options, BaExportOptions, BaImportReport, BaSelection, BaWorker, Map};
+use dkslam_track::LostReason;
 use image::GrayImage;
 
-use std::time::Instant;
-
-use dkslam_track::LostReason;
-
 use crate::slam::{extract, Core, Extracted, FrameOutcome, InputCheck, Slam, SlamError};
-use crate::{LocalMapping, SlamConfig, Threading};
+use crate::{LocalMapping, SlamConfig};
 
 /// Frames waiting for extraction, and extracted frames waiting for tracking.
 pub const QUEUE_FRAMES: usize = 2;
@@ -102,10 +100,17 @@ enum Item {
     Skip(LostReason),
 }
 
-/// What the extraction thread hands to the tracking thread, with the frames dropped before.
-enum Work {
-    Frame(Extracted, Vec<i64>),
-    Skip(i64, LostReason, Vec<i64>),
+/// What the extraction thread hands to the tracking thread.
+struct Work {
+    /// As [`Input::dropped`].
+    dropped: Vec<i64>,
+    job: Job,
+}
+
+/// A frame extracted, or one to record untracked (timestamp, why).
+enum Job {
+    Frame(Extracted),
+    Skip(i64, LostReason),
 }
 
 /// The SLAM system in async mode: [`AsyncSlam::submit`] hands an image over and returns at
@@ -170,13 +175,7 @@ impl AsyncSlam {
             core.run_global_ba_on_a_thread()?;
         }
         // `AsyncSlam` is async whatever the configuration says; its thread choices apply.
-        let (local_mapping, loop_thread) = match core.config.threading {
-            Threading::Sync => (LocalMapping::InPlace, true),
-            Threading::Async {
-                local_mapping,
-                loop_thread,
-            } => (local_mapping, loop_thread),
-        };
+        let (local_mapping, loop_thread) = core.config.threading.async_threads();
         if core.config.loop_closing.enabled && loop_thread {
             core.run_loop_closing_on_a_thread()?;
         }
@@ -200,14 +199,15 @@ impl AsyncSlam {
                     dropped,
                     item,
                 } = input;
-                let e = match item {
+                let job = match item {
                     Item::Image(image) => extract(extractor.as_mut(), index, &image, timestamp_ns)
                         .map(|mut e| {
                             e.submitted = submitted;
-                            Work::Frame(e, dropped)
+                            Job::Frame(e)
                         }),
-                    Item::Skip(reason) => Ok(Work::Skip(timestamp_ns, reason, dropped)),
+                    Item::Skip(reason) => Ok(Job::Skip(timestamp_ns, reason)),
                 };
+                let e = job.map(|job| Work { dropped, job });
                 let failed = e.is_err();
                 if features.send(e).is_err() || failed {
                     break;
@@ -219,16 +219,13 @@ impl AsyncSlam {
         let tracking = dkslam_base::thread::spawn("track", move || {
             for e in feature_rx {
                 let out = e.and_then(|w| {
-                    let dropped = match &w {
-                        Work::Frame(_, d) | Work::Skip(_, _, d) => d.clone(),
-                    };
                     // The frames dropped before this one come out first, in their order.
-                    for t in dropped {
+                    for t in w.dropped {
                         let _ = outcome_tx.send(Ok(core.skip(t, LostReason::Dropped)));
                     }
-                    match w {
-                        Work::Frame(e, _) => core.process(e),
-                        Work::Skip(timestamp_ns, reason, _) => Ok(core.skip(timestamp_ns, reason)),
+                    match w.job {
+                        Job::Frame(e) => core.process(e),
+                        Job::Skip(timestamp_ns, reason) => Ok(core.skip(timestamp_ns, reason)),
                     }
                 });
                 let failed = out.is_err();

@@ -214,14 +214,9 @@ pub(crate) struct Core {
 }
 
 impl Core {
-    /// The map's epoch: worker results for a map given up since are dropped.
-    fn epoch(&self) -> usize {
-        self.mapper.archived_maps().len()
-    }
-
     /// Tracks one frame and runs loop closing on its keyframe.
     pub(crate) fn process(&mut self, e: Extracted) -> crate::Result<FrameOutcome> {
-        let epoch = self.epoch();
+        let epoch = self.mapper.epoch();
         // With the mapping thread, what needs the map itself waits until it is back.
         let home = self.tracker.take_map_back(&mut self.mapper)?;
         let global_ba_merged = match self.global_ba.as_mut() {
@@ -272,7 +267,7 @@ impl Core {
             latency: Duration::ZERO,
         };
         if let Some(kf) = outcome.report.mapped {
-            let epoch = self.epoch();
+            let epoch = self.mapper.epoch();
             self.mapped
                 .push_back((kf, outcome.report.loop_query, epoch));
         }
@@ -335,7 +330,7 @@ impl Core {
     fn handle_mapped(&mut self) -> crate::Result<(Option<Box<LoopClosure>>, Duration)> {
         let mut closed = None;
         let mut time = Duration::ZERO;
-        let epoch = self.epoch();
+        let epoch = self.mapper.epoch();
         while let Some((kf, q, e)) = self.mapped.pop_front() {
             if e != epoch || self.mapper.map().keyframe(kf).is_none() {
                 continue;
@@ -364,7 +359,7 @@ impl Core {
     fn loop_closed(&mut self, c: Box<LoopClosure>) -> crate::Result<Box<LoopClosure>> {
         if c.global_ba_deferred {
             let iterations = self.config.loop_closing.global_ba_iterations;
-            let epoch = self.epoch();
+            let epoch = self.mapper.epoch();
             if let Some(w) = self.global_ba.as_mut() {
                 start_global_ba(w, self.mapper.map(), epoch, iterations)?;
             }
@@ -410,7 +405,7 @@ impl Core {
     /// end of an async run). Returns what the global BA's merge changed.
     pub(crate) fn finish_threads(&mut self) -> crate::Result<Option<BaImportReport>> {
         self.tracker.set_local_ba_thread(&mut self.mapper, false)?;
-        let epoch = self.epoch();
+        let epoch = self.mapper.epoch();
         // The keyframe on the mapping thread, and one back but not reported yet.
         while let Some((kf, q)) = self.tracker.poll_mapping(&mut self.mapper, true)? {
             self.mapped.push_back((kf, q, epoch));

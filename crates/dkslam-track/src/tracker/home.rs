@@ -66,7 +66,7 @@ impl std::fmt::Debug for Mapper {
         f.debug_struct("Mapper")
             .field("map", &self.map)
             .field("archived", &self.archived.len())
-            .field("mapping_busy", &self.busy())
+            .field("mapping_busy", &self.mapping_busy())
             .finish()
     }
 }
@@ -111,7 +111,9 @@ impl Mapper {
 
     /// Whether the map is on the mapping thread ([`crate::Tracker::set_mapping_thread`]).
     pub fn mapping_busy(&self) -> bool {
-        self.busy()
+        self.mapping_thread
+            .as_ref()
+            .is_some_and(MappingThread::busy)
     }
 
     /// Takes the map out, waiting for the mapping thread to give it back (should that thread
@@ -123,16 +125,10 @@ impl Mapper {
         std::mem::take(&mut self.map)
     }
 
-    /// The epoch of worker jobs: results for a map given up since are dropped.
-    pub(crate) fn epoch(&self) -> usize {
+    /// The epoch of the current map: the number of maps given up before it. Worker jobs carry
+    /// it, and results for a map given up since are dropped.
+    pub fn epoch(&self) -> usize {
         self.archived.len()
-    }
-
-    /// Whether the map is on the mapping thread.
-    pub(crate) fn busy(&self) -> bool {
-        self.mapping_thread
-            .as_ref()
-            .is_some_and(MappingThread::busy)
     }
 
     /// A new map made by the initialiser.

@@ -498,7 +498,7 @@ impl Tracker {
             // descriptor alone, the reference keyframe first, then BoW candidates.
             frame.landmarks.iter_mut().for_each(|l| *l = None);
             frame.outliers.iter_mut().for_each(|o| *o = false);
-            if home.busy() {
+            if home.mapping_busy() {
                 // The BoW candidates need the map itself, not the snapshot.
                 self.collect_map_in_frame(home, true, &mut mapped, mapped_before.is_some())?;
             }
@@ -528,7 +528,7 @@ impl Tracker {
             Ok(pose) => {
                 let t = Instant::now();
                 let mut r = self.track_local_map(home, &mut frame, &pose);
-                if r.is_err() && home.busy() {
+                if r.is_err() && home.mapping_busy() {
                     // Against the snapshot, without the landmarks the mapping thread is
                     // adding: once more against the map itself.
                     self.collect_map_in_frame(home, true, &mut mapped, mapped_before.is_some())?;
@@ -571,7 +571,7 @@ impl Tracker {
                 } else {
                     KeyframeNeed::No
                 };
-                if need != KeyframeNeed::No && home.busy() {
+                if need != KeyframeNeed::No && home.mapping_busy() {
                     // The map is away: a keyframe only when tracking fades, after waiting for
                     // it (ORB-SLAM does not insert while local mapping is busy).
                     self.collect_map_in_frame(
@@ -583,11 +583,11 @@ impl Tracker {
                     tracing::debug!(
                         frame = index,
                         ?need,
-                        back = !home.busy(),
+                        back = !home.mapping_busy(),
                         "keyframe due while the map is on the mapping thread"
                     );
                 }
-                let keyframe = if need != KeyframeNeed::No && !home.busy() {
+                let keyframe = if need != KeyframeNeed::No && !home.mapping_busy() {
                     Some(self.insert_keyframe(home, &mut frame)?)
                 } else {
                     None

@@ -114,7 +114,7 @@ impl Tracker {
     /// The map is back from the mapping thread with keyframe `k` mapped: the keyframe's
     /// frame, when it is still the last one, takes its new matches (as after local mapping in
     /// place), and the last frame is re-read from the map.
-    pub(super) fn map_came_back(&mut self, home: &mut Mapper, k: KeyframeId) {
+    pub(super) fn map_came_back(&mut self, home: &Mapper, k: KeyframeId) {
         if let (Some(last), Some(k)) = (self.last.as_mut(), home.map.keyframe(k)) {
             if last.timestamp_ns == k.timestamp_ns() && last.landmarks.len() == k.len() {
                 last.landmarks = k.landmarks().to_vec();
@@ -131,7 +131,7 @@ impl Tracker {
     /// As [`Tracker::poll_mapping`].
     pub fn take_map_back(&mut self, home: &mut Mapper) -> Result<bool> {
         self.bring_map_back(home, false)?;
-        Ok(!home.busy())
+        Ok(!home.mapping_busy())
     }
 
     /// Solves each new keyframe's local BA on a mapping thread when `on` (the async mode of
