@@ -17,13 +17,8 @@ pub enum BaError {
         reason: String,
     },
     /// A file could not be opened, read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] dkslam_base::fs::FileError),
     /// A file was read but its content is not what the format says.
     #[error("{path}:{line}: {message}")]
     Parse {

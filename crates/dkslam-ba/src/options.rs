@@ -120,6 +120,17 @@ fn positive(field: &'static str, v: f64) -> Result<()> {
     }
 }
 
+/// The option `lo` must not exceed the option `hi`.
+fn at_most((field, lo): (&'static str, f64), (hi_field, hi): (&'static str, f64)) -> Result<()> {
+    if lo > hi {
+        return Err(BaError::InvalidOptions {
+            field,
+            reason: format!("exceeds {hi_field}"),
+        });
+    }
+    Ok(())
+}
+
 fn non_negative(field: &'static str, v: f64) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
@@ -143,12 +154,13 @@ impl BaOptions {
         )?;
         positive("max_trust_region_radius", self.max_trust_region_radius)?;
         positive("min_trust_region_radius", self.min_trust_region_radius)?;
-        if self.initial_trust_region_radius > self.max_trust_region_radius {
-            return Err(BaError::InvalidOptions {
-                field: "initial_trust_region_radius",
-                reason: "exceeds max_trust_region_radius".into(),
-            });
-        }
+        at_most(
+            (
+                "initial_trust_region_radius",
+                self.initial_trust_region_radius,
+            ),
+            ("max_trust_region_radius", self.max_trust_region_radius),
+        )?;
         if !(self.min_relative_decrease.is_finite()
             && (0.0..1.0).contains(&self.min_relative_decrease))
         {
@@ -159,12 +171,10 @@ impl BaOptions {
         }
         positive("min_diagonal", self.min_diagonal)?;
         positive("max_diagonal", self.max_diagonal)?;
-        if self.min_diagonal > self.max_diagonal {
-            return Err(BaError::InvalidOptions {
-                field: "min_diagonal",
-                reason: "exceeds max_diagonal".into(),
-            });
-        }
+        at_most(
+            ("min_diagonal", self.min_diagonal),
+            ("max_diagonal", self.max_diagonal),
+        )?;
         if !self.kernel.is_valid() {
             return Err(BaError::InvalidOptions {
                 field: "kernel",

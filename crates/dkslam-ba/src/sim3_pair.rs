@@ -89,15 +89,7 @@ fn projection_jacobian(intrinsics: &Intrinsics, p: &Vector3<f64>) -> Option<Matr
             if p.z < crate::problem::MIN_PROJECTION_DEPTH {
                 return None;
             }
-            let iz = 1.0 / p.z;
-            Some(Matrix2x3::new(
-                fx * iz,
-                0.0,
-                -fx * p.x * iz * iz,
-                0.0,
-                fy * iz,
-                -fy * p.y * iz * iz,
-            ))
+            Some(dkslam_geom::camera::pinhole_jacobian(fx, fy, p))
         }
         Intrinsics::Bal { .. } => None,
     }

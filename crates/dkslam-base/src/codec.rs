@@ -22,27 +22,28 @@
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Encoder(pub Vec<u8>);
 
+/// The little-endian integer methods of [`Encoder`] (`write`) and [`Decoder`] (`read`).
+macro_rules! le_ints {
+    (write: $($t:ident),*) => {$(
+        #[doc = concat!("A `", stringify!($t), "`, little-endian.")]
+        pub fn $t(&mut self, v: $t) {
+            self.0.extend_from_slice(&v.to_le_bytes());
+        }
+    )*};
+    (read: $($t:ident),*) => {$(
+        #[doc = concat!("A `", stringify!($t), "`, little-endian.")]
+        pub fn $t(&mut self) -> Option<$t> {
+            Some($t::from_le_bytes(self.array()?))
+        }
+    )*};
+}
+
 impl Encoder {
     /// One byte.
     pub fn u8(&mut self, v: u8) {
         self.0.push(v);
     }
-    /// Two bytes.
-    pub fn u16(&mut self, v: u16) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    /// Four bytes.
-    pub fn u32(&mut self, v: u32) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    /// Eight bytes.
-    pub fn u64(&mut self, v: u64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    /// Eight bytes.
-    pub fn i64(&mut self, v: i64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
+    le_ints!(write: u16, u32, u64, i64);
     /// The bits of `v`.
     pub fn f32(&mut self, v: f32) {
         self.u32(v.to_bits());
@@ -97,22 +98,7 @@ impl<'a> Decoder<'a> {
     pub fn u8(&mut self) -> Option<u8> {
         Some(self.array::<1>()?[0])
     }
-    /// Two bytes.
-    pub fn u16(&mut self) -> Option<u16> {
-        Some(u16::from_le_bytes(self.array()?))
-    }
-    /// Four bytes.
-    pub fn u32(&mut self) -> Option<u32> {
-        Some(u32::from_le_bytes(self.array()?))
-    }
-    /// Eight bytes.
-    pub fn u64(&mut self) -> Option<u64> {
-        Some(u64::from_le_bytes(self.array()?))
-    }
-    /// Eight bytes.
-    pub fn i64(&mut self) -> Option<i64> {
-        Some(i64::from_le_bytes(self.array()?))
-    }
+    le_ints!(read: u16, u32, u64, i64);
     /// A float from its bits.
     pub fn f32(&mut self) -> Option<f32> {
         Some(f32::from_bits(self.u32()?))

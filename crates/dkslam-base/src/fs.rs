@@ -1,24 +1,81 @@
-//! Atomic file writes.
+//! File errors that name their file, reads that give them, and atomic writes.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
-/// A failed [`write_atomic`]: the file it was writing or renaming, and why.
+/// An I/O error on a named file: the file (for [`write_atomic`], the temporary file or the
+/// target, whichever failed) and why. Displayed as `PATH: REASON`. The crates' error types
+/// carry it as their `Io` variant.
 #[derive(Debug)]
-pub struct WriteError {
-    /// The temporary file or the target, whichever failed.
+pub struct FileError {
+    /// The file.
     pub path: PathBuf,
     /// The I/O error.
     pub source: std::io::Error,
 }
 
-impl std::fmt::Display for WriteError {
+impl FileError {
+    /// The error `source` on `path`.
+    pub fn new(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Self {
+            path: path.into(),
+            source,
+        }
+    }
+}
+
+/// A file that was read but whose content is not valid (wrong magic or version, truncated,
+/// corrupt): the file and what was wrong. Displayed as `PATH: MESSAGE`. The crates with file
+/// formats carry it as their `Format` variant.
+#[derive(Debug)]
+pub struct FormatError {
+    /// The file.
+    pub path: PathBuf,
+    /// What was wrong (where the format has offsets, with the byte offset).
+    pub message: String,
+}
+
+impl FormatError {
+    /// The error `message` about `path`.
+    pub fn new(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Self {
+            path: path.into(),
+            message: message.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for FormatError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.path.display(), self.message)
+    }
+}
+
+impl std::error::Error for FormatError {}
+
+/// Reads the whole file.
+///
+/// # Errors
+/// [`FileError`] naming `path`.
+pub fn read(path: &Path) -> Result<Vec<u8>, FileError> {
+    std::fs::read(path).map_err(|e| FileError::new(path, e))
+}
+
+/// Reads the whole file as UTF-8 text.
+///
+/// # Errors
+/// [`FileError`] naming `path` (also when the file is not UTF-8).
+pub fn read_to_string(path: &Path) -> Result<String, FileError> {
+    std::fs::read_to_string(path).map_err(|e| FileError::new(path, e))
+}
+
+impl std::fmt::Display for FileError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{}: {}", self.path.display(), self.source)
     }
 }
 
-impl std::error::Error for WriteError {
+impl std::error::Error for FileError {
     fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
         Some(&self.source)
     }
@@ -30,12 +87,9 @@ impl std::error::Error for WriteError {
 /// fails. The folder must exist.
 ///
 /// # Errors
-/// [`WriteError`] naming the temporary file or the target.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
-    let err = |p: &Path, source| WriteError {
-        path: p.to_path_buf(),
-        source,
-    };
+/// [`FileError`] naming the temporary file or the target.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
+    let err = |p: &Path, source| FileError::new(p, source);
     let name = path
         .file_name()
         .ok_or_else(|| err(path, std::io::Error::other("not a file path")))?;

@@ -1,7 +1,5 @@
 //! The crate's error type.
 
-use std::path::PathBuf;
-
 /// What can go wrong configuring, saving or loading a database.
 #[derive(Debug, thiserror::Error)]
 pub enum BowError {
@@ -14,21 +12,11 @@ pub enum BowError {
         reason: String,
     },
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] dkslam_base::fs::FileError),
     /// A saved database is not valid (wrong magic or version, truncated, corrupt).
-    #[error("{path}: {message}")]
-    Format {
-        /// The file.
-        path: PathBuf,
-        /// What was wrong.
-        message: String,
-    },
+    #[error(transparent)]
+    Format(#[from] dkslam_base::fs::FormatError),
 }
 
 /// `Result` with [`BowError`].

@@ -11,6 +11,7 @@ use std::collections::VecDeque;
 use std::path::Path;
 
 use dkslam_base::codec::{fnv1a, Decoder, Encoder as Writer};
+use dkslam_base::fs::FormatError;
 
 use crate::database::{BowDatabase, ImageEntry};
 use crate::error::{BowError, Result};
@@ -27,6 +28,15 @@ struct Reader<'a> {
     path: &'a Path,
 }
 
+/// One method a scalar type: the codec's read of it, or the truncation error.
+macro_rules! scalar_reads {
+    ($($t:ident),*) => {$(
+        fn $t(&mut self) -> Result<$t> {
+            self.read(Decoder::$t)
+        }
+    )*};
+}
+
 impl<'a> Reader<'a> {
     fn new(bytes: &'a [u8], path: &'a Path) -> Self {
         Self {
@@ -35,10 +45,7 @@ impl<'a> Reader<'a> {
         }
     }
     fn err(&self, message: impl Into<String>) -> BowError {
-        BowError::Format {
-            path: self.path.to_path_buf(),
-            message: message.into(),
-        }
+        FormatError::new(self.path, message).into()
     }
     /// A read of the codec, or the truncation error.
     fn read<T>(&mut self, v: impl FnOnce(&mut Decoder<'a>) -> Option<T>) -> Result<T> {
@@ -47,21 +54,7 @@ impl<'a> Reader<'a> {
     fn take(&mut self, n: usize) -> Result<&'a [u8]> {
         self.read(|d| d.take(n))
     }
-    fn u8(&mut self) -> Result<u8> {
-        self.read(Decoder::u8)
-    }
-    fn u32(&mut self) -> Result<u32> {
-        self.read(Decoder::u32)
-    }
-    fn u64(&mut self) -> Result<u64> {
-        self.read(Decoder::u64)
-    }
-    fn f32(&mut self) -> Result<f32> {
-        self.read(Decoder::f32)
-    }
-    fn f64(&mut self) -> Result<f64> {
-        self.read(Decoder::f64)
-    }
+    scalar_reads!(u8, u32, u64, f32, f64);
     /// A length, checked against the bytes left (each element takes at least `min_size`).
     fn len(&mut self, min_size: usize) -> Result<usize> {
         let n = self.u64()?;
@@ -541,18 +534,12 @@ impl<const W: usize> BowDatabase<W> {
     /// Saves to `path` atomically ([`dkslam_base::fs::write_atomic`]: a failed save leaves the
     /// old file).
     pub fn save(&self, path: &Path) -> Result<()> {
-        dkslam_base::fs::write_atomic(path, &self.to_bytes()).map_err(|e| BowError::Io {
-            path: e.path,
-            source: e.source,
-        })
+        Ok(dkslam_base::fs::write_atomic(path, &self.to_bytes())?)
     }
 
     /// Loads a database saved by [`BowDatabase::save`].
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| BowError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let bytes = dkslam_base::fs::read(path)?;
         Self::from_bytes(&bytes, path)
     }
 }

@@ -344,10 +344,22 @@ fn parse_tum_line(line: &str, path: &Path, line_no: usize, order: u64) -> Result
         )
     })?;
     let v = parse_numbers(&fields[1..], 2, path, line_no)?;
+    let q_wxyz = [v[6], v[3], v[4], v[5]];
+    stamped_pose(order, ts, [v[0], v[1], v[2]], q_wxyz, (path, line_no))
+}
+
+/// A timestamped trajectory pose; `(path, line_no)` name its line in errors.
+fn stamped_pose(
+    order: u64,
+    ts: i64,
+    t: [f64; 3],
+    q_wxyz: [f64; 4],
+    (path, line_no): (&Path, usize),
+) -> Result<TrajPose> {
     Ok(TrajPose {
         frame: order,
         timestamp_ns: Some(ts),
-        world_from_cam: pose_from_tq([v[0], v[1], v[2]], [v[6], v[3], v[4], v[5]], path, line_no)?,
+        world_from_cam: pose_from_tq(t, q_wxyz, path, line_no)?,
     })
 }
 
@@ -430,11 +442,8 @@ fn parse_euroc_line(line: &str, path: &Path, line_no: usize, order: u64) -> Resu
         )
     })?;
     let v = parse_numbers(&fields[1..8], 2, path, line_no)?;
-    Ok(TrajPose {
-        frame: order,
-        timestamp_ns: Some(ts),
-        world_from_cam: pose_from_tq([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]], path, line_no)?,
-    })
+    let q_wxyz = [v[3], v[4], v[5], v[6]];
+    stamped_pose(order, ts, [v[0], v[1], v[2]], q_wxyz, (path, line_no))
 }
 
 /// Parses a decimal number of seconds (`1305031102.160407`, `1.4037e+09`, `-0.5`) into integer

@@ -366,46 +366,46 @@ impl PinholeCamera {
     }
 }
 
+/// The Jacobian `d pixel / d point` of the undistorted pinhole projection
+/// `(fx x / z + cx, fy y / z + cy)` of a point in the camera frame (`z` must be non-zero).
+pub fn pinhole_jacobian(fx: f64, fy: f64, p: &Vector3<f64>) -> Matrix2x3<f64> {
+    let iz = 1.0 / p.z;
+    Matrix2x3::new(
+        fx * iz,
+        0.0,
+        -fx * p.x * iz * iz,
+        0.0,
+        fy * iz,
+        -fy * p.y * iz * iz,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn euroc_cam() -> PinholeCamera {
-        PinholeCamera::new(
-            458.654,
-            457.296,
-            367.215,
-            248.375,
-            752,
-            480,
-            Distortion::RadTan {
-                k1: -0.28340811,
-                k2: 0.07395907,
-                p1: 0.00019359,
-                p2: 1.76187114e-05,
-                k3: 0.0,
-            },
-        )
-        .unwrap()
+    /// A camera `[fx, fy, cx, cy]` with radial-tangential distortion `[k1, k2, p1, p2, k3]`.
+    fn radtan_cam(k: [f64; 4], size: (u32, u32), d: [f64; 5]) -> PinholeCamera {
+        let [fx, fy, cx, cy] = k;
+        let [k1, k2, p1, p2, k3] = d;
+        let distortion = Distortion::RadTan { k1, k2, p1, p2, k3 };
+        PinholeCamera::new(fx, fy, cx, cy, size.0, size.1, distortion).unwrap()
     }
 
-    fn fr1_cam() -> PinholeCamera {
-        PinholeCamera::new(
-            517.3,
-            516.5,
-            318.6,
-            255.3,
-            640,
-            480,
-            Distortion::RadTan {
-                k1: 0.2624,
-                k2: -0.9531,
-                p1: -0.0054,
-                p2: 0.0026,
-                k3: 1.1633,
-            },
+    /// EuRoC's cam0.
+    fn euroc_cam() -> PinholeCamera {
+        let k = [458.654, 457.296, 367.215, 248.375];
+        radtan_cam(
+            k,
+            (752, 480),
+            [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0],
         )
-        .unwrap()
+    }
+
+    /// TUM freiburg1 (strong distortion).
+    fn fr1_cam() -> PinholeCamera {
+        let k = [517.3, 516.5, 318.6, 255.3];
+        radtan_cam(k, (640, 480), [0.2624, -0.9531, -0.0054, 0.0026, 1.1633])
     }
 
     fn pixel_grid(cam: &PinholeCamera, step: usize) -> Vec<Vector2<f64>> {

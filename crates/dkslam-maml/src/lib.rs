@@ -82,13 +82,8 @@ pub enum TrainError {
     #[error(transparent)]
     Config(#[from] config::ConfigError),
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] dkslam_base::fs::FileError),
     /// A malformed line of a data or state file.
     #[error("{path}: line {line}: {message}")]
     Format {
@@ -117,9 +112,6 @@ pub enum TrainError {
 
 impl TrainError {
     fn io(path: &Path, source: std::io::Error) -> Self {
-        Self::Io {
-            path: path.to_path_buf(),
-            source,
-        }
+        Self::Io(dkslam_base::fs::FileError::new(path, source))
     }
 }

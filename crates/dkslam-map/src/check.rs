@@ -22,15 +22,7 @@ impl Map {
         let fail = |s: String| Err(InvariantViolation(s));
         // Keypoint slots -> landmarks.
         for (&k, kf) in &self.keyframes {
-            if kf.id != k {
-                return fail(format!("{k} is stored with id {}", kf.id.0));
-            }
-            if k.0 >= self.next_keyframe {
-                return fail(format!(
-                    "{k} is not below the next id {}",
-                    self.next_keyframe
-                ));
-            }
+            stored_id(k, k.0, kf.id.0, self.next_keyframe)?;
             if kf.landmarks.len() != kf.data.keypoints.len() {
                 return fail(format!(
                     "{k}: {} landmark slots for {} keypoints",
@@ -72,15 +64,7 @@ impl Map {
         // Counted in a hash map (few distinct pairs, many increments), compared sorted.
         let mut counts: HashMap<(KeyframeId, KeyframeId), u32> = HashMap::new();
         for (&l, lm) in &self.landmarks {
-            if lm.id != l {
-                return fail(format!("{l} is stored with id {}", lm.id.0));
-            }
-            if l.0 >= self.next_landmark {
-                return fail(format!(
-                    "{l} is not below the next id {}",
-                    self.next_landmark
-                ));
-            }
+            stored_id(l, l.0, lm.id.0, self.next_landmark)?;
             if lm.observations.is_empty() {
                 return fail(format!("{l} has no observations"));
             }
@@ -214,4 +198,24 @@ impl Map {
             })
             .unwrap_or_default()
     }
+}
+
+/// An entry stored under `key` (displayed as `name`) has the id `stored`, below `next`.
+fn stored_id(
+    name: impl std::fmt::Display,
+    key: u64,
+    stored: u64,
+    next: u64,
+) -> Result<(), InvariantViolation> {
+    if stored != key {
+        return Err(InvariantViolation(format!(
+            "{name} is stored with id {stored}"
+        )));
+    }
+    if key >= next {
+        return Err(InvariantViolation(format!(
+            "{name} is not below the next id {next}"
+        )));
+    }
+    Ok(())
 }

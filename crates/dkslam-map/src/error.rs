@@ -1,7 +1,5 @@
 //! The crate's error type.
 
-use std::path::PathBuf;
-
 use crate::ids::{KeyframeId, LandmarkId};
 
 /// What can go wrong changing, saving or loading a map.
@@ -69,21 +67,11 @@ pub enum MapError {
     #[error("BA import: {0}")]
     BaMismatch(String),
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] dkslam_base::fs::FileError),
     /// A saved map is not valid (wrong magic or version, truncated, corrupt, inconsistent).
-    #[error("{path}: {message}")]
-    Format {
-        /// The file.
-        path: PathBuf,
-        /// What was wrong, with the byte offset where it was found.
-        message: String,
-    },
+    #[error(transparent)]
+    Format(#[from] dkslam_base::fs::FormatError),
     /// The BoW database inside a saved map could not be read.
     #[error("BoW database: {0}")]
     Bow(#[from] dkslam_bow::BowError),

@@ -18,6 +18,7 @@
 use std::path::Path;
 
 use dkslam_base::codec::{lanes64, Decoder, Encoder as Writer};
+use dkslam_base::fs::FormatError;
 
 use dkslam_geom::{Distortion, PinholeCamera, Se3};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -76,12 +77,19 @@ struct Reader<'a> {
     path: &'a Path,
 }
 
+/// One method a scalar type: the codec's read of it, or the truncation error naming `what`.
+macro_rules! scalar_reads {
+    ($($t:ident),*) => {$(
+        fn $t(&mut self, what: &str) -> Result<$t> {
+            self.read(Decoder::$t, what)
+        }
+    )*};
+}
+
 impl<'a> Reader<'a> {
     fn err(&self, message: impl Into<String>) -> MapError {
-        MapError::Format {
-            path: self.path.to_path_buf(),
-            message: format!("at byte {}: {}", self.base + self.d.pos(), message.into()),
-        }
+        let at = self.base + self.d.pos();
+        FormatError::new(self.path, format!("at byte {at}: {}", message.into())).into()
     }
     /// A read of the codec, or the truncation error naming `what`.
     fn read<T>(&mut self, v: impl FnOnce(&mut Decoder<'a>) -> Option<T>, what: &str) -> Result<T> {
@@ -90,26 +98,18 @@ impl<'a> Reader<'a> {
     fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8]> {
         self.read(|d| d.take(n), what)
     }
-    fn u8(&mut self, what: &str) -> Result<u8> {
-        self.read(Decoder::u8, what)
-    }
-    fn u16(&mut self, what: &str) -> Result<u16> {
-        self.read(Decoder::u16, what)
-    }
-    fn u32(&mut self, what: &str) -> Result<u32> {
-        self.read(Decoder::u32, what)
-    }
-    fn u64(&mut self, what: &str) -> Result<u64> {
-        self.read(Decoder::u64, what)
-    }
-    fn i64(&mut self, what: &str) -> Result<i64> {
-        self.read(Decoder::i64, what)
-    }
-    fn f32(&mut self, what: &str) -> Result<f32> {
-        self.read(Decoder::f32, what)
-    }
-    fn f64(&mut self, what: &str) -> Result<f64> {
-        self.read(Decoder::f64, what)
+    scalar_reads!(u8, u16, u32, u64, i64, f32, f64);
+    /// Checks that ids come in increasing order: `id` after `last`, which it then becomes.
+    fn ascending<T: Ord + Copy + std::fmt::Display>(
+        &self,
+        last: &mut Option<T>,
+        id: T,
+    ) -> Result<()> {
+        if last.is_some_and(|l| l >= id) {
+            return Err(self.err(format!("{id} out of order or repeated")));
+        }
+        *last = Some(id);
+        Ok(())
     }
     fn finite(&mut self, what: &str) -> Result<f64> {
         let v = self.f64(what)?;
@@ -308,10 +308,7 @@ impl Map {
     /// [`MapError::Format`] for a wrong magic, version or checksum, a truncated or corrupt
     /// payload, or a map that breaks an invariant; [`MapError::Bow`] for a bad BoW database.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
-        let fmt = |message: String| MapError::Format {
-            path: path.to_path_buf(),
-            message,
-        };
+        let fmt = |message: String| MapError::from(FormatError::new(path, message));
         if bytes.len() < HEADER_LEN + 8 {
             return Err(fmt(format!(
                 "{} bytes: too short for a dkslam map (header and checksum are {} bytes)",
@@ -370,10 +367,7 @@ impl Map {
     /// # Errors
     /// [`MapError::Io`], or as [`Map::from_bytes`].
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|source| MapError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let bytes = dkslam_base::fs::read(path)?;
         Self::from_bytes(&bytes, path)
     }
 }
@@ -392,10 +386,7 @@ fn wrap_payload(payload: &[u8], has_bow: bool) -> Vec<u8> {
 /// Writes `bytes` to a temporary sibling of `path`, syncs it, renames it over `path` and syncs
 /// the directory.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    dkslam_base::fs::write_atomic(path, bytes).map_err(|e| MapError::Io {
-        path: e.path,
-        source: e.source,
-    })
+    Ok(dkslam_base::fs::write_atomic(path, bytes)?)
 }
 
 fn parse_payload(payload: &[u8], has_bow: bool, path: &Path) -> Result<Map> {
@@ -414,10 +405,7 @@ fn parse_payload(payload: &[u8], has_bow: bool, path: &Path) -> Result<Map> {
     let mut last: Option<KeyframeId> = None;
     for _ in 0..n_kf {
         let id = KeyframeId(r.u64("keyframe id")?);
-        if last.is_some_and(|l| l >= id) {
-            return Err(r.err(format!("{id} out of order or repeated")));
-        }
-        last = Some(id);
+        r.ascending(&mut last, id)?;
         let timestamp_ns = r.i64("timestamp")?;
         let world_from_cam = r.se3("keyframe pose")?;
         let (fx, fy, cx, cy) = (r.f64("fx")?, r.f64("fy")?, r.f64("cx")?, r.f64("cy")?);
@@ -520,10 +508,7 @@ fn parse_payload(payload: &[u8], has_bow: bool, path: &Path) -> Result<Map> {
     let mut last: Option<LandmarkId> = None;
     for _ in 0..n_lm {
         let id = LandmarkId(r.u64("landmark id")?);
-        if last.is_some_and(|l| l >= id) {
-            return Err(r.err(format!("{id} out of order or repeated")));
-        }
-        last = Some(id);
+        r.ascending(&mut last, id)?;
         let point_in_world = r.vec3("landmark position")?;
         let descriptor = [
             r.u64("landmark descriptor")?,

@@ -40,15 +40,43 @@ pub fn rotation_consistent(angle_diffs: &[Option<f32>]) -> Vec<bool> {
     keep
 }
 
-/// `(item, keypoint)` pairs from each keypoint's best item, sorted by item.
-fn pairs_from_best(best_for_kp: &[Option<(usize, u32)>]) -> Vec<(usize, usize)> {
-    let mut pairs: Vec<(usize, usize)> = best_for_kp
-        .iter()
-        .enumerate()
-        .filter_map(|(k, b)| b.map(|(item, _)| (item, k)))
-        .collect();
-    pairs.sort_unstable();
-    pairs
+/// Each keypoint's best item so far (one-to-one matching: a keypoint keeps the closest item
+/// that chose it).
+struct BestPerKeypoint(Vec<Option<(usize, u32)>>);
+
+impl BestPerKeypoint {
+    fn new(keypoints: usize) -> Self {
+        Self(vec![None; keypoints])
+    }
+
+    /// `item` chose keypoint `k` at distance `d`; kept when closer than the keypoint's best.
+    fn offer(&mut self, item: usize, k: usize, d: u32) {
+        if self.0[k].is_none_or(|(_, best)| d < best) {
+            self.0[k] = Some((item, d));
+        }
+    }
+
+    /// `(item, keypoint)` pairs from each keypoint's best item, sorted by item; with
+    /// `check_orientation`, only the rotation-consistent ones (`angles(pair)` gives both
+    /// angles).
+    fn pairs(
+        &self,
+        check_orientation: bool,
+        angles: impl Fn(&(usize, usize)) -> (Option<f32>, Option<f32>),
+    ) -> Vec<(usize, usize)> {
+        let mut pairs: Vec<(usize, usize)> = self
+            .0
+            .iter()
+            .enumerate()
+            .filter_map(|(k, b)| b.map(|(item, _)| (item, k)))
+            .collect();
+        pairs.sort_unstable();
+        if check_orientation {
+            keep_rotation_consistent(pairs, angles)
+        } else {
+            pairs
+        }
+    }
 }
 
 /// Keeps the pairs whose angle difference (`angles(pair)` gives both angles) passes
@@ -103,7 +131,7 @@ pub fn search_for_initialization(
     ratio: f32,
     check_orientation: bool,
 ) -> Vec<(usize, usize)> {
-    let mut best_for_2: Vec<Option<(usize, u32)>> = vec![None; f2.len()];
+    let mut best = BestPerKeypoint::new(f2.len());
     for (i, kp) in f1.keypoints.iter().enumerate() {
         let (x, y) = prior.get(i).copied().unwrap_or((kp.x, kp.y));
         let levels = (kp.level.saturating_sub(1), kp.level.saturating_add(1));
@@ -114,17 +142,11 @@ pub fn search_for_initialization(
         if d1 > th || (d1 as f32) >= ratio * d2 as f32 {
             continue;
         }
-        if best_for_2[j].is_none_or(|(_, d)| d1 < d) {
-            best_for_2[j] = Some((i, d1));
-        }
+        best.offer(i, j, d1);
     }
-    let mut pairs = pairs_from_best(&best_for_2);
-    if check_orientation {
-        pairs = keep_rotation_consistent(pairs, |&(i, k)| {
-            (f1.keypoints[i].angle, f2.keypoints[k].angle)
-        });
-    }
-    pairs
+    best.pairs(check_orientation, |&(i, k)| {
+        (f1.keypoints[i].angle, f2.keypoints[k].angle)
+    })
 }
 
 /// A landmark projected into a frame, to be matched.
@@ -159,7 +181,7 @@ pub fn search_by_projection(
     skip_matched: bool,
 ) -> Vec<(usize, usize)> {
     let scale = frame.pyramid.scale_factor;
-    let mut best_for_kp: Vec<Option<(usize, u32)>> = vec![None; frame.len()];
+    let mut best = BestPerKeypoint::new(frame.len());
     for (pi, p) in projected.iter().enumerate() {
         let r = radius_px * scale.powi(i32::from(p.level));
         let levels = (
@@ -176,20 +198,14 @@ pub fn search_by_projection(
         if d1 > th || (d2 != u32::MAX && d1 as f32 >= ratio * d2 as f32) {
             continue;
         }
-        if best_for_kp[k].is_none_or(|(_, d)| d1 < d) {
-            best_for_kp[k] = Some((pi, d1));
-        }
+        best.offer(pi, k, d1);
     }
-    let mut pairs = pairs_from_best(&best_for_kp);
-    if check_orientation {
-        pairs = keep_rotation_consistent(pairs, |&(i, k)| {
-            (projected[i].angle, frame.keypoints[k].angle)
-        });
-    }
-    pairs
-        .into_iter()
-        .map(|(pi, k)| (projected[pi].item, k))
-        .collect()
+    best.pairs(check_orientation, |&(i, k)| {
+        (projected[i].angle, frame.keypoints[k].angle)
+    })
+    .into_iter()
+    .map(|(pi, k)| (projected[pi].item, k))
+    .collect()
 }
 
 /// Matches items (`(index, descriptor, angle)`) to the keypoints of `frame` by descriptor only
@@ -203,7 +219,7 @@ pub fn search_by_descriptor(
     check_orientation: bool,
 ) -> Vec<(usize, usize)> {
     let all: Vec<usize> = (0..frame.len()).collect();
-    let mut best_for_kp: Vec<Option<(usize, u32)>> = vec![None; frame.len()];
+    let mut best = BestPerKeypoint::new(frame.len());
     for (pi, (_, d, _)) in items.iter().enumerate() {
         let Some((k, d1, d2)) = best_two(d, &all, &frame.binary) else {
             continue;
@@ -211,16 +227,11 @@ pub fn search_by_descriptor(
         if d1 > th || (d2 != u32::MAX && d1 as f32 >= ratio * d2 as f32) {
             continue;
         }
-        if best_for_kp[k].is_none_or(|(_, d)| d1 < d) {
-            best_for_kp[k] = Some((pi, d1));
-        }
+        best.offer(pi, k, d1);
     }
-    let pairs = pairs_from_best(&best_for_kp);
-    if check_orientation {
-        keep_rotation_consistent(pairs, |&(pi, k)| (items[pi].2, frame.keypoints[k].angle))
-    } else {
-        pairs
-    }
+    best.pairs(check_orientation, |&(pi, k)| {
+        (items[pi].2, frame.keypoints[k].angle)
+    })
 }
 
 #[cfg(test)]

@@ -121,16 +121,8 @@ pub fn align(
             let mut reference = Vec::with_capacity(16);
             let mut jacobians = Vec::with_capacity(16);
             let mut offsets = Vec::with_capacity(16);
-            let inv_z = 1.0 / p.z;
             // d(pixel)/d(point) at the level.
-            let dpi = SMatrix::<f64, 2, 3>::new(
-                fx * inv_z,
-                0.0,
-                -fx * p.x * inv_z * inv_z,
-                0.0,
-                fy * inv_z,
-                -fy * p.y * inv_z * inv_z,
-            );
+            let dpi = dkslam_geom::camera::pinhole_jacobian(fx, fy, p);
             // d(point)/d(twist) for p' = exp(xi) p: [I | -[p]x].
             let dp = SMatrix::<f64, 3, 6>::new(
                 1.0, 0.0, 0.0, 0.0, p.z, -p.y, //

@@ -35,27 +35,40 @@ fn run_with(
     config: TrackerConfig,
 ) -> (Sequence, Mapper, Vec<FrameReport>) {
     let seq = sequence(preset, width, height, frames);
-    let textures = seq.textures();
-    let mut renderer = seq.renderer(&textures);
-    let (mut extractor, pyramid) = orb(keypoints);
     let mut tracker = Tracker::new(config, seq.camera).expect("tracker");
     let mut mapper = Mapper::new().expect("mapper");
     let mut reports = Vec::new();
+    track_each(&seq, keypoints, &mut tracker, &mut mapper, |_, r, _, _| {
+        reports.push(r)
+    });
+    (seq, mapper, reports)
+}
+
+/// Renders every frame of `seq`, tracks it with ORB (`keypoints`) and hands its report, with
+/// the tracker and the mapper, to `each`.
+fn track_each(
+    seq: &Sequence,
+    keypoints: usize,
+    tracker: &mut Tracker,
+    mapper: &mut Mapper,
+    mut each: impl FnMut(usize, FrameReport, &mut Tracker, &mut Mapper),
+) {
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let (mut extractor, pyramid) = orb(keypoints);
     for i in 0..seq.len() {
         let image = seq.render_frame(&mut renderer, i);
-        reports.push(
-            tracker
-                .track_image(
-                    &mut mapper,
-                    &mut extractor,
-                    &image,
-                    seq.timestamps_ns[i],
-                    pyramid,
-                )
-                .expect("track"),
-        );
+        let r = tracker
+            .track_image(
+                mapper,
+                &mut extractor,
+                &image,
+                seq.timestamps_ns[i],
+                pyramid,
+            )
+            .expect("track");
+        each(i, r, tracker, mapper);
     }
-    (seq, mapper, reports)
 }
 
 /// The Sim(3)-aligned ATE of the map's trajectory against `gt`.
@@ -162,9 +175,6 @@ fn room_orbit_initialises_and_tracks() {
 #[test]
 fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
     let seq = sequence(Preset::RoomOrbit, 640, 480, 60);
-    let textures = seq.textures();
-    let mut renderer = seq.renderer(&textures);
-    let (mut extractor, pyramid) = orb(1000);
     let mut tracker = Tracker::new(TrackerConfig::default(), seq.camera).expect("tracker");
     let mut mapper = Mapper::new().expect("mapper");
     tracker
@@ -173,44 +183,40 @@ fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
     let (mut inserted, mut mapped) = (Vec::new(), Vec::new());
     let mut waited = 0;
     let mut tracked = 0;
-    for i in 0..seq.len() {
-        let image = seq.render_frame(&mut renderer, i);
-        let r = tracker
-            .track_image(
-                &mut mapper,
-                &mut extractor,
-                &image,
-                seq.timestamps_ns[i],
-                pyramid,
-            )
-            .expect("track");
-        tracked += usize::from(r.state.is_tracked());
-        if let Some(k) = r.keyframe {
-            // the two keyframes of the initial map are mapped in place, without loop results
-            if !matches!(r.state, TrackingState::Initialised) {
-                inserted.push(k);
+    track_each(
+        &seq,
+        1000,
+        &mut tracker,
+        &mut mapper,
+        |i, r, tracker, mapper| {
+            tracked += usize::from(r.state.is_tracked());
+            if let Some(k) = r.keyframe {
+                // the two keyframes of the initial map are mapped in place, without loop results
+                if !matches!(r.state, TrackingState::Initialised) {
+                    inserted.push(k);
+                }
             }
-        }
-        match r.mapped {
-            Some(k) if matches!(r.state, TrackingState::Initialised) => {
-                assert_eq!(r.keyframe, Some(k), "the initial map is mapped in place");
+            match r.mapped {
+                Some(k) if matches!(r.state, TrackingState::Initialised) => {
+                    assert_eq!(r.keyframe, Some(k), "the initial map is mapped in place");
+                }
+                Some(k) => {
+                    assert!(
+                        r.loop_query.is_some(),
+                        "keyframe {k} mapped without its BoW query"
+                    );
+                    mapped.push(k);
+                }
+                None => {}
             }
-            Some(k) => {
-                assert!(
-                    r.loop_query.is_some(),
-                    "keyframe {k} mapped without its BoW query"
-                );
-                mapped.push(k);
+            if i % 7 == 0 && mapper.mapping_busy() {
+                // `map_mut` waits for the map; the keyframe comes with the next report
+                let _ = tracker.map_mut(mapper);
+                assert!(!mapper.mapping_busy());
+                waited += 1;
             }
-            None => {}
-        }
-        if i % 7 == 0 && mapper.mapping_busy() {
-            // `map_mut` waits for the map; the keyframe comes with the next report
-            let _ = tracker.map_mut(&mut mapper);
-            assert!(!mapper.mapping_busy());
-            waited += 1;
-        }
-    }
+        },
+    );
     if let Some((k, q)) = tracker
         .poll_mapping(&mut mapper, true)
         .expect("last keyframe")

@@ -458,28 +458,27 @@ fn upgrade_v1(mut t: toml::Table) -> Result<Option<toml::Table>, String> {
 mod tests {
     use super::*;
 
+    /// The message of a configuration that is refused.
+    fn refused(text: &str, file: &str) -> String {
+        SlamConfig::from_toml(text, file).unwrap_err().to_string()
+    }
+
     #[test]
     fn defaults_round_trip_and_typos_are_named() {
         let c = SlamConfig::default();
         c.validate().unwrap();
         assert_eq!(SlamConfig::from_toml(&c.to_toml(), "defaults").unwrap(), c);
-        let e = SlamConfig::from_toml(
+        let e = refused(
             "version = 1\n[tracker]\nmin_frame_matchez = 3\n",
             "run.toml",
-        )
-        .unwrap_err()
-        .to_string();
+        );
         assert!(
             e.contains("run.toml") && e.contains("min_frame_matchez"),
             "{e}"
         );
-        let e = SlamConfig::from_toml("version = 9\n", "run.toml")
-            .unwrap_err()
-            .to_string();
+        let e = refused("version = 9\n", "run.toml");
         assert!(e.contains("version"), "{e}");
-        let e = SlamConfig::from_toml("[extractor]\nkind = \"sift\"\n", "run.toml")
-            .unwrap_err()
-            .to_string();
+        let e = refused("[extractor]\nkind = \"sift\"\n", "run.toml");
         assert!(e.contains("sift"), "{e}");
     }
 
@@ -508,24 +507,18 @@ mod tests {
         );
         assert_eq!(SlamConfig::from_toml(&c.to_toml(), "again").unwrap(), c);
         // A thread choice in sync mode means nothing and is refused, naming the field.
-        let e = SlamConfig::from_toml(
+        let e = refused(
             "version = 2\n[threading]\nkind = \"sync\"\nloop_thread = false\n",
             "run.toml",
-        )
-        .unwrap_err()
-        .to_string();
+        );
         assert!(e.contains("run.toml") && e.contains("loop_thread"), "{e}");
-        let e = SlamConfig::from_toml(
+        let e = refused(
             "version = 2\n[threading]\nkind = \"async\"\nlocal_mapping = \"thread\"\n",
             "run.toml",
-        )
-        .unwrap_err()
-        .to_string();
+        );
         assert!(e.contains("thread"), "{e}");
         // Version-1 keys in a version-2 file are named.
-        let e = SlamConfig::from_toml("version = 2\nmode = \"async\"\n", "run.toml")
-            .unwrap_err()
-            .to_string();
+        let e = refused("version = 2\nmode = \"async\"\n", "run.toml");
         assert!(e.contains("`mode`") && e.contains("[threading]"), "{e}");
     }
 
@@ -552,13 +545,9 @@ mod tests {
                 loop_thread: true
             }
         );
-        let e = SlamConfig::from_toml("version = 1\nmode = \"fast\"\n", "old.toml")
-            .unwrap_err()
-            .to_string();
+        let e = refused("version = 1\nmode = \"fast\"\n", "old.toml");
         assert!(e.contains("old.toml") && e.contains("`mode`"), "{e}");
-        let e = SlamConfig::from_toml("version = 1\n[tracker]\nsed = 3\n", "old.toml")
-            .unwrap_err()
-            .to_string();
+        let e = refused("version = 1\n[tracker]\nsed = 3\n", "old.toml");
         assert!(e.contains("sed"), "{e}");
     }
 }

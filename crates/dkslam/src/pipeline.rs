@@ -401,18 +401,8 @@ impl AsyncSlam {
                 }
             }
         }
-        let extractor = self
-            .extraction
-            .take()
-            .map(JoinHandle::join)
-            .transpose()
-            .map_err(|_| SlamError::Pipeline("the extraction thread panicked".into()))?;
-        let core = self
-            .tracking
-            .take()
-            .map(JoinHandle::join)
-            .transpose()
-            .map_err(|_| SlamError::Pipeline("the tracking thread panicked".into()))?;
+        let extractor = join(self.extraction.take(), "extraction")?;
+        let core = join(self.tracking.take(), "tracking")?;
         if let Some(e) = first_error {
             return Err(e);
         }
@@ -424,4 +414,13 @@ impl AsyncSlam {
         }
         Ok((Slam::from_parts(self.input, extractor, core), rest))
     }
+}
+
+/// Waits for a pipeline thread, if it was started; a panic becomes [`SlamError::Pipeline`]
+/// naming the thread.
+fn join<T>(handle: Option<JoinHandle<T>>, thread: &str) -> Result<Option<T>, SlamError> {
+    handle
+        .map(JoinHandle::join)
+        .transpose()
+        .map_err(|_| SlamError::Pipeline(format!("the {thread} thread panicked")))
 }

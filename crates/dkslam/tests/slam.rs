@@ -267,15 +267,21 @@ fn assert_async_close_to_sync(
     );
 }
 
-#[test]
-fn async_mode_solves_local_ba_on_the_mapping_thread() {
-    let (seq, (sync, sync_out), (slam, outcomes)) = sync_and_async(SlamConfig {
+/// The default configuration in async mode with the loop thread and this local mapping.
+fn async_with(local_mapping: dkslam::LocalMapping) -> SlamConfig {
+    SlamConfig {
         threading: dkslam::Threading::Async {
-            local_mapping: dkslam::LocalMapping::LocalBaThread,
+            local_mapping,
             loop_thread: true,
         },
         ..SlamConfig::default()
-    });
+    }
+}
+
+#[test]
+fn async_mode_solves_local_ba_on_the_mapping_thread() {
+    let (seq, (sync, sync_out), (slam, outcomes)) =
+        sync_and_async(async_with(dkslam::LocalMapping::LocalBaThread));
     let keyframes = outcomes
         .iter()
         .filter(|o| o.report.keyframe.is_some())
@@ -302,13 +308,8 @@ fn async_mode_solves_local_ba_on_the_mapping_thread() {
 
 #[test]
 fn async_mode_runs_local_mapping_on_the_mapping_thread() {
-    let (seq, (sync, sync_out), (slam, outcomes)) = sync_and_async(SlamConfig {
-        threading: dkslam::Threading::Async {
-            local_mapping: dkslam::LocalMapping::MappingThread,
-            loop_thread: true,
-        },
-        ..SlamConfig::default()
-    });
+    let (seq, (sync, sync_out), (slam, outcomes)) =
+        sync_and_async(async_with(dkslam::LocalMapping::MappingThread));
     let inserted: Vec<_> = outcomes
         .iter()
         .filter(|o| !matches!(o.report.state, TrackingState::Initialised))

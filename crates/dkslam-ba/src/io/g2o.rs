@@ -74,6 +74,14 @@ fn vec3(t: &mut Tokens<'_>) -> Result<Vector3<f64>> {
     Ok(Vector3::new(t.f64("x")?, t.f64("y")?, t.f64("z")?))
 }
 
+/// A translation, then the rotation: roll-pitch-yaw with `euler` (GTSAM's `VERTEX3` and
+/// `EDGE3`), else a quaternion.
+fn pose(t: &mut Tokens<'_>, euler: bool) -> Result<(Vector3<f64>, UnitQuaternion<f64>)> {
+    let p = vec3(t)?;
+    let q = if euler { rpy(t)? } else { quat(t)? };
+    Ok((p, q))
+}
+
 /// Parses pose-graph text (`path` only names the source in errors).
 pub fn parse_pose_graph(text: &str, path: &Path) -> Result<LoadedPoseGraph> {
     let mut vertices: BTreeMap<u64, Se3> = BTreeMap::new();
@@ -103,12 +111,7 @@ pub fn parse_pose_graph(text: &str, path: &Path) -> Result<LoadedPoseGraph> {
             match tag {
                 "VERTEX_SE3:QUAT" | "VERTEX3" => {
                     let id = t.usize("a vertex id")? as u64;
-                    let p = vec3(&mut t)?;
-                    let q = if tag == "VERTEX3" {
-                        rpy(&mut t)?
-                    } else {
-                        quat(&mut t)?
-                    };
+                    let (p, q) = pose(&mut t, tag == "VERTEX3")?;
                     if vertices.insert(id, Se3::new(q, p)).is_some() {
                         return Err(t.error(format!("vertex {id} is defined twice")));
                     }
@@ -116,12 +119,7 @@ pub fn parse_pose_graph(text: &str, path: &Path) -> Result<LoadedPoseGraph> {
                 "EDGE_SE3:QUAT" | "EDGE3" => {
                     let a = t.usize("an edge's first vertex")? as u64;
                     let b = t.usize("an edge's second vertex")? as u64;
-                    let p = vec3(&mut t)?;
-                    let q = if tag == "EDGE3" {
-                        rpy(&mut t)?
-                    } else {
-                        quat(&mut t)?
-                    };
+                    let (p, q) = pose(&mut t, tag == "EDGE3")?;
                     let mut info = read_info(&mut t)?;
                     if tag == "EDGE_SE3:QUAT" {
                         info = half_rotation * info * half_rotation;

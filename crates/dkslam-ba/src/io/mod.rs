@@ -93,16 +93,10 @@ impl<'a> Tokens<'a> {
 }
 
 pub(crate) fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|source| BaError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    Ok(dkslam_base::fs::read_to_string(path)?)
 }
 
 /// Writes `contents` to `path` atomically ([`dkslam_base::fs::write_atomic`]).
 pub(crate) fn write_atomically(path: &Path, contents: &[u8]) -> Result<()> {
-    dkslam_base::fs::write_atomic(path, contents).map_err(|e| BaError::Io {
-        path: e.path,
-        source: e.source,
-    })
+    Ok(dkslam_base::fs::write_atomic(path, contents)?)
 }

@@ -392,7 +392,7 @@ mod tests {
         }
         .load_gray()
         .unwrap_err();
-        assert!(matches!(e, DataError::Io { .. }), "{e}");
+        assert!(matches!(e, DataError::Io(_)), "{e}");
         assert!(e.to_string().contains("missing.png"), "{e}");
     }
 

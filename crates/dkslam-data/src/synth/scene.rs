@@ -114,51 +114,37 @@ pub fn add_box(
 ) {
     let v = |x, y, z| Vector3::new(x, y, z);
     // Corners ordered so that (c1 - c0) x (c3 - c0) points outwards and v runs downwards.
-    // -z face (normal -z): u along +x.
-    faces.push(quad(
-        v(x1, y0, z0),
-        v(x0, y0, z0),
-        v(x0, y1, z0),
-        v(x1, y1, z0),
-        sides,
-        rng,
-    ));
-    // +z face (normal +z).
-    faces.push(quad(
-        v(x0, y0, z1),
-        v(x1, y0, z1),
-        v(x1, y1, z1),
-        v(x0, y1, z1),
-        sides,
-        rng,
-    ));
-    // -x face (normal -x).
-    faces.push(quad(
-        v(x0, y0, z0),
-        v(x0, y0, z1),
-        v(x0, y1, z1),
-        v(x0, y1, z0),
-        sides,
-        rng,
-    ));
-    // +x face (normal +x).
-    faces.push(quad(
-        v(x1, y0, z1),
-        v(x1, y0, z0),
-        v(x1, y1, z0),
-        v(x1, y1, z1),
-        sides,
-        rng,
-    ));
-    // Top (normal -y, i.e. up).
-    faces.push(quad(
-        v(x0, y0, z0),
-        v(x1, y0, z0),
-        v(x1, y0, z1),
-        v(x0, y0, z1),
-        top,
-        rng,
-    ));
+    let box_faces = [
+        // -z face (normal -z): u along +x.
+        (
+            [(x1, y0, z0), (x0, y0, z0), (x0, y1, z0), (x1, y1, z0)],
+            sides,
+        ),
+        // +z face (normal +z).
+        (
+            [(x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)],
+            sides,
+        ),
+        // -x face (normal -x).
+        (
+            [(x0, y0, z0), (x0, y0, z1), (x0, y1, z1), (x0, y1, z0)],
+            sides,
+        ),
+        // +x face (normal +x).
+        (
+            [(x1, y0, z1), (x1, y0, z0), (x1, y1, z0), (x1, y1, z1)],
+            sides,
+        ),
+        // Top (normal -y, i.e. up).
+        (
+            [(x0, y0, z0), (x1, y0, z0), (x1, y0, z1), (x0, y0, z1)],
+            top,
+        ),
+    ];
+    for (c, material) in box_faces {
+        let [c0, c1, c2, c3] = c.map(|(x, y, z)| v(x, y, z));
+        faces.push(quad(c0, c1, c2, c3, material, rng));
+    }
 }
 
 /// A horizontal quad on the plane `y` facing up (normal -y), `[x0,x1] x [z0,z1]`.

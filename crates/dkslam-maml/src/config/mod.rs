@@ -27,13 +27,8 @@ pub const CONFIG_VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Io(#[from] dkslam_base::fs::FileError),
     /// The TOML is malformed or has unknown or mistyped keys.
     #[error("{path}: {message}")]
     Parse {
@@ -442,10 +437,7 @@ impl TrainConfig {
     /// # Errors
     /// [`ConfigError`] naming the file and, for bad values, the key.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = dkslam_base::fs::read_to_string(path)?;
         let mut cfg = Self::parse(&text, path)?;
         let base = path.parent().unwrap_or(Path::new("."));
         cfg.resolve_paths(base);

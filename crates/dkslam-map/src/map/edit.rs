@@ -510,10 +510,7 @@ impl Map {
                 reason: "is not finite".into(),
             });
         }
-        self.landmarks
-            .get_mut(&id)
-            .ok_or(MapError::UnknownLandmark(id))?
-            .point_in_world = point_in_world;
+        self.landmark_entry(id)?.point_in_world = point_in_world;
         self.refresh_geometry(id);
         Ok(())
     }
@@ -523,10 +520,7 @@ impl Map {
     /// # Errors
     /// [`MapError::UnknownLandmark`].
     pub fn increase_visible(&mut self, id: LandmarkId, n: u32) -> Result<()> {
-        let l = self
-            .landmarks
-            .get_mut(&id)
-            .ok_or(MapError::UnknownLandmark(id))?;
+        let l = self.landmark_entry(id)?;
         l.visible = l.visible.saturating_add(n);
         Ok(())
     }
@@ -536,12 +530,17 @@ impl Map {
     /// # Errors
     /// [`MapError::UnknownLandmark`].
     pub fn increase_found(&mut self, id: LandmarkId, n: u32) -> Result<()> {
-        let l = self
-            .landmarks
-            .get_mut(&id)
-            .ok_or(MapError::UnknownLandmark(id))?;
+        let l = self.landmark_entry(id)?;
         l.found = l.found.saturating_add(n);
         Ok(())
+    }
+
+    /// The stored landmark, for the edits that keep every invariant by themselves.
+    fn landmark_entry(&mut self, id: LandmarkId) -> Result<&mut Landmark> {
+        match self.landmarks.get_mut(&id) {
+            Some(l) => Ok(l),
+            None => Err(MapError::UnknownLandmark(id)),
+        }
     }
 
     /// Links without checks (callers checked): keypoint slot, observation list, covisibility.

@@ -68,6 +68,30 @@ impl View<'_> {
         (idx, matches)
     }
 
+    /// [`Self::refine_pose`] for a tracking stage, logging the stage's counts and both poses
+    /// (`tracing` debug).
+    fn refine_logged(
+        &self,
+        stage: &str,
+        frame: &mut Frame,
+        projected: usize,
+        matches: usize,
+        cam_from_world: &Se3,
+    ) -> (Se3, usize) {
+        let (pose, inliers) = self.refine_pose(frame, cam_from_world);
+        tracing::debug!(
+            stage,
+            frame = frame.index,
+            projected,
+            matches,
+            inliers,
+            start = ?cam_from_world.inverse().translation.as_slice(),
+            refined = ?pose.inverse().translation.as_slice(),
+            "tracked"
+        );
+        (pose, inliers)
+    }
+
     /// Refines the pose on the frame's current matches and marks outliers; returns the pose and
     /// the number of inliers.
     pub(crate) fn refine_pose(&self, frame: &mut Frame, cam_from_world: &Se3) -> (Se3, usize) {
@@ -161,15 +185,12 @@ impl View<'_> {
         for &(i, k) in &found {
             frame.landmarks[k] = last.landmarks[i];
         }
-        let (pose, inliers) = self.refine_pose(frame, cam_from_world);
-        log_stage(
+        let (pose, inliers) = self.refine_logged(
             "last frame",
-            frame.index,
+            frame,
             projected.len(),
             found.len(),
-            inliers,
             cam_from_world,
-            &pose,
         );
         if inliers < self.config.min_frame_inliers {
             return Err(LostReason::TooFewInliers {
@@ -276,15 +297,12 @@ impl View<'_> {
         for &(item, k) in &found {
             frame.landmarks[k] = Some(ids[item]);
         }
-        let (pose, inliers) = self.refine_pose(frame, cam_from_world);
-        log_stage(
+        let (pose, inliers) = self.refine_logged(
             "local map",
-            frame.index,
+            frame,
             projected.len(),
             found.len(),
-            inliers,
             cam_from_world,
-            &pose,
         );
         let found: Vec<LandmarkId> = frame
             .landmarks
@@ -308,27 +326,4 @@ impl View<'_> {
             counts,
         }
     }
-}
-
-/// Debug log of one fine-stage step: the stage (`last frame` or `local map`), the landmarks
-/// projected, the matches found, the inliers kept, and the start and refined camera centres.
-fn log_stage(
-    stage: &str,
-    frame: usize,
-    projected: usize,
-    matches: usize,
-    inliers: usize,
-    start: &Se3,
-    refined: &Se3,
-) {
-    tracing::debug!(
-        stage,
-        frame,
-        projected,
-        matches,
-        inliers,
-        start = ?start.inverse().translation.as_slice(),
-        refined = ?refined.inverse().translation.as_slice(),
-        "tracked"
-    );
 }

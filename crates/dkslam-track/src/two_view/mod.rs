@@ -231,34 +231,13 @@ fn score_homography(
     let Some(h12) = h21.try_inverse() else {
         return (0.0, vec![false; p1.len()]);
     };
-    let transfer = |h: &Matrix3<f64>, p: &Vector2<f64>| {
-        let q = h * homogeneous(p);
-        (q.z.abs() > 1e-12).then(|| Vector2::new(q.x / q.z, q.y / q.z))
+    let transfer = |h: &Matrix3<f64>, from: &Vector2<f64>, to: &Vector2<f64>| {
+        let q = h * homogeneous(from);
+        (q.z.abs() > 1e-12).then(|| (Vector2::new(q.x / q.z, q.y / q.z) - to).norm_squared())
     };
-    let mut score = 0.0;
-    let inliers = p1
-        .iter()
-        .zip(p2)
-        .zip(inv_sigma2)
-        .map(|((a, b), &inv_sigma2)| {
-            let mut ok = true;
-            for (from, to, h) in [(b, a, &h12), (a, b, h21)] {
-                match transfer(h, from) {
-                    Some(q) => {
-                        let chi2 = (q - to).norm_squared() * inv_sigma2;
-                        if chi2 > CHI2_2DOF_95 {
-                            ok = false;
-                        } else {
-                            score += CHI2_2DOF_95 - chi2;
-                        }
-                    }
-                    None => ok = false,
-                }
-            }
-            ok
-        })
-        .collect();
-    (score, inliers)
+    score_pairs(p1, p2, inv_sigma2, CHI2_2DOF_95, |a, b| {
+        [transfer(&h12, b, a), transfer(h21, a, b)]
+    })
 }
 
 /// ORB-SLAM's fundamental score and inliers (distance to the epipolar lines, both ways).
@@ -268,26 +247,51 @@ fn score_fundamental(
     p2: &[Vector2<f64>],
     inv_sigma2: &[f64],
 ) -> (f64, Vec<bool>) {
+    let to_line = |line: Vector3<f64>, x: &Vector3<f64>| {
+        let den = line.x * line.x + line.y * line.y;
+        // `<=`, as ORB-SLAM tests it: only a zero-length line is rejected (NaN passes on).
+        if den <= 0.0 {
+            None
+        } else {
+            Some(line.dot(x).powi(2) / den)
+        }
+    };
+    score_pairs(p1, p2, inv_sigma2, CHI2_1DOF_95, |a, b| {
+        let x1 = homogeneous(a);
+        let x2 = homogeneous(b);
+        [to_line(f21 * x1, &x2), to_line(f21.transpose() * x2, &x1)]
+    })
+}
+
+/// ORB-SLAM's model score over the correspondences: `errors(a, b)` gives the two squared
+/// errors of a pair in pixels (`None` where the model cannot map it). Each, scaled by the
+/// pair's `inv_sigma2`, above `chi2_max` makes the pair an outlier; each below adds
+/// `CHI2_2DOF_95 - chi2` to the score.
+fn score_pairs(
+    p1: &[Vector2<f64>],
+    p2: &[Vector2<f64>],
+    inv_sigma2: &[f64],
+    chi2_max: f64,
+    errors: impl Fn(&Vector2<f64>, &Vector2<f64>) -> [Option<f64>; 2],
+) -> (f64, Vec<bool>) {
     let mut score = 0.0;
     let inliers = p1
         .iter()
         .zip(p2)
         .zip(inv_sigma2)
         .map(|((a, b), &inv_sigma2)| {
-            let x1 = homogeneous(a);
-            let x2 = homogeneous(b);
             let mut ok = true;
-            for (line, x) in [(f21 * x1, x2), (f21.transpose() * x2, x1)] {
-                let den = line.x * line.x + line.y * line.y;
-                if den <= 0.0 {
-                    ok = false;
-                    continue;
-                }
-                let chi2 = line.dot(&x).powi(2) / den * inv_sigma2;
-                if chi2 > CHI2_1DOF_95 {
-                    ok = false;
-                } else {
-                    score += CHI2_2DOF_95 - chi2;
+            for error in errors(a, b) {
+                match error {
+                    Some(e) => {
+                        let chi2 = e * inv_sigma2;
+                        if chi2 > chi2_max {
+                            ok = false;
+                        } else {
+                            score += CHI2_2DOF_95 - chi2;
+                        }
+                    }
+                    None => ok = false,
                 }
             }
             ok

@@ -74,18 +74,21 @@ fn run_with(
     reconstruct(&p1, &p2, &[], &k(), params, 11)
 }
 
+/// Asserts that the reconstruction has the rotation `r` and the direction of `t`, within
+/// `(rotation, translation)` (Frobenius norm and unit-vector distance).
+fn assert_motion(v: &TwoView, r: &Matrix3<f64>, t: &Vector3<f64>, (tol_r, tol_t): (f64, f64)) {
+    assert!((v.rotation - r).norm() < tol_r, "{}", v.rotation);
+    let dt = (v.translation - t.normalize()).norm();
+    assert!(dt < tol_t, "{}", v.translation);
+}
+
 #[test]
 fn general_scene_recovers_the_motion() {
     let r = *Rotation3::from_euler_angles(0.02, -0.05, 0.01).matrix();
     let t = Vector3::new(-0.8, 0.1, 0.2);
     let v = run(false, r, t).expect("reconstruction");
     assert_eq!(v.model, TwoViewModel::Fundamental);
-    assert!((v.rotation - r).norm() < 1e-2, "{}", v.rotation);
-    assert!(
-        (v.translation - t.normalize()).norm() < 2e-2,
-        "{}",
-        v.translation
-    );
+    assert_motion(&v, &r, &t, (1e-2, 2e-2));
     let tri = v.points.iter().flatten().count();
     assert!(tri > 250, "{tri}");
 }
@@ -130,12 +133,7 @@ fn planar_scene_uses_the_homography() {
     };
     let v = run_with(true, r, t, &params).expect("reconstruction");
     assert_eq!(v.model, TwoViewModel::Homography);
-    assert!((v.rotation - r).norm() < 2e-2, "{}", v.rotation);
-    assert!(
-        (v.translation - t.normalize()).norm() < 5e-2,
-        "{}",
-        v.translation
-    );
+    assert_motion(&v, &r, &t, (2e-2, 5e-2));
 }
 
 #[test]
