@@ -15,6 +15,7 @@ mod fixtures;
 mod kitti_eval;
 mod loops_eval;
 mod ort_setup;
+mod peers;
 mod plot;
 mod synth;
 mod track_eval;
@@ -309,6 +310,9 @@ fn run(cli: Cli) -> Result<()> {
                         bail!("{example} failed ({status})");
                     }
                 }
+            }
+            if names.is_empty() || names.iter().any(|n| n == "features") {
+                peers::orb_against_opencv()?;
             }
             let mut cmd = cargo();
             cmd.current_dir(workspace_root())

@@ -15,6 +15,16 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
+/// The initial and final cost columns.
+fn costs(initial: f64, last: f64) -> String {
+    format!("{initial:.6e} | {last:.6e}")
+}
+
+/// The iterations column: all of them, the successful ones in brackets.
+fn iterations(all: usize, successful: usize) -> String {
+    format!("{all} ({successful})")
+}
+
 fn solve_once(name: &str, problem: &BaProblem, threads: usize) -> (BaReport, BaProblem) {
     let mut p = problem.clone();
     let options = BaOptions {
@@ -55,14 +65,12 @@ fn run_pair(name: &str, problem: &BaProblem, repeat: usize) -> (BaReport, BaRepo
 fn print_row(name: &str, problem: &BaProblem, threads: usize, r: &BaReport) {
     let t = &r.timings;
     println!(
-        "| {name} | {}/{}/{} | {threads} | {:.6e} | {:.6e} | {} ({}) | {:?} | {:.1} | {:.2} | {:.2} / {:.2} / {:.2} / {:.2} / {:.2} | {} |",
+        "| {name} | {}/{}/{} | {threads} | {} | {} | {:?} | {:.1} | {:.2} | {:.2} / {:.2} / {:.2} / {:.2} / {:.2} | {} |",
         problem.cameras.len(),
         problem.points.len(),
         problem.observations.len(),
-        r.initial_cost,
-        r.final_cost,
-        r.iterations,
-        r.successful_iterations,
+        costs(r.initial_cost, r.final_cost),
+        iterations(r.iterations, r.successful_iterations),
         r.termination,
         ms(t.total),
         ms(r.time_per_iteration()),
@@ -213,13 +221,11 @@ fn main() {
         let mut g = loaded.graph.clone();
         match g.optimize(&PoseGraphOptions::default()) {
             Ok(r) => println!(
-                "| {file} | {}/{} | {:.6e} | {:.6e} | {truth_cost} | {} ({}) | {:?} | {:.1} |",
+                "| {file} | {}/{} | {} | {truth_cost} | {} | {:?} | {:.1} |",
                 g.nodes.len(),
                 g.edges.len(),
-                r.initial_cost,
-                r.final_cost,
-                r.iterations,
-                r.successful_iterations,
+                costs(r.initial_cost, r.final_cost),
+                iterations(r.iterations, r.successful_iterations),
                 r.termination,
                 ms(r.total_time)
             ),

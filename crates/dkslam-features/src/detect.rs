@@ -110,6 +110,16 @@ pub fn candidates(
     out
 }
 
+/// The order of [`nms`] as a sort key: decreasing score (in [`f32::total_cmp`]'s order), then
+/// increasing row and column.
+#[inline]
+fn rank_key(c: &Candidate) -> (u32, u64) {
+    let bits = c.score.to_bits() as i32;
+    // total_cmp's key: flip the magnitude bits of negative values, then the sign bit.
+    let ordered = (bits ^ (((bits >> 31) as u32) >> 1) as i32) as u32 ^ 0x8000_0000;
+    (!ordered, (u64::from(c.y) << 32) | u64::from(c.x))
+}
+
 /// Greedy non-maximum suppression: candidates in order of decreasing score, each suppressing
 /// every other within `radius` pixels (Chebyshev distance, as SuperPoint's grid NMS). Ties are
 /// broken by position, so the result does not depend on the input order.
@@ -119,25 +129,32 @@ pub fn nms(
     width: usize,
     height: usize,
 ) -> Vec<Candidate> {
-    cands.sort_by(|a, b| {
-        b.score
-            .total_cmp(&a.score)
-            .then(a.y.cmp(&b.y))
-            .then(a.x.cmp(&b.x))
-    });
+    cands.sort_unstable_by_key(rank_key);
+    nms_ranked(cands, radius, width, height)
+}
+
+/// [`nms`] of candidates already in its order (decreasing score, then row, then column).
+pub(crate) fn nms_ranked(
+    ranked: Vec<Candidate>,
+    radius: usize,
+    width: usize,
+    height: usize,
+) -> Vec<Candidate> {
     let mut taken = vec![false; width * height];
     let r = radius as i64;
     let mut out = Vec::new();
-    for c in cands {
+    for c in ranked {
         let (x, y) = (c.x as usize, c.y as usize);
         if x >= width || y >= height || taken[y * width + x] {
             continue;
         }
         out.push(c);
+        let (x0, x1) = (
+            (c.x as i64 - r).max(0) as usize,
+            (c.x as i64 + r).min(width as i64 - 1) as usize,
+        );
         for yy in (c.y as i64 - r).max(0)..=(c.y as i64 + r).min(height as i64 - 1) {
-            for xx in (c.x as i64 - r).max(0)..=(c.x as i64 + r).min(width as i64 - 1) {
-                taken[yy as usize * width + xx as usize] = true;
-            }
+            taken[yy as usize * width + x0..=yy as usize * width + x1].fill(true);
         }
     }
     out
@@ -211,6 +228,39 @@ mod tests {
         let sum: f32 = h.data.iter().sum();
         assert!((sum - (63.0 + 10.0f32.exp()) / z).abs() < 1e-5, "{sum}");
         assert!(decode_semi(&semi[..64], 1, 1, SemiKind::Logits).is_none());
+    }
+
+    #[test]
+    fn the_rank_key_orders_as_the_comparison() {
+        let scores = [
+            0.5f32,
+            -0.0,
+            0.0,
+            -1.0,
+            3.0,
+            0.5,
+            f32::MIN_POSITIVE,
+            -2.5,
+            7e-3,
+        ];
+        let mut cands: Vec<Candidate> = scores
+            .iter()
+            .enumerate()
+            .map(|(i, &score)| Candidate {
+                x: (i * 7 % 5) as u32,
+                y: (i % 3) as u32,
+                score,
+            })
+            .collect();
+        let mut by_key = cands.clone();
+        by_key.sort_unstable_by_key(rank_key);
+        cands.sort_by(|a, b| {
+            b.score
+                .total_cmp(&a.score)
+                .then(a.y.cmp(&b.y))
+                .then(a.x.cmp(&b.x))
+        });
+        assert_eq!(by_key, cands);
     }
 
     #[test]

@@ -1,5 +1,7 @@
 //! The feature extractor trait and its configuration.
 
+use std::time::{Duration, Instant};
+
 use image::GrayImage;
 
 use crate::{FeatureError, Features, Result};
@@ -15,6 +17,62 @@ pub trait FeatureExtractor: Send {
 
     /// A short name for logs and reports (`network:lite`, `orb`).
     fn name(&self) -> String;
+}
+
+/// The time of each stage of one extraction (`extract_timed` of [`crate::OrbExtractor`] and
+/// [`crate::NetworkExtractor`]), summed over the pyramid levels, in the order the stages first
+/// ran. `cargo xtask bench features` prints them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StageTimes(Vec<(&'static str, Duration)>);
+
+impl StageTimes {
+    /// The stages and their times.
+    pub fn iter(&self) -> impl Iterator<Item = (&'static str, Duration)> + '_ {
+        self.0.iter().copied()
+    }
+
+    /// The time of a stage (zero when it did not run).
+    pub fn get(&self, stage: &str) -> Duration {
+        self.iter()
+            .find(|(s, _)| *s == stage)
+            .map_or(Duration::ZERO, |(_, d)| d)
+    }
+
+    /// The sum of the stages.
+    pub fn total(&self) -> Duration {
+        self.iter().map(|(_, d)| d).sum()
+    }
+}
+
+/// Times the stages of an extraction: each [`Stopwatch::lap`] adds the time since the last one
+/// to its stage.
+#[derive(Debug)]
+pub(crate) struct Stopwatch {
+    clock: Instant,
+    times: StageTimes,
+}
+
+impl Stopwatch {
+    pub fn start() -> Self {
+        Self {
+            clock: Instant::now(),
+            times: StageTimes::default(),
+        }
+    }
+
+    pub fn lap(&mut self, stage: &'static str) {
+        let now = Instant::now();
+        let d = now - self.clock;
+        self.clock = now;
+        match self.times.0.iter_mut().find(|(s, _)| *s == stage) {
+            Some((_, t)) => *t += d,
+            None => self.times.0.push((stage, d)),
+        }
+    }
+
+    pub fn finish(self) -> StageTimes {
+        self.times
+    }
 }
 
 /// Pyramid and keypoint-selection parameters shared by the extractors.

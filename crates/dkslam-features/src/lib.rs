@@ -63,11 +63,11 @@ pub mod runtime;
 
 pub use descriptor::{BinaryDescriptor, Descriptor256, DescriptorBits, DESCRIPTOR_DIM};
 pub use error::{FeatureError, Result};
-pub use extractor::{ExtractorConfig, FeatureExtractor};
+pub use extractor::{ExtractorConfig, FeatureExtractor, StageTimes};
 pub use keypoint::{Features, Keypoint};
 pub use matcher::{
     gms_filter, match_brute_force, match_in_radius, GmsOptions, GridIndex, Match, MatchOptions,
 };
 pub use network::{ModelSource, NetworkExtractor};
 pub use orb::OrbExtractor;
-pub use pyramid::{level_quotas, ImageF32, Pyramid};
+pub use pyramid::{level_quotas, Image, ImageF32, Pyramid};

@@ -10,7 +10,7 @@ use ort::value::TensorRef;
 
 use crate::describe::describe;
 use crate::detect::{candidates, decode_semi, distribute, nms, SemiKind, CELL, DETECTOR_CHANNELS};
-use crate::extractor::{ExtractorConfig, FeatureExtractor};
+use crate::extractor::{ExtractorConfig, FeatureExtractor, StageTimes, Stopwatch};
 use crate::model::{keys, Architecture, Manifest, MODEL_FORMAT};
 use crate::pyramid::{level_quotas, ImageF32, Pyramid};
 use crate::{FeatureError, Features, Keypoint, Result, DESCRIPTOR_DIM};
@@ -256,8 +256,13 @@ fn pad_to_cells(img: &ImageF32) -> ImageF32 {
     }
 }
 
-impl FeatureExtractor for NetworkExtractor {
-    fn extract(&mut self, image: &GrayImage) -> Result<Features> {
+impl NetworkExtractor {
+    /// [`FeatureExtractor::extract`], with the time of each stage (benchmarks: `cargo xtask
+    /// bench features`).
+    ///
+    /// # Errors
+    /// [`FeatureError::Image`] for an image too small for the border; the inference errors.
+    pub fn extract_timed(&mut self, image: &GrayImage) -> Result<(Features, StageTimes)> {
         let cfg = self.config;
         let min = 2 * cfg.border + CELL;
         if (image.width() as usize) < min || (image.height() as usize) < min {
@@ -268,7 +273,9 @@ impl FeatureExtractor for NetworkExtractor {
                 cfg.border
             )));
         }
+        let mut watch = Stopwatch::start();
         let pyramid = Pyramid::new(&ImageF32::from_gray(image), cfg.levels, cfg.scale_factor);
+        watch.lap("pyramid");
         let quotas = level_quotas(cfg.max_keypoints, pyramid.levels.len(), cfg.scale_factor);
         let kind = if self.manifest.semi_is_logits {
             SemiKind::Logits
@@ -279,15 +286,19 @@ impl FeatureExtractor for NetworkExtractor {
         for (level, (img, &scale)) in pyramid.levels.iter().zip(&pyramid.scales).enumerate() {
             let padded = pad_to_cells(img);
             let (semi, desc, hc, wc) = self.infer(&padded)?;
+            watch.lap("inference");
             let heat = decode_semi(&semi, hc, wc, kind)
                 .ok_or_else(|| FeatureError::Inference("semi has the wrong size".into()))?;
+            watch.lap("decode");
             let cands = candidates(&heat, cfg.threshold, cfg.border, img.width, img.height);
             let mut kept = nms(cands, cfg.nms_radius, heat.width, heat.height);
             if kept.len() < quotas[level] && cfg.min_threshold < cfg.threshold {
                 let weak = candidates(&heat, cfg.min_threshold, cfg.border, img.width, img.height);
                 kept = nms(weak, cfg.nms_radius, heat.width, heat.height);
             }
+            watch.lap("NMS");
             let chosen = distribute(&kept, quotas[level], cfg.cell_px, img.width, img.height);
+            watch.lap("spread");
             let pts: Vec<(f32, f32)> = chosen.iter().map(|c| (c.x as f32, c.y as f32)).collect();
             let (floats, bins) = describe(&desc, hc, wc, &pts);
             for c in &chosen {
@@ -296,8 +307,15 @@ impl FeatureExtractor for NetworkExtractor {
             }
             out.descriptors.extend(floats);
             out.binary.extend(bins);
+            watch.lap("descriptors");
         }
-        Ok(out)
+        Ok((out, watch.finish()))
+    }
+}
+
+impl FeatureExtractor for NetworkExtractor {
+    fn extract(&mut self, image: &GrayImage) -> Result<Features> {
+        Ok(self.extract_timed(image)?.0)
     }
 
     fn name(&self) -> String {

@@ -2,16 +2,19 @@
 
 use image::GrayImage;
 
-/// A grayscale image of `f32` in `[0, 1]`, row-major.
+/// A grayscale image, row-major.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ImageF32 {
+pub struct Image<T> {
     /// Width, pixels.
     pub width: usize,
     /// Height, pixels.
     pub height: usize,
     /// Pixels, row-major.
-    pub data: Vec<f32>,
+    pub data: Vec<T>,
 }
+
+/// A grayscale image of `f32` in `[0, 1]` (the network's input and pyramid).
+pub type ImageF32 = Image<f32>;
 
 impl ImageF32 {
     /// From an 8-bit image, scaled to `[0, 1]`.
@@ -89,7 +92,12 @@ impl ImageF32 {
 
 /// Taps `(input index, weight)` of each output sample along one axis: one bilinear sample at the
 /// pixel centre, or (`area`) the mean of two at `+-max(s, 1)/4` around it; indices clamped.
-fn resample_taps(out_len: usize, in_len: usize, s: f32, area: bool) -> Vec<Vec<(usize, f32)>> {
+pub(crate) fn resample_taps(
+    out_len: usize,
+    in_len: usize,
+    s: f32,
+    area: bool,
+) -> Vec<Vec<(usize, f32)>> {
     let last = in_len.saturating_sub(1) as isize;
     (0..out_len)
         .map(|i| {

@@ -97,10 +97,7 @@ pub(super) fn asphalt(seed: u64, n: usize) -> Vec<f32> {
     // Stones of about 3 cm, but at least 4 texels.
     let stones = Worley::new(sub_seed(seed, 3), 128.min(n / 4));
     let grain_seed = sub_seed(seed, 5);
-    let inv = 1.0 / n as f32;
-    let data = fill(n, |x, y| {
-        let u = (x as f32 + 0.5) * inv;
-        let v = (y as f32 + 0.5) * inv;
+    let data = fill_uv(n, |x, y, u, v| {
         let w = stones.at(u, v);
         let stone = w.rand;
         let binder = smoothstep(0.02, 0.2, w.f2 - w.f1);
@@ -168,8 +165,7 @@ pub(super) fn asphalt(seed: u64, n: usize) -> Vec<f32> {
 }
 
 pub(super) fn concrete(seed: u64, n: usize) -> Vec<f32> {
-    let tile_m = Material::Concrete.tile_size_m();
-    let pix_m = tile_m / n as f32;
+    let (_, pix_m) = Material::Concrete.tile_and_texel_m(n);
     let slabs = CONCRETE_SLABS as f32;
     let cloud = Fbm::new(sub_seed(seed, 1), 4, 4, 4, 0.5, n);
     let sand = Fbm::new(sub_seed(seed, 2), 64, 64, 3, 0.6, n);
@@ -178,11 +174,8 @@ pub(super) fn concrete(seed: u64, n: usize) -> Vec<f32> {
     let slab_rand = CellRandom::new(sub_seed(seed, 5), CONCRETE_SLABS, CONCRETE_SLABS);
     let grain_seed = sub_seed(seed, 7);
     let base = 0.56 + 0.06 * hash_centered(seed, 8, 0);
-    let inv = 1.0 / n as f32;
     let hw = 0.5 * CONCRETE_JOINT_M;
-    let data = fill(n, |x, y| {
-        let u = (x as f32 + 0.5) * inv;
-        let v = (y as f32 + 0.5) * inv;
+    let data = fill_uv(n, |x, y, u, v| {
         let (sx, sy) = (u * slabs, v * slabs);
         let (fx, fy) = (sx - floor_fast(sx), sy - floor_fast(sy));
         let [r0, ox, oy, _] = slab_rand.get(floor_i32(sx) as usize, floor_i32(sy) as usize);
@@ -235,8 +228,7 @@ pub(super) fn concrete(seed: u64, n: usize) -> Vec<f32> {
 }
 
 pub(super) fn brick(seed: u64, n: usize) -> Vec<f32> {
-    let tile_m = Material::Brick.tile_size_m();
-    let pix_m = tile_m / n as f32;
+    let (tile_m, pix_m) = Material::Brick.tile_and_texel_m(n);
     let courses = BRICK_COURSES as f32;
     let per_course = BRICKS_PER_COURSE as f32;
     let course_m = tile_m / courses;
@@ -250,10 +242,7 @@ pub(super) fn brick(seed: u64, n: usize) -> Vec<f32> {
     let brick_rand = CellRandom::new(sub_seed(seed, 6), BRICKS_PER_COURSE, BRICK_COURSES);
     let grain_seed = sub_seed(seed, 7);
     let mortar_tone = 0.66 + 0.08 * hash_centered(seed, 9, 0);
-    let inv = 1.0 / n as f32;
-    fill(n, |x, y| {
-        let u = (x as f32 + 0.5) * inv;
-        let v = (y as f32 + 0.5) * inv;
+    fill_uv(n, |x, y, u, v| {
         let rv = v * courses;
         let row = floor_fast(rv);
         let fy = rv - row;
@@ -299,8 +288,7 @@ pub(super) enum Glass {
 }
 
 pub(super) fn facade(seed: u64, n: usize) -> Vec<f32> {
-    let tile_m = Material::Facade.tile_size_m();
-    let pix_m = tile_m / n as f32;
+    let (tile_m, pix_m) = Material::Facade.tile_and_texel_m(n);
     let h = 0.5 * pix_m;
     let mut rng = SplitMix64::new(sub_seed(seed, 1));
     let wall_tone = rng.range(0.62, 0.78) as f32;
@@ -326,7 +314,6 @@ pub(super) fn facade(seed: u64, n: usize) -> Vec<f32> {
     let streaks = Fbm::new(sub_seed(seed, 4), 32, 2, 3, 0.5, n);
     let clouds = Fbm::new(sub_seed(seed, 5), 8, 4, 4, 0.55, n);
     let grain_seed = sub_seed(seed, 6);
-    let inv = 1.0 / n as f32;
     // Window geometry inside a 2 m x 3 m cell (metres, y down).
     let half_w = rng.range(0.45, 0.6) as f32;
     let (wx0, wx1) = (
@@ -344,9 +331,7 @@ pub(super) fn facade(seed: u64, n: usize) -> Vec<f32> {
     } else {
         -10.0
     };
-    fill(n, |x, y| {
-        let u = (x as f32 + 0.5) * inv;
-        let v = (y as f32 + 0.5) * inv;
+    fill_uv(n, |x, y, u, v| {
         // Shifted so that the tile border runs through the wall between a sill and the band.
         let gx = u * tile_m;
         let gy = wrap_period(v * tile_m + FACADE_BORDER_OFFSET_M, tile_m);

@@ -289,6 +289,12 @@ impl Material {
         Material::Ceiling,
     ];
 
+    /// The tile's side and one texel's side, metres, for a texture of `n x n` texels.
+    fn tile_and_texel_m(self, n: usize) -> (f32, f32) {
+        let tile_m = self.tile_size_m();
+        (tile_m, tile_m / n as f32)
+    }
+
     /// Metres of surface that one texture tile covers along each side.
     pub fn tile_size_m(self) -> f32 {
         match self {

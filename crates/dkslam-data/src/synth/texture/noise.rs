@@ -320,6 +320,15 @@ pub(super) fn fill(n: usize, f: impl Fn(usize, usize) -> f32 + Sync) -> Vec<f32>
     data
 }
 
+/// [`fill`] with the texture coordinates of each pixel's centre: `f(x, y, u, v)`, where
+/// `u = (x + 0.5) / n` and `v = (y + 0.5) / n`.
+pub(super) fn fill_uv(n: usize, f: impl Fn(usize, usize, f32, f32) -> f32 + Sync) -> Vec<f32> {
+    let inv = 1.0 / n as f32;
+    fill(n, |x, y| {
+        f(x, y, (x as f32 + 0.5) * inv, (y as f32 + 0.5) * inv)
+    })
+}
+
 /// An `n x n` wrap-around canvas for painting anti-aliased shapes in texel coordinates.
 #[derive(Debug)]
 pub(super) struct Canvas {

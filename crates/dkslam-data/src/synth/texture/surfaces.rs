@@ -9,9 +9,7 @@ pub(super) fn poster(seed: u64, n: usize) -> Vec<f32> {
     let bg0 = rng.range(0.05, 0.95) as f32;
     let bg1 = rng.range(0.05, 0.95) as f32;
     let wash = Fbm::new(sub_seed(seed, 2), 1, 1, 3, 0.5, n);
-    let inv = 1.0 / nf;
-    let data = fill(n, |x, y| {
-        let (u, v) = ((x as f32 + 0.5) * inv, (y as f32 + 0.5) * inv);
+    let data = fill_uv(n, |_, _, u, v| {
         lerp(bg0, bg1, smoothstep(-0.5, 0.5, wash.at(u, v)))
     });
     let mut c = Canvas { n, data };
@@ -191,16 +189,13 @@ pub(super) fn poster(seed: u64, n: usize) -> Vec<f32> {
 
 pub(super) fn plain(seed: u64, n: usize) -> Vec<f32> {
     let f = Fbm::new(sub_seed(seed, 1), 2, 2, 4, 0.5, n);
-    let inv = 1.0 / n as f32;
-    fill(n, |x, y| {
-        let (u, v) = ((x as f32 + 0.5) * inv, (y as f32 + 0.5) * inv);
+    fill_uv(n, |_, _, u, v| {
         0.6 + PLAIN_AMPLITUDE * f.at(u, v).clamp(-1.0, 1.0)
     })
 }
 
 pub(super) fn wood(seed: u64, n: usize) -> Vec<f32> {
-    let tile_m = Material::Wood.tile_size_m();
-    let pix_m = tile_m / n as f32;
+    let (tile_m, pix_m) = Material::Wood.tile_and_texel_m(n);
     let rows = WOOD_ROWS as f32;
     let row_m = tile_m / rows;
     let mut rng = SplitMix64::new(sub_seed(seed, 1));
@@ -230,10 +225,7 @@ pub(super) fn wood(seed: u64, n: usize) -> Vec<f32> {
     let plank_rand = CellRandom::new(sub_seed(seed, 5), WOOD_MAX_PLANKS_PER_ROW, WOOD_ROWS);
     let grain_seed = sub_seed(seed, 6);
     let base = rng.range(0.42, 0.55) as f32;
-    let inv = 1.0 / n as f32;
-    fill(n, |x, y| {
-        let u = (x as f32 + 0.5) * inv;
-        let v = (y as f32 + 0.5) * inv;
+    fill_uv(n, |x, y, u, v| {
         let (gx, gy) = (u * tile_m, v * tile_m);
         let rv = v * rows;
         let row = (floor_fast(rv) as usize).min(WOOD_ROWS - 1);
@@ -278,8 +270,7 @@ pub(super) fn wood(seed: u64, n: usize) -> Vec<f32> {
 }
 
 pub(super) fn floor_tiles(seed: u64, n: usize) -> Vec<f32> {
-    let tile_m = Material::FloorTiles.tile_size_m();
-    let pix_m = tile_m / n as f32;
+    let (_, pix_m) = Material::FloorTiles.tile_and_texel_m(n);
     let tiles = FLOOR_TILES as f32;
     let marble = Fbm::new(sub_seed(seed, 1), 2, 2, 5, 0.6, n);
     let warp = Fbm::new(sub_seed(seed, 2), 4, 4, 2, 0.5, n);
@@ -290,10 +281,7 @@ pub(super) fn floor_tiles(seed: u64, n: usize) -> Vec<f32> {
     let mut rng = SplitMix64::new(sub_seed(seed, 7));
     let base = rng.range(0.66, 0.8) as f32;
     let grout_tone = rng.range(0.3, 0.5) as f32;
-    let inv = 1.0 / n as f32;
-    fill(n, |x, y| {
-        let u = (x as f32 + 0.5) * inv;
-        let v = (y as f32 + 0.5) * inv;
+    fill_uv(n, |x, y, u, v| {
         let (sx, sy) = (u * tiles, v * tiles);
         let (fx, fy) = (sx - floor_fast(sx), sy - floor_fast(sy));
         let [r0, ox, oy, _] = tile_rand.get(floor_i32(sx) as usize, floor_i32(sy) as usize);
@@ -323,9 +311,7 @@ pub(super) fn painted_wall(seed: u64, n: usize) -> Vec<f32> {
     let roller = Fbm::new(sub_seed(seed, 2), 128, 128, 2, 0.5, n);
     let grain_seed = sub_seed(seed, 3);
     let base = 0.74 + 0.08 * hash_centered(seed, 4, 0);
-    let inv = 1.0 / n as f32;
-    fill(n, |x, y| {
-        let (u, v) = ((x as f32 + 0.5) * inv, (y as f32 + 0.5) * inv);
+    fill_uv(n, |x, y, u, v| {
         base + 0.045 * big.at(u, v) + 0.012 * roller.at(u, v) + 0.008 * white(grain_seed, x, y)
     })
 }
@@ -337,9 +323,7 @@ pub(super) fn grass(seed: u64, n: usize) -> Vec<f32> {
     let clumps = Fbm::new(sub_seed(seed, 2), 32, 32, 3, 0.6, n);
     let flow = Fbm::new(sub_seed(seed, 3), 4, 4, 2, 0.5, n);
     let grain_seed = sub_seed(seed, 4);
-    let inv = 1.0 / n as f32;
-    let data = fill(n, |x, y| {
-        let (u, v) = ((x as f32 + 0.5) * inv, (y as f32 + 0.5) * inv);
+    let data = fill_uv(n, |x, y, u, v| {
         let p = patches.at(u, v);
         0.33 + 0.12 * p + 0.08 * clumps.at(u, v) + 0.06 * white(grain_seed, x, y)
     });
@@ -364,17 +348,13 @@ pub(super) fn grass(seed: u64, n: usize) -> Vec<f32> {
 }
 
 pub(super) fn ceiling(seed: u64, n: usize) -> Vec<f32> {
-    let tile_m = Material::Ceiling.tile_size_m();
-    let pix_m = tile_m / n as f32;
+    let (_, pix_m) = Material::Ceiling.tile_and_texel_m(n);
     let panels = CEILING_PANELS as f32;
     let specks = Worley::new(sub_seed(seed, 1), 256.min(n / 2));
     let cloud = Fbm::new(sub_seed(seed, 2), 4, 4, 3, 0.5, n);
     let panel_rand = CellRandom::new(sub_seed(seed, 3), CEILING_PANELS, CEILING_PANELS);
-    let inv = 1.0 / n as f32;
     let bar_hw = 0.012;
-    fill(n, |x, y| {
-        let u = (x as f32 + 0.5) * inv;
-        let v = (y as f32 + 0.5) * inv;
+    fill_uv(n, |_, _, u, v| {
         let (sx, sy) = (u * panels, v * panels);
         let (i, j) = (floor_i32(sx) as usize, floor_i32(sy) as usize);
         let (fx, fy) = (sx - floor_fast(sx), sy - floor_fast(sy));
