@@ -39,26 +39,108 @@ pub fn sample_descriptor(
     l2_normalize(&mut out[..dim]);
 }
 
-/// The float and binary descriptors at level pixels `points`.
+/// The float and binary descriptors at level pixels `points`: the samples of
+/// [`sample_descriptor`], computed a channel at a time over all points (each channel's plane
+/// stays in cache; the arithmetic is the same, so the values are identical).
 pub fn describe(
     desc: &[f32],
     hc: usize,
     wc: usize,
     points: &[(f32, f32)],
 ) -> (Vec<f32>, Vec<Descriptor256>) {
+    let plane = hc * wc;
     let mut floats = vec![0.0f32; points.len() * DESCRIPTOR_DIM];
-    let mut bins = Vec::with_capacity(points.len());
-    for (i, &(x, y)) in points.iter().enumerate() {
-        let out = &mut floats[i * DESCRIPTOR_DIM..(i + 1) * DESCRIPTOR_DIM];
-        sample_descriptor(desc, DESCRIPTOR_DIM, hc, wc, x, y, out);
-        bins.push(Descriptor256::from_signs(out));
+    if points.is_empty() || plane == 0 || desc.len() < DESCRIPTOR_DIM * plane {
+        // What `sample_descriptor` does for each point (it panics on a short map too).
+        for (i, &(x, y)) in points.iter().enumerate() {
+            let out = &mut floats[i * DESCRIPTOR_DIM..(i + 1) * DESCRIPTOR_DIM];
+            sample_descriptor(desc, DESCRIPTOR_DIM, hc, wc, x, y, out);
+        }
+    } else {
+        let taps: Vec<Taps> = points
+            .iter()
+            .map(|&(x, y)| Taps::at(hc, wc, x, y))
+            .collect();
+        for (c, p) in desc.chunks_exact(plane).take(DESCRIPTOR_DIM).enumerate() {
+            for (t, out) in taps.iter().zip(floats.chunks_exact_mut(DESCRIPTOR_DIM)) {
+                out[c] = t.sample(p);
+            }
+        }
+        for out in floats.chunks_exact_mut(DESCRIPTOR_DIM) {
+            l2_normalize(out);
+        }
     }
+    let bins = floats
+        .chunks_exact(DESCRIPTOR_DIM)
+        .map(Descriptor256::from_signs)
+        .collect();
     (floats, bins)
+}
+
+/// The four cells and weights of a bilinear sample of the coarse map.
+struct Taps {
+    index: [usize; 4],
+    weight: [f32; 4],
+}
+
+impl Taps {
+    /// As [`sample_descriptor`] places a level pixel `(x, y)` on the coarse grid.
+    fn at(hc: usize, wc: usize, x: f32, y: f32) -> Self {
+        let half = (CELL as f32 - 1.0) / 2.0;
+        let gx = ((x - half) / CELL as f32).clamp(0.0, (wc - 1) as f32);
+        let gy = ((y - half) / CELL as f32).clamp(0.0, (hc - 1) as f32);
+        let (x0, y0) = (gx.floor() as usize, gy.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(wc - 1), (y0 + 1).min(hc - 1));
+        let (fx, fy) = (gx - x0 as f32, gy - y0 as f32);
+        Self {
+            index: [y0 * wc + x0, y0 * wc + x1, y1 * wc + x0, y1 * wc + x1],
+            weight: [
+                (1.0 - fx) * (1.0 - fy),
+                fx * (1.0 - fy),
+                (1.0 - fx) * fy,
+                fx * fy,
+            ],
+        }
+    }
+
+    /// The sample of one channel's plane, summed in [`sample_descriptor`]'s order.
+    #[inline]
+    fn sample(&self, plane: &[f32]) -> f32 {
+        let [i00, i10, i01, i11] = self.index;
+        let [w00, w10, w01, w11] = self.weight;
+        plane[i00] * w00 + plane[i10] * w10 + plane[i01] * w01 + plane[i11] * w11
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_channel_order_gives_the_samples_bit_for_bit() {
+        let (hc, wc) = (5, 7);
+        let plane = hc * wc;
+        let desc: Vec<f32> = (0..DESCRIPTOR_DIM * plane)
+            .map(|i| (((i * 7919) % 101) as f32 - 50.0) / 17.0)
+            .collect();
+        let pts = [
+            (3.5, 3.5),
+            (10.2, 12.9),
+            (-5.0, 100.0),
+            (55.0, 37.3),
+            (20.0, 1.0),
+        ];
+        let (f, _) = describe(&desc, hc, wc, &pts);
+        for (i, &(x, y)) in pts.iter().enumerate() {
+            let mut want = vec![0.0f32; DESCRIPTOR_DIM];
+            sample_descriptor(&desc, DESCRIPTOR_DIM, hc, wc, x, y, &mut want);
+            let got = &f[i * DESCRIPTOR_DIM..(i + 1) * DESCRIPTOR_DIM];
+            assert!(got
+                .iter()
+                .zip(&want)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
 
     #[test]
     fn descriptors_are_unit_and_binary_follows_signs() {

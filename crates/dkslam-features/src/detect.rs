@@ -32,6 +32,21 @@ pub struct Heatmap {
 ///
 /// Returns `None` when `semi` does not hold `65 * hc * wc` values.
 pub fn decode_semi(semi: &[f32], hc: usize, wc: usize, kind: SemiKind) -> Option<Heatmap> {
+    decode_semi_above(semi, hc, wc, kind, 0.0)
+}
+
+/// [`decode_semi`] for a caller that reads only probabilities above `floor` (the detector
+/// threshold): a cell of logits whose 64 positions all trail the dustbin by more than
+/// `ln(floor)` cannot hold a probability above `floor` (each is at most `exp(l - l_dustbin)`),
+/// so its softmax is skipped and its pixels stay 0. Every value above `floor` is the one
+/// [`decode_semi`] gives; with `floor <= 0` the two are the same.
+pub fn decode_semi_above(
+    semi: &[f32],
+    hc: usize,
+    wc: usize,
+    kind: SemiKind,
+    floor: f32,
+) -> Option<Heatmap> {
     let plane = hc * wc;
     if semi.len() != DETECTOR_CHANNELS * plane {
         return None;
@@ -46,6 +61,15 @@ pub fn decode_semi(semi: &[f32], hc: usize, wc: usize, kind: SemiKind) -> Option
                 *p = semi[c * plane + idx];
             }
             if kind == SemiKind::Logits {
+                let dustbin = probs[DETECTOR_CHANNELS - 1];
+                let best = probs[..DETECTOR_CHANNELS - 1]
+                    .iter()
+                    .copied()
+                    .fold(f32::NEG_INFINITY, f32::max);
+                // A margin of 1e-3 in the log against rounding in the softmax.
+                if floor > 0.0 && best - dustbin < floor.ln() - 1e-3 {
+                    continue;
+                }
                 let m = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                 let mut sum = 0.0;
                 for p in probs.iter_mut() {
@@ -261,6 +285,43 @@ mod tests {
                 .then(a.x.cmp(&b.x))
         });
         assert_eq!(by_key, cands);
+    }
+
+    #[test]
+    fn skipping_dead_cells_keeps_every_probability_above_the_floor() {
+        let (hc, wc) = (6, 9);
+        let plane = hc * wc;
+        let mut state = 7u64;
+        let semi: Vec<f32> = (0..DETECTOR_CHANNELS * plane)
+            .map(|i| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+                let dustbin = i / plane == DETECTOR_CHANNELS - 1;
+                // The dustbin dominates three cells in four, as in a trained model.
+                let boost = if dustbin && (i % plane) % 4 != 0 {
+                    12.0
+                } else {
+                    0.0
+                };
+                (state >> 40) as f32 / (1u64 << 24) as f32 * 8.0 + boost
+            })
+            .collect();
+        let full = decode_semi(&semi, hc, wc, SemiKind::Logits).unwrap();
+        for floor in [0.001f32, 0.005, 0.015] {
+            let fast = decode_semi_above(&semi, hc, wc, SemiKind::Logits, floor).unwrap();
+            let skipped = fast.data.iter().filter(|&&v| v == 0.0).count();
+            assert!(skipped > 0, "no cell skipped at {floor}");
+            assert!(
+                full.data.iter().any(|&v| v > floor),
+                "nothing above {floor} to keep"
+            );
+            for (a, b) in full.data.iter().zip(&fast.data) {
+                if *a > floor {
+                    assert_eq!(a.to_bits(), b.to_bits());
+                } else {
+                    assert!(*b == 0.0 || b.to_bits() == a.to_bits());
+                }
+            }
+        }
     }
 
     #[test]

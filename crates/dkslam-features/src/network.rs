@@ -9,7 +9,9 @@ use ort::session::Session;
 use ort::value::TensorRef;
 
 use crate::describe::describe;
-use crate::detect::{candidates, decode_semi, distribute, nms, SemiKind, CELL, DETECTOR_CHANNELS};
+use crate::detect::{
+    candidates, decode_semi_above, distribute, nms, SemiKind, CELL, DETECTOR_CHANNELS,
+};
 use crate::extractor::{ExtractorConfig, FeatureExtractor, StageTimes, Stopwatch};
 use crate::model::{keys, Architecture, Manifest, MODEL_FORMAT};
 use crate::pyramid::{level_quotas, ImageF32, Pyramid};
@@ -287,7 +289,9 @@ impl NetworkExtractor {
             let padded = pad_to_cells(img);
             let (semi, desc, hc, wc) = self.infer(&padded)?;
             watch.lap("inference");
-            let heat = decode_semi(&semi, hc, wc, kind)
+            // Only probabilities above the lower of the two thresholds are read.
+            let floor = cfg.threshold.min(cfg.min_threshold);
+            let heat = decode_semi_above(&semi, hc, wc, kind, floor)
                 .ok_or_else(|| FeatureError::Inference("semi has the wrong size".into()))?;
             watch.lap("decode");
             let cands = candidates(&heat, cfg.threshold, cfg.border, img.width, img.height);
