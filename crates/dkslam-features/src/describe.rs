@@ -18,23 +18,10 @@ pub fn sample_descriptor(
     y: f32,
     out: &mut [f32],
 ) {
-    let half = (CELL as f32 - 1.0) / 2.0;
-    let gx = ((x - half) / CELL as f32).clamp(0.0, (wc - 1) as f32);
-    let gy = ((y - half) / CELL as f32).clamp(0.0, (hc - 1) as f32);
-    let (x0, y0) = (gx.floor() as usize, gy.floor() as usize);
-    let (x1, y1) = ((x0 + 1).min(wc - 1), (y0 + 1).min(hc - 1));
-    let (fx, fy) = (gx - x0 as f32, gy - y0 as f32);
-    let w00 = (1.0 - fx) * (1.0 - fy);
-    let w10 = fx * (1.0 - fy);
-    let w01 = (1.0 - fx) * fy;
-    let w11 = fx * fy;
+    let taps = Taps::at(hc, wc, x, y);
     let plane = hc * wc;
     for (c, o) in out.iter_mut().enumerate().take(dim) {
-        let base = c * plane;
-        *o = desc[base + y0 * wc + x0] * w00
-            + desc[base + y0 * wc + x1] * w10
-            + desc[base + y1 * wc + x0] * w01
-            + desc[base + y1 * wc + x1] * w11;
+        *o = taps.sample(&desc[c * plane..(c + 1) * plane]);
     }
     l2_normalize(&mut out[..dim]);
 }
