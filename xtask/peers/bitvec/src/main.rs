@@ -51,8 +51,14 @@ fn main() {
         black_box(sum)
     });
     assert_eq!(a, b, "the two distances disagree");
-    println!("[u64; 4] count_ones: {:.2} G distances/s", pairs / t_raw / 1e9);
-    println!("bitvec BitArray<[u64; 4]> ^ count_ones: {:.2} G distances/s", pairs / t_bits / 1e9);
+    println!(
+        "[u64; 4] count_ones: {:.2} G distances/s",
+        pairs / t_raw / 1e9
+    );
+    println!(
+        "bitvec BitArray<[u64; 4]> ^ count_ones: {:.2} G distances/s",
+        pairs / t_bits / 1e9
+    );
     // Setting the 256 bits of a descriptor from comparisons, 1e5 descriptors.
     let tests: Vec<bool> = (0..256 * 100_000).map(|_| lcg(&mut s) >> 63 == 1).collect();
     let (t_set_raw, c) = best_of(|| {
@@ -78,6 +84,9 @@ fn main() {
         acc
     });
     assert_eq!(c, e, "the two descriptors disagree");
-    println!("[u64; 4] bit set: {:.1} ms per 1e5 descriptors", t_set_raw * 1e3);
+    println!(
+        "[u64; 4] bit set: {:.1} ms per 1e5 descriptors",
+        t_set_raw * 1e3
+    );
     println!("bitvec set: {:.1} ms per 1e5 descriptors", t_set_bits * 1e3);
 }

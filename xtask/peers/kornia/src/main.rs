@@ -34,7 +34,10 @@ fn main() {
     for path in images {
         let gray = image::open(&path).expect("an image").to_luma8();
         let (w, h) = (gray.width() as usize, gray.height() as usize);
-        let size = ImageSize { width: w, height: h };
+        let size = ImageSize {
+            width: w,
+            height: h,
+        };
         let img = Image::<u8, 1>::new(size, gray.into_raw()).expect("image size");
         let orb = OrbDetector {
             n_keypoints: keypoints,
