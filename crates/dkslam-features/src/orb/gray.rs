@@ -1,5 +1,5 @@
-//! 8-bit images for ORB: the pyramid (the level sizes of [`Pyramid`], bilinear in fixed point)
-//! and the Gaussian blur before the BRIEF tests.
+//! 8-bit images for ORB: the pyramid (the same sizes and area resampling as [`Pyramid`], in
+//! fixed point) and the Gaussian blur before the BRIEF tests.
 //!
 //! [`Pyramid`]: crate::Pyramid
 
@@ -30,20 +30,21 @@ impl Gray {
         self.data[y * self.width + x]
     }
 
-    /// Resized to `width x height` by bilinear interpolation (pixel centres aligned, as
-    /// [`crate::ImageF32::resized`] aligns them) in 8-bit fixed point: the vertical pass first,
-    /// over whole rows, then the horizontal one. OpenCV's and ORB-SLAM's ORB resample their
-    /// pyramids the same way; the area filter of the network's pyramid reads three pixels a
-    /// sample instead of two and costs half as much again (`docs/benchmarks.md`, "Keypoints").
+    /// Resized to `width x height` with the taps of [`crate::ImageF32::resized`] (area
+    /// resampling when shrinking: the mean of two bilinear samples a quarter of the step on
+    /// either side of each pixel centre) in 8-bit fixed point: the vertical pass first, over
+    /// whole rows, then the horizontal one. A bilinear pyramid (OpenCV's and ORB-SLAM's) costs
+    /// a third less but was less accurate on KITTI (`docs/benchmarks.md`, "Keypoints").
     pub fn resized(&self, width: usize, height: usize) -> Self {
         let sx = self.width as f32 / width as f32;
         let sy = self.height as f32 / height as f32;
-        // Two taps a sample; one of weight 0 where both fall on the same pixel.
-        let tx: Vec<[(u32, u16); 2]> = fixed_taps(resample_taps(width, self.width, sx, false))
+        let shrink = sx > 1.0 || sy > 1.0;
+        // At most four taps a sample (scale factors up to 4), padded with weight 0.
+        let tx: Vec<[(u32, u16); 4]> = fixed_taps(resample_taps(width, self.width, sx, shrink))
             .into_iter()
             .map(|t| std::array::from_fn(|k| t.get(k).copied().unwrap_or((t[0].0, 0))))
             .collect();
-        let ty = fixed_taps(resample_taps(height, self.height, sy, false));
+        let ty = fixed_taps(resample_taps(height, self.height, sy, shrink));
         let mut out = vec![0u8; width * height];
         let mut acc = vec![0u16; self.width];
         for (row_out, taps) in out.chunks_exact_mut(width).zip(&ty) {
@@ -183,25 +184,24 @@ mod tests {
     }
 
     #[test]
-    fn the_fixed_point_resize_is_bilinear() {
+    fn the_fixed_point_resize_follows_the_float_one() {
         let g = test_image(61, 37);
         let f = ImageF32 {
             width: 61,
             height: 37,
-            data: g.data.iter().map(|&v| f32::from(v)).collect(),
+            data: g.data.iter().map(|&v| f32::from(v) / 255.0).collect(),
         };
         for (w, h) in [(51usize, 31usize), (30, 18), (61, 37)] {
             let a = g.resized(w, h);
-            let (sx, sy) = (61.0 / w as f32, 37.0 / h as f32);
-            let mut worst = 0.0f32;
-            for y in 0..h {
-                for x in 0..w {
-                    let want = f.bilinear((x as f32 + 0.5) * sx - 0.5, (y as f32 + 0.5) * sy - 0.5);
-                    worst = worst.max((f32::from(a.data[y * w + x]) - want).abs());
-                }
-            }
-            // 8-bit weights and one rounding.
-            assert!(worst <= 1.5, "{w}x{h}: off by {worst} gray levels");
+            let b = f.resized(w, h);
+            let worst = a
+                .data
+                .iter()
+                .zip(&b.data)
+                .map(|(&x, &y)| (f32::from(x) - y * 255.0).abs())
+                .fold(0.0f32, f32::max);
+            // 8-bit weights and two roundings.
+            assert!(worst <= 2.5, "{w}x{h}: off by {worst} gray levels");
         }
     }
 
