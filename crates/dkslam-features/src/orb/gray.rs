@@ -16,7 +16,7 @@ const GAUSS7: [u16; 7] = [18, 34, 49, 54, 49, 34, 18];
 pub(crate) type Gray = crate::pyramid::Image<u8>;
 
 impl Gray {
-    pub fn from_image(img: &GrayImage) -> Self {
+    pub(crate) fn from_image(img: &GrayImage) -> Self {
         Self {
             width: img.width() as usize,
             height: img.height() as usize,
@@ -26,7 +26,7 @@ impl Gray {
 
     /// Pixel `(x, y)`; the caller keeps it inside.
     #[cfg(test)]
-    pub fn at(&self, x: usize, y: usize) -> u8 {
+    pub(crate) fn at(&self, x: usize, y: usize) -> u8 {
         self.data[y * self.width + x]
     }
 
@@ -35,7 +35,7 @@ impl Gray {
     /// either side of each pixel centre) in 8-bit fixed point: the vertical pass first, over
     /// whole rows, then the horizontal one. A bilinear pyramid (OpenCV's and ORB-SLAM's) costs
     /// a third less but was less accurate on KITTI (`docs/benchmarks.md`, "Keypoints").
-    pub fn resized(&self, width: usize, height: usize) -> Self {
+    pub(crate) fn resized(&self, width: usize, height: usize) -> Self {
         let sx = self.width as f32 / width as f32;
         let sy = self.height as f32 / height as f32;
         let shrink = sx > 1.0 || sy > 1.0;
@@ -73,7 +73,7 @@ impl Gray {
 
     /// Blurred by the separable 7-tap Gaussian of sigma 2, borders clamped. Each pass sums
     /// the symmetric taps in pairs in one sweep (vectorised over the row).
-    pub fn blurred(&self) -> Self {
+    pub(crate) fn blurred(&self) -> Self {
         let (w, h) = (self.width, self.height);
         let mut out = vec![0u8; w * h];
         if w == 0 || h == 0 {

@@ -3,9 +3,9 @@
 //! same [`FeatureExtractor`] trait. Float descriptors are not produced.
 //!
 //! Everything runs on 8-bit images, as OpenCV's and ORB-SLAM's ORB do: the pyramid in fixed
-//! point (module `gray`), FAST a SIMD vector of pixels at a time (module `fast`), integer moments for the
-//! orientation, and the BRIEF tests on the nearest pixels of a 7-tap Gaussian blur. The measured
-//! times against OpenCV are in `docs/benchmarks.md` ("Keypoints").
+//! point (module `gray`), FAST a SIMD vector of pixels at a time (module `fast`), integer
+//! moments for the orientation, and the BRIEF tests on the nearest pixels of a 7-tap Gaussian
+//! blur. The measured times against OpenCV are in `docs/benchmarks.md` ("Keypoints").
 
 mod fast;
 mod gray;
@@ -32,6 +32,7 @@ pub const BRIEF_SEED: u64 = 0x0B_2E1F;
 pub struct OrbExtractor {
     config: ExtractorConfig,
     pattern: Box<FixedPattern>,
+    patch: Box<PatchWeights>,
 }
 
 impl OrbExtractor {
@@ -45,6 +46,7 @@ impl OrbExtractor {
         Ok(Self {
             config,
             pattern: Box::new(FixedPattern::new(&brief_pattern(BRIEF_SEED))),
+            patch: Box::new(PatchWeights::new()),
         })
     }
 }
@@ -224,7 +226,6 @@ impl OrbExtractor {
         let (levels, scales) = gray::pyramid(Gray::from_image(image), cfg.levels, cfg.scale_factor);
         watch.lap("pyramid");
         let quotas = level_quotas(cfg.max_keypoints, levels.len(), cfg.scale_factor);
-        let patch = PatchWeights::new();
         let mut out = Features::default();
         for (level, (img, &scale)) in levels.iter().zip(&scales).enumerate() {
             let (w, h) = (img.width, img.height);
@@ -249,7 +250,7 @@ impl OrbExtractor {
             watch.lap("blur");
             for c in &chosen {
                 let (x, y) = (c.x as usize, c.y as usize);
-                let angle = orientation(img, x, y, &patch);
+                let angle = orientation(img, x, y, &self.patch);
                 out.binary.push(brief(&smooth, &self.pattern, x, y, angle));
                 out.keypoints.push(Keypoint::at_level(
                     c.x,
