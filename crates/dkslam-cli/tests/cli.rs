@@ -440,11 +440,12 @@ fn an_installed_dkslam_finds_onnxruntime_in_the_user_cache() {
     assert!(tmp.path().join("out2/summary.json").is_file());
 }
 
-/// The room orbit rendered at 320x240, `frames` frames, in KITTI layout under `dir/seq`.
-fn room_orbit_kitti(dir: &Path, frames: usize) -> PathBuf {
+/// The room orbit rendered at `width x height`, `frames` frames, in KITTI layout under
+/// `dir/seq`.
+fn room_orbit_kitti(dir: &Path, (width, height): (u32, u32), frames: usize) -> PathBuf {
     use dkslam_data::synth::{write_sequence, Layouts, Preset, Sequence, SequenceSpec};
     let mut spec = SequenceSpec::new(Preset::RoomOrbit);
-    (spec.width, spec.height, spec.frames, spec.texture_size) = (320, 240, Some(frames), 256);
+    (spec.width, spec.height, spec.frames, spec.texture_size) = (width, height, Some(frames), 256);
     let seq = Sequence::new(&spec).expect("sequence");
     let dst = dir.join("seq");
     let layouts = Layouts {
@@ -458,7 +459,11 @@ fn room_orbit_kitti(dir: &Path, frames: usize) -> PathBuf {
 #[test]
 fn a_corrupt_frame_mid_run_is_skipped_or_ends_the_run_with_every_output_written() {
     let dir = tempfile::tempdir().unwrap();
-    let seq = room_orbit_kitti(dir.path(), 44);
+    // 640x480: the room orbit initialises at frame 1-3 there. At 320x240 (about 220 keypoints
+    // a frame) it initialises anywhere from frame 2 to frame 39 depending on the seed and on
+    // small changes to the extractor (docs/benchmarks.md, "Keypoints"), which this test is
+    // not about.
+    let seq = room_orbit_kitti(dir.path(), (640, 480), 44);
     // Frame 36 is cut short, as a copy interrupted mid-file leaves it.
     let png = seq.join("image_0/000036.png");
     let bytes = std::fs::read(&png).unwrap();
@@ -486,10 +491,23 @@ fn a_corrupt_frame_mid_run_is_skipped_or_ends_the_run_with_every_output_written(
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["frames"], 44);
     assert_eq!(summary["bad_frames_skipped"], 1);
-    // Tracking goes on across the gap (this sequence initialises at frame 20 at this size).
-    assert!(summary["tracked"].as_u64().unwrap() >= 20, "{summary}");
-    for row in timings.lines().skip(38) {
-        assert!(row.contains(",Ok,"), "after the bad frame: {row}");
+    // Tracking goes on across the gap: once initialised, every frame but the bad one is
+    // tracked.
+    let init = timings
+        .lines()
+        .skip(1)
+        .position(|r| !r.contains(",NotInitialised,"))
+        .expect("initialised");
+    assert!(init < 30, "initialised only at frame {init}");
+    assert_eq!(
+        summary["tracked"].as_u64().unwrap(),
+        (44 - init - 1) as u64,
+        "{summary}"
+    );
+    for row in timings.lines().skip(1 + init + 1) {
+        if !row.starts_with("36,") {
+            assert!(row.contains(",Ok,"), "after initialisation: {row}");
+        }
     }
     let kitti = std::fs::read_to_string(out.join("trajectory_kitti.txt")).unwrap();
     assert_eq!(
@@ -517,7 +535,7 @@ fn a_corrupt_frame_mid_run_is_skipped_or_ends_the_run_with_every_output_written(
 #[test]
 fn a_run_that_tracks_nothing_still_writes_every_output() {
     let dir = tempfile::tempdir().unwrap();
-    let seq = room_orbit_kitti(dir.path(), 6);
+    let seq = room_orbit_kitti(dir.path(), (320, 240), 6);
     // Every frame black: nothing to track.
     let first = image::open(seq.join("image_0/000000.png"))
         .unwrap()

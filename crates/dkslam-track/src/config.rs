@@ -165,6 +165,11 @@ pub struct TrackerConfig {
     pub local_map_keyframes: usize,
     /// Frames lost in a row after which the map is reset and initialisation starts again.
     pub reset_after_lost_frames: usize,
+    /// A map of at most this many keyframes is reset at the first lost frame, without waiting
+    /// for relocalisation (ORB-SLAM2's "track lost soon after initialisation": 5). A young map
+    /// lost so soon was most likely initialised badly, and starting again beats relocalising
+    /// against it. 0 turns the rule off.
+    pub reset_young_map_keyframes: usize,
     /// Matching thresholds.
     pub matching: MatchParams,
     /// Initialisation.
@@ -186,6 +191,7 @@ impl Default for TrackerConfig {
             min_local_map_inliers: 30,
             local_map_keyframes: 40,
             reset_after_lost_frames: 30,
+            reset_young_map_keyframes: 5,
             matching: MatchParams::default(),
             init: InitParams::default(),
             keyframes: KeyframeParams::default(),

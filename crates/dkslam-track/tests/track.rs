@@ -172,6 +172,69 @@ fn room_orbit_initialises_and_tracks() {
     assert!(a.stats.rmse < 0.12, "ATE {} m", a.stats.rmse);
 }
 
+/// Tracks the room orbit at 640x480 with frame `black` replaced by a black image; returns the
+/// reports and the number of archived maps.
+fn room_orbit_with_a_black_frame(config: TrackerConfig, black: usize) -> (Vec<FrameReport>, usize) {
+    let seq = sequence(Preset::RoomOrbit, 640, 480, black + 3);
+    let mut tracker = Tracker::new(config, seq.camera).expect("tracker");
+    let mut mapper = Mapper::new().expect("mapper");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let (mut extractor, pyramid) = orb(1000);
+    let mut reports = Vec::new();
+    for i in 0..seq.len() {
+        let mut image = seq.render_frame(&mut renderer, i);
+        if i == black {
+            image = image::GrayImage::new(image.width(), image.height());
+        }
+        let r = tracker
+            .track_image(
+                &mut mapper,
+                &mut extractor,
+                &image,
+                seq.timestamps_ns[i],
+                pyramid,
+            )
+            .expect("track");
+        reports.push(r);
+    }
+    (reports, mapper.archived_maps().len())
+}
+
+#[test]
+fn a_map_lost_soon_after_initialisation_is_started_again_at_once() {
+    // The room orbit initialises at frame 1-3 and has at most 5 keyframes by frame 8.
+    let black = 8;
+    let (reports, archived) = room_orbit_with_a_black_frame(TrackerConfig::default(), black);
+    assert!(
+        reports[..black].iter().any(|r| r.state.is_tracked()),
+        "never initialised before the black frame"
+    );
+    assert!(
+        matches!(reports[black].state, TrackingState::Lost(_)),
+        "{:?}",
+        reports[black].state
+    );
+    assert_eq!(archived, 1, "the young map is archived");
+    assert!(
+        matches!(reports[black + 1].state, TrackingState::NotInitialised(_)),
+        "{:?}",
+        reports[black + 1].state
+    );
+    // With the rule off, the map waits for relocalisation instead.
+    let off = TrackerConfig {
+        reset_young_map_keyframes: 0,
+        ..TrackerConfig::default()
+    };
+    let (reports, archived) = room_orbit_with_a_black_frame(off, black);
+    assert_eq!(archived, 0);
+    assert!(
+        !matches!(reports[black + 1].state, TrackingState::NotInitialised(_)),
+        "{:?}",
+        reports[black + 1].state
+    );
+}
+
 #[test]
 fn the_mapping_thread_maps_every_keyframe_once_and_keeps_every_frame() {
     let seq = sequence(Preset::RoomOrbit, 640, 480, 60);

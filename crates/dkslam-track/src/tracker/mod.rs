@@ -552,7 +552,9 @@ impl Tracker {
                     return Ok(report(TrackingState::Lost(reason), None, 0, None, times));
                 }
                 home.map.record_lost_frame(timestamp_ns);
-                if self.lost_frames >= self.config.reset_after_lost_frames {
+                let young =
+                    self.view(home).map.num_keyframes() <= self.config.reset_young_map_keyframes;
+                if young || self.lost_frames >= self.config.reset_after_lost_frames {
                     self.reset(home)?;
                 } else {
                     self.last = Some(last);
@@ -691,10 +693,18 @@ impl Tracker {
         // mapped is not reported (loop closing starts again in the new map).
         self.bring_map_back(home, true)?;
         home.unreported.clear();
-        tracing::warn!(
-            frames = self.lost_frames,
-            "tracking lost for too long: new map"
-        );
+        let keyframes = self.view(home).map.num_keyframes();
+        if self.lost_frames >= self.config.reset_after_lost_frames {
+            tracing::warn!(
+                frames = self.lost_frames,
+                "tracking lost for too long: new map"
+            );
+        } else {
+            tracing::warn!(
+                keyframes,
+                "tracking lost soon after initialisation: new map"
+            );
+        }
         home.archive()?;
         self.init.clear_first();
         self.last = None;
