@@ -8,7 +8,8 @@
 //!   with its bit operations;
 //! - [`fs::write_atomic`]: a file written to a hidden temporary sibling, synced and renamed over
 //!   the target, so that a crash leaves the old file or the new one, never half of one;
-//! - [`hamming`]: the Hamming distance of two binary descriptors of `W` 64-bit words;
+//! - [`hamming`]: the Hamming distance of two binary descriptors of `W` 64-bit words, and
+//!   [`hamming_many::distances`]: of one to many, with AVX-512 `VPOPCNTQ` where the CPU has it;
 //! - [`thread`]: the one place where dkslam starts threads ([`thread::spawn`], and
 //!   [`thread::Worker`], a named thread running jobs from a bounded queue).
 //!
@@ -32,6 +33,7 @@
 pub mod codec;
 pub mod descriptor;
 pub mod fs;
+pub mod hamming_many;
 pub mod rng;
 pub mod thread;
 

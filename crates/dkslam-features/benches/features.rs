@@ -136,6 +136,22 @@ fn bench_match(c: &mut Criterion) {
         bch.iter(|| black_box(match_brute_force(&a, &b, &MatchOptions::default())))
     });
     group.finish();
+    // The distance kernels alone, one thread: 1000 queries against 1000 descriptors.
+    use dkslam_base::hamming_many::{distances_with, Kernel};
+    let mut group = c.benchmark_group("hamming");
+    group.throughput(Throughput::Elements(1_000_000));
+    let mut buf = Vec::new();
+    for kernel in [Kernel::Scalar, Kernel::detect()] {
+        group.bench_function(format!("1000x1000, {kernel:?} (1 thread)"), |bch| {
+            bch.iter(|| {
+                for q in &a {
+                    distances_with(kernel, q, &b, &mut buf);
+                    black_box(&buf);
+                }
+            })
+        });
+    }
+    group.finish();
 }
 
 criterion_group!(benches, bench_extract, bench_pyramid, bench_match);

@@ -58,6 +58,33 @@ fn best_two<'a>(
     (bi, bd, sd)
 }
 
+/// [`best_two`] over precomputed distances (index `j` at `d[j]`).
+fn best_two_of(distances: &[u32]) -> (usize, u32, u32) {
+    let (mut bi, mut bd, mut sd) = (usize::MAX, u32::MAX, u32::MAX);
+    for (j, &d) in distances.iter().enumerate() {
+        if d < bd {
+            sd = bd;
+            bd = d;
+            bi = j;
+        } else if d < sd {
+            sd = d;
+        }
+    }
+    (bi, bd, sd)
+}
+
+/// [`best_two`] of `q` against all of `many`: the distances in one batch
+/// ([`dkslam_base::hamming_many::distances`], AVX-512 `VPOPCNTQ` where the CPU has it), then the
+/// scan.
+fn best_two_all(
+    q: &Descriptor256,
+    many: &[Descriptor256],
+    buf: &mut Vec<u32>,
+) -> (usize, u32, u32) {
+    dkslam_base::hamming_many::distances(q, many, buf);
+    best_two_of(buf)
+}
+
 fn passes_ratio(best: u32, second: u32, ratio: Option<f32>) -> bool {
     match ratio {
         Some(r) if second != u32::MAX => (best as f32) < r * second as f32,
@@ -77,12 +104,12 @@ pub fn match_brute_force(
     }
     let forward: Vec<(usize, u32, u32)> = query
         .par_iter()
-        .map(|q| best_two(q, train.iter().enumerate()))
+        .map_init(Vec::new, |buf, q| best_two_all(q, train, buf))
         .collect();
     let backward: Option<Vec<usize>> = opts.cross_check.then(|| {
         train
             .par_iter()
-            .map(|t| best_two(t, query.iter().enumerate()).0)
+            .map_init(Vec::new, |buf, t| best_two_all(t, query, buf).0)
             .collect()
     });
     forward
