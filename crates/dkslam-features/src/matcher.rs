@@ -38,15 +38,11 @@ impl Default for MatchOptions {
     }
 }
 
-/// Best and second-best candidate index and distance for one query (`usize::MAX` / `u32::MAX`
-/// when there is none).
-fn best_two<'a>(
-    q: &Descriptor256,
-    candidates: impl IntoIterator<Item = (usize, &'a Descriptor256)>,
-) -> (usize, u32, u32) {
+/// Best and second-best candidate index and distance among `(index, distance)` pairs
+/// (`usize::MAX` / `u32::MAX` when there is none; the first of equal best ones wins).
+fn best_of(distances: impl IntoIterator<Item = (usize, u32)>) -> (usize, u32, u32) {
     let (mut bi, mut bd, mut sd) = (usize::MAX, u32::MAX, u32::MAX);
-    for (j, t) in candidates {
-        let d = q.hamming(t);
+    for (j, d) in distances {
         if d < bd {
             sd = bd;
             bd = d;
@@ -58,19 +54,12 @@ fn best_two<'a>(
     (bi, bd, sd)
 }
 
-/// [`best_two`] over precomputed distances (index `j` at `d[j]`).
-fn best_two_of(distances: &[u32]) -> (usize, u32, u32) {
-    let (mut bi, mut bd, mut sd) = (usize::MAX, u32::MAX, u32::MAX);
-    for (j, &d) in distances.iter().enumerate() {
-        if d < bd {
-            sd = bd;
-            bd = d;
-            bi = j;
-        } else if d < sd {
-            sd = d;
-        }
-    }
-    (bi, bd, sd)
+/// Best and second-best candidate for one query ([`best_of`] of its distances).
+fn best_two<'a>(
+    q: &Descriptor256,
+    candidates: impl IntoIterator<Item = (usize, &'a Descriptor256)>,
+) -> (usize, u32, u32) {
+    best_of(candidates.into_iter().map(|(j, t)| (j, q.hamming(t))))
 }
 
 /// [`best_two`] of `q` against all of `many`: the distances in one batch
@@ -82,7 +71,7 @@ fn best_two_all(
     buf: &mut Vec<u32>,
 ) -> (usize, u32, u32) {
     dkslam_base::hamming_many::distances(q, many, buf);
-    best_two_of(buf)
+    best_of(buf.iter().copied().enumerate())
 }
 
 fn passes_ratio(best: u32, second: u32, ratio: Option<f32>) -> bool {
