@@ -45,6 +45,7 @@
 //! ```
 
 mod config;
+mod epipolar;
 mod error;
 mod frame;
 mod mapping;

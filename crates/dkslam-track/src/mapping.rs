@@ -3,7 +3,6 @@
 //! covisible keyframes, fusion of duplicates, local BA, keyframe culling.
 
 use dkslam_ba::CHI2_2DOF_95;
-use dkslam_features::matcher::GridIndex;
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_map::LoopResult;
 use dkslam_map::{
@@ -13,6 +12,7 @@ use dkslam_map::{
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::config::TrackerConfig;
+use crate::epipolar::EpipolarIndex;
 use crate::error::Result;
 use crate::two_view::{projection, triangulate};
 
@@ -138,13 +138,22 @@ fn triangulate_new(
         let free_b: Vec<usize> = (0..b.len())
             .filter(|&j| b.landmarks()[j].is_none())
             .collect();
-        // Only the keypoints near the epipolar line can pass its test: a grid over them finds
-        // those (the same candidates, in the same order, as a scan over all of them).
+        // Only the keypoints near the epipolar line can pass its test: an index over them
+        // around the epipole (the centre of `a` seen from `b`) finds those (the same
+        // candidates, in the same order, as a scan over all of them).
         let free_points: Vec<(f32, f32)> = free_b
             .iter()
             .map(|&j| (b.keypoints()[j].x, b.keypoints()[j].y))
             .collect();
-        let grid = GridIndex::new(&free_points, camera.width, camera.height, LINE_GRID_CELL_PX);
+        let e = k * t;
+        let epipole = (e.z != 0.0).then(|| (e.x / e.z, e.y / e.z));
+        let index = EpipolarIndex::new(
+            &free_points,
+            epipole,
+            (camera.width, camera.height),
+            LINE_GRID_CELL_PX,
+        );
+        let mut near = Vec::new();
         let mut taken = vec![false; b.len()];
         let mut new_points: Vec<(Vector3<f64>, u32, u32)> = Vec::new();
         for i in 0..a.len() {
@@ -163,11 +172,11 @@ fn triangulate_new(
             // wider so rounding cannot drop a candidate.
             let widest = scale.powi(2 * (i32::from(kpa.level) + 1));
             let half_width = (CHI2_1DOF_95 * widest).sqrt() * 1.001 + 1e-6;
-            let near = grid.near_line(line.x, line.y, line.z, half_width);
+            index.near_line((line.x, line.y, line.z), half_width, &mut near);
             // Best and second best among the candidates on the epipolar line.
             let mut best = (usize::MAX, u32::MAX);
             let mut second = u32::MAX;
-            for j in near.into_iter().map(|c| free_b[c]) {
+            for j in near.iter().map(|&c| free_b[c]) {
                 if taken[j] {
                     continue;
                 }
