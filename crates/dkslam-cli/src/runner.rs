@@ -485,8 +485,15 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         if done.is_multiple_of(50) || done == n {
             let fps = done as f64 / start.elapsed().as_secs_f64();
             eprintln!(
-                "  {done}/{n} frames, {fps:.1} frames/s, {kind}, {} keyframes, {} loops",
-                o.map_keyframes, o.loops_closed
+                "  {done}/{n} frames, {fps:.1} frames/s, {kind}, {} keyframes, {} landmarks, {} loops{}",
+                o.map_keyframes,
+                o.map_landmarks,
+                o.loops_closed,
+                match o.archived_maps {
+                    0 => String::new(),
+                    1 => ", 1 earlier map".to_string(),
+                    k => format!(", {k} earlier maps"),
+                }
             );
         }
         Ok(())

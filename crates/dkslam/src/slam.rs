@@ -90,6 +90,10 @@ pub struct FrameOutcome {
     pub global_ba_merged: Option<BaImportReport>,
     /// Keyframes in the current map after this frame.
     pub map_keyframes: usize,
+    /// Landmarks in the current map after this frame.
+    pub map_landmarks: usize,
+    /// Maps given up so far (lost for too long, or soon after initialisation).
+    pub archived_maps: usize,
     /// Loops closed so far.
     pub loops_closed: usize,
     /// From the moment the image was handed over ([`Slam::process`], [`crate::AsyncSlam::submit`])
@@ -263,6 +267,8 @@ impl Core {
             loop_time,
             global_ba_merged,
             map_keyframes: 0,
+            map_landmarks: 0,
+            archived_maps: 0,
             loops_closed: 0,
             latency: Duration::ZERO,
         };
@@ -301,6 +307,8 @@ impl Core {
         }
         self.last_state = Some(outcome.report.state.clone());
         outcome.map_keyframes = self.mapper.map().num_keyframes();
+        outcome.map_landmarks = self.mapper.map().num_landmarks();
+        outcome.archived_maps = self.mapper.archived_maps().len();
         outcome.loops_closed = self.loops.len();
         for o in &mut self.observers {
             o.frame(&outcome);
@@ -319,6 +327,8 @@ impl Core {
             loop_time: Duration::ZERO,
             global_ba_merged: None,
             map_keyframes: 0,
+            map_landmarks: 0,
+            archived_maps: 0,
             loops_closed: 0,
             latency: Duration::ZERO,
         })
