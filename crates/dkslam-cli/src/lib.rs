@@ -41,4 +41,5 @@
 //! }
 //! ```
 
+mod outputs;
 pub mod runner;

@@ -19,6 +19,8 @@ use image::GrayImage;
 
 use dkslam::{ExtractorKind, Slam, SlamConfig};
 
+use crate::outputs::{to_trajectory, write_earlier_maps};
+
 /// What `dkslam run` was asked to do: its command-line options (their help is these docs),
 /// and the fields of a run started from code (`RunOptions::default()` gives the command's
 /// defaults).
@@ -250,14 +252,6 @@ fn open_dataset(v: &[String], camera: Option<PinholeCamera>) -> Result<Box<dyn D
             TumRgbd::open(&path, camera).with_context(|| format!("opening {}", path.display()))?,
         ),
     })
-}
-
-/// A trajectory with the input frame indices as its frame numbers (written as the index column
-/// of the KITTI format, which kitti-odom-eval and evo accept).
-fn to_trajectory(poses: &[(u64, i64, Se3)]) -> Trajectory {
-    let mut t = Trajectory::from_se3(poses.iter().map(|&(i, t, p)| (i, Some(t), p)));
-    t.explicit_frames = true;
-    t
 }
 
 /// Runs a sequence end to end (see the module docs); progress goes to stderr.
@@ -642,6 +636,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         TrajectoryFormat::Tum,
     )?;
     slam.save_map(&out.join("map.dkmap"))?;
+    let earlier = write_earlier_maps(out, slam.archived_maps(), &index_of)?;
     let mut summary = format!(
         "sequence {}\nframes {n}{}\ntracked {tracked} ({:.1} %)\nmaps {}\nframes in the final map {}\nkeyframes {}\nlandmarks {}\nloops {}\nwall {:.1} s ({:.2} frames/s)\n",
         data.name(),
@@ -672,12 +667,19 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "bad_frames_skipped": skipped,
         "maps": slam.archived_maps().len() + 1,
         "final_map_frames": poses.len(),
+        "earlier_map_frames": earlier,
         "keyframes": slam.map().num_keyframes(),
         "landmarks": slam.map().num_landmarks(),
         "loops": slam.loops().len(),
         "wall_s": wall,
         "frames_per_s": n as f64 / wall.max(1e-9),
     });
+    if earlier.iter().any(|&f| f > 0) {
+        summary.push_str(&format!(
+            "frames in earlier maps {} (their own coordinate frames: earlier_maps/)\n",
+            earlier.iter().sum::<usize>()
+        ));
+    }
     if data.ground_truth().is_some() && est.is_empty() {
         summary.push_str("ATE: the final map has no tracked frame to evaluate\n");
     } else if let Some(gt) = data.ground_truth() {

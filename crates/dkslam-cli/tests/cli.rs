@@ -532,18 +532,65 @@ fn a_corrupt_frame_mid_run_is_skipped_or_ends_the_run_with_every_output_written(
     assert_eq!(kitti.lines().count(), 36);
 }
 
+/// Replaces the KITTI-layout frames `frames` of `seq` by black images of the same size.
+fn blacken(seq: &Path, frames: impl IntoIterator<Item = usize>) {
+    let first = image::open(seq.join("image_0/000000.png"))
+        .expect("the first frame")
+        .to_luma8();
+    let black = image::GrayImage::new(first.width(), first.height());
+    for i in frames {
+        black
+            .save(seq.join(format!("image_0/{i:06}.png")))
+            .expect("a black frame written");
+    }
+}
+
+#[test]
+fn the_frames_of_a_map_given_up_are_written_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = room_orbit_kitti(dir.path(), (640, 480), 24);
+    // Frames 8 and 9 black: the young map is lost and given up, a new one starts after.
+    blacken(&seq, [8, 9]);
+    let summary = run_ok(
+        dir.path(),
+        &["--dataset", "kitti", seq.to_str().unwrap()],
+        "reset",
+    );
+    assert!(summary["maps"].as_u64().unwrap() >= 2, "{summary}");
+    let earlier = summary["earlier_map_frames"].as_array().expect("a list");
+    let first_map = earlier[0].as_u64().unwrap() as usize;
+    assert!(first_map >= 4, "{summary}");
+    let out = dir.path().join("reset");
+    let lines = |p: &Path| std::fs::read_to_string(p).unwrap().lines().count();
+    let map0 = out.join("earlier_maps/map_000_trajectory_tum.txt");
+    assert_eq!(lines(&map0), first_map);
+    // Every frame tracked is in one of the trajectories (each map's first frame, its
+    // initialisation reference, is posed there as well).
+    let written = lines(&out.join("trajectory_tum.txt"))
+        + earlier
+            .iter()
+            .map(|f| f.as_u64().unwrap() as usize)
+            .sum::<usize>();
+    assert!(
+        written >= summary["tracked"].as_u64().unwrap() as usize,
+        "{summary}"
+    );
+    // The first map's frames come before the black ones.
+    let last_t: f64 = std::fs::read_to_string(&map0)
+        .unwrap()
+        .lines()
+        .last()
+        .and_then(|l| l.split(' ').next()?.parse().ok())
+        .unwrap();
+    assert!(last_t < 8.0 * 0.05 + 1e-6, "{last_t}");
+}
+
 #[test]
 fn a_run_that_tracks_nothing_still_writes_every_output() {
     let dir = tempfile::tempdir().unwrap();
     let seq = room_orbit_kitti(dir.path(), (320, 240), 6);
     // Every frame black: nothing to track.
-    let first = image::open(seq.join("image_0/000000.png"))
-        .unwrap()
-        .to_luma8();
-    let black = image::GrayImage::new(first.width(), first.height());
-    for i in 0..6 {
-        black.save(seq.join(format!("image_0/{i:06}.png"))).unwrap();
-    }
+    blacken(&seq, 0..6);
     let summary = run_ok(
         dir.path(),
         &["--dataset", "kitti", seq.to_str().unwrap()],

@@ -1,0 +1,57 @@
+//! Output files of `dkslam run` beside the main trajectory: the trajectories in the form the
+//! writers take, and those of the maps given up during the run.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use dkslam_data::trajectory::{write_trajectory, Trajectory, TrajectoryFormat};
+use dkslam_geom::Se3;
+
+/// A trajectory with the input frame indices as its frame numbers (written as the index column
+/// of the KITTI format, which kitti-odom-eval and evo accept).
+pub(crate) fn to_trajectory(poses: &[(u64, i64, Se3)]) -> Trajectory {
+    let mut t = Trajectory::from_se3(poses.iter().map(|&(i, t, p)| (i, Some(t), p)));
+    t.explicit_frames = true;
+    t
+}
+
+/// Writes `earlier_maps/map_NNN_trajectory_tum.txt` for each map given up during the run that
+/// holds a tracked frame, in its own coordinate frame and scale, so that no tracked frame is
+/// left out of the outputs; files of an earlier run in that folder go first. Returns the
+/// frames of each map, in order.
+pub(crate) fn write_earlier_maps(
+    out: &Path,
+    maps: &[dkslam_map::Map],
+    index_of: &BTreeMap<i64, u64>,
+) -> Result<Vec<usize>> {
+    let dir = out.join("earlier_maps");
+    if let Ok(old) = std::fs::read_dir(&dir) {
+        for f in old.flatten() {
+            let name = f.file_name().to_string_lossy().into_owned();
+            if name.starts_with("map_") && name.ends_with("_trajectory_tum.txt") {
+                std::fs::remove_file(f.path())
+                    .with_context(|| format!("removing {}", f.path().display()))?;
+            }
+        }
+    }
+    let mut frames = Vec::with_capacity(maps.len());
+    for (k, map) in maps.iter().enumerate() {
+        let poses: Vec<(u64, i64, Se3)> = map
+            .trajectory()
+            .into_iter()
+            .filter_map(|(t, p)| Some((*index_of.get(&t)?, t, p?)))
+            .collect();
+        frames.push(poses.len());
+        if poses.is_empty() {
+            continue;
+        }
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        write_trajectory(
+            &dir.join(format!("map_{k:03}_trajectory_tum.txt")),
+            &to_trajectory(&poses),
+            TrajectoryFormat::Tum,
+        )?;
+    }
+    Ok(frames)
+}
