@@ -16,6 +16,18 @@ pub(crate) fn to_trajectory(poses: &[(u64, i64, Se3)]) -> Trajectory {
     t
 }
 
+/// The posed frames of a map's trajectory (`(timestamp, pose)` pairs) with their input frame
+/// indices; frames without a pose, or not among the inputs, are left out.
+pub(crate) fn indexed_poses(
+    trajectory: impl IntoIterator<Item = (i64, Option<Se3>)>,
+    index_of: &BTreeMap<i64, u64>,
+) -> Vec<(u64, i64, Se3)> {
+    trajectory
+        .into_iter()
+        .filter_map(|(t, p)| Some((*index_of.get(&t)?, t, p?)))
+        .collect()
+}
+
 /// Writes `earlier_maps/map_NNN_trajectory_tum.txt` for each map given up during the run that
 /// holds a tracked frame, in its own coordinate frame and scale, so that no tracked frame is
 /// left out of the outputs; files of an earlier run in that folder go first. Returns the
@@ -37,11 +49,7 @@ pub(crate) fn write_earlier_maps(
     }
     let mut frames = Vec::with_capacity(maps.len());
     for (k, map) in maps.iter().enumerate() {
-        let poses: Vec<(u64, i64, Se3)> = map
-            .trajectory()
-            .into_iter()
-            .filter_map(|(t, p)| Some((*index_of.get(&t)?, t, p?)))
-            .collect();
+        let poses = indexed_poses(map.trajectory(), index_of);
         frames.push(poses.len());
         if poses.is_empty() {
             continue;

@@ -19,7 +19,7 @@ use image::GrayImage;
 
 use dkslam::{ExtractorKind, Slam, SlamConfig};
 
-use crate::outputs::{to_trajectory, write_earlier_maps};
+use crate::outputs::{indexed_poses, to_trajectory, write_earlier_maps};
 
 /// What `dkslam run` was asked to do: its command-line options (their help is these docs),
 /// and the fields of a run started from code (`RunOptions::default()` gives the command's
@@ -595,11 +595,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     let n = inputs.len();
     let wall = start.elapsed().as_secs_f64();
     // Trajectories: the final map's frames (earlier maps are in other coordinate frames).
-    let poses: Vec<(u64, i64, Se3)> = slam
-        .trajectory()
-        .into_iter()
-        .filter_map(|(t, p)| Some((*index_of.get(&t)?, t, p?)))
-        .collect();
+    let poses = indexed_poses(slam.trajectory(), &index_of);
     let est = to_trajectory(&poses);
     write_trajectory(&out.join("trajectory_tum.txt"), &est, TrajectoryFormat::Tum)?;
     // KITTI: one line per input frame, as kitti-odom-eval and evo's `kitti` mode expect; a frame
@@ -625,11 +621,12 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         &kitti,
         TrajectoryFormat::Kitti,
     )?;
-    let kfs: Vec<(u64, i64, Se3)> = slam
-        .keyframe_trajectory()
-        .into_iter()
-        .filter_map(|(t, p)| Some((*index_of.get(&t)?, t, p)))
-        .collect();
+    let kfs = indexed_poses(
+        slam.keyframe_trajectory()
+            .into_iter()
+            .map(|(t, p)| (t, Some(p))),
+        &index_of,
+    );
     write_trajectory(
         &out.join("keyframes_tum.txt"),
         &to_trajectory(&kfs),
