@@ -63,3 +63,32 @@ pub(crate) fn write_earlier_maps(
     }
     Ok(frames)
 }
+
+/// The columns of `coarse.csv`: one row per frame the coarse stage ran on. Rotations in
+/// degrees, translations in map units; `error` is the stage's pose against the final one,
+/// `pred_error` the constant-velocity prediction's, `motion` the final pose against the last
+/// frame's (empty when the frame was not tracked or the stage gave no pose).
+pub(crate) const COARSE_CSV_HEADER: &str = "frame,state,verdict,points,patches,iterations,cost_before,cost_after,gain,bias,from_pred_rot_deg,from_pred_trans,error_rot_deg,error_trans,pred_error_rot_deg,pred_error_trans,motion_rot_deg,motion_trans";
+
+/// One row of `coarse.csv`.
+pub(crate) fn coarse_csv_row(frame: usize, state: &str, c: &dkslam_track::CoarseReport) -> String {
+    let pair = |d: Option<dkslam_track::PoseDifference>| match d {
+        Some(d) => format!("{:.4},{:.5}", d.rotation_deg, d.translation),
+        None => ",".to_string(),
+    };
+    format!(
+        "{frame},{state},{},{},{},{},{:.6},{:.6},{:.4},{:.4},{},{},{},{}",
+        c.verdict.name(),
+        c.points,
+        c.patches,
+        c.iterations,
+        c.cost_before,
+        c.cost_after,
+        c.gain,
+        c.bias,
+        pair(Some(c.from_prediction)),
+        pair(c.error),
+        pair(c.prediction_error),
+        pair(c.motion)
+    )
+}

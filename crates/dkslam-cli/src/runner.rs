@@ -19,7 +19,7 @@ use image::GrayImage;
 
 use dkslam::{ExtractorKind, Slam, SlamConfig};
 
-use crate::outputs::{indexed_poses, to_trajectory, write_earlier_maps};
+use crate::outputs::{self, indexed_poses, to_trajectory, write_earlier_maps};
 
 /// What `dkslam run` was asked to do: its command-line options (their help is these docs),
 /// and the fields of a run started from code (`RunOptions::default()` gives the command's
@@ -423,6 +423,18 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         timings,
         "frame,timestamp_ns,state,keypoints,tracked,keyframe,extract_ms,init_ms,coarse_ms,fine_ms,local_map_ms,keyframe_ms,loop_ms,reason"
     )?;
+    // The coarse stage's per-frame record (docs/benchmarks.md, "The coarse stage, frame by
+    // frame").
+    let mut coarse_csv = if cfg.tracker.coarse_stage {
+        let path = out.join("coarse.csv");
+        let mut w = std::io::BufWriter::new(
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        writeln!(w, "{}", outputs::COARSE_CSV_HEADER)?;
+        Some(w)
+    } else {
+        None
+    };
     let start = Instant::now();
     let mut index_of: BTreeMap<i64, u64> = BTreeMap::new();
     let mut tracked = 0usize;
@@ -455,6 +467,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             ms(o.report.times.keyframe),
             ms(o.loop_time)
         )?;
+        if let (Some(w), Some(c)) = (coarse_csv.as_mut(), &o.report.coarse) {
+            writeln!(w, "{}", outputs::coarse_csv_row(o.report.index, &kind, c))?;
+        }
         // Say why frames are not tracked, once per change of reason (not of its figures).
         let key: String = reason.split(['{', ';']).next().unwrap_or("").to_string();
         if key != last_reason {
@@ -592,6 +607,9 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         }
     };
     timings.flush()?;
+    if let Some(w) = coarse_csv.as_mut() {
+        w.flush()?;
+    }
     let n = inputs.len();
     let wall = start.elapsed().as_secs_f64();
     // Trajectories: the final map's frames (earlier maps are in other coordinate frames).

@@ -44,6 +44,61 @@ impl Default for MatchParams {
     }
 }
 
+/// Checks on the coarse stage's pose (`TrackerConfig::coarse_stage`): when one fails, the fine
+/// stage starts from the constant-velocity prediction instead. Each is off at 0.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CoarseParams {
+    /// The photometric cost at the stage's pose must be at most `1 - this` times the cost at
+    /// the prediction.
+    pub min_cost_reduction: f32,
+    /// Largest rotation between the stage's pose and the prediction, degrees.
+    pub max_rotation_change_deg: f64,
+    /// Largest distance between the stage's camera centre and the predicted one, as a multiple
+    /// of the predicted step (the distance the motion model moves the camera since the last
+    /// frame), plus 0.01 map units.
+    pub max_translation_change: f64,
+    /// Align only this many patches, those with the strongest image gradients (0: all the
+    /// last frame's tracked landmarks).
+    pub patches: usize,
+    /// After each coarse level, leave out of the finer levels the patches whose mean absolute
+    /// residual is above this many times the median (and above the Huber threshold, 0.04).
+    pub patch_outlier_factor: f32,
+    /// Projection search radius on the last frame (level 0, pixels) when the fine stage
+    /// starts from the stage's pose (0: `matching.radius_px`, as from the prediction).
+    pub radius_px: f32,
+}
+
+impl Default for CoarseParams {
+    fn default() -> Self {
+        Self {
+            min_cost_reduction: 0.0,
+            max_rotation_change_deg: 0.0,
+            max_translation_change: 0.0,
+            patches: 0,
+            patch_outlier_factor: 0.0,
+            radius_px: 0.0,
+        }
+    }
+}
+
+impl CoarseParams {
+    /// Whether a pose `from_prediction` away from the prediction breaks the motion-model
+    /// bounds; `predicted` is the predicted `cur_from_last`.
+    pub(crate) fn beyond_motion_model(
+        &self,
+        from_prediction: &crate::tracker::PoseDifference,
+        predicted: &dkslam_geom::Se3,
+    ) -> bool {
+        let rotation = self.max_rotation_change_deg > 0.0
+            && from_prediction.rotation_deg > self.max_rotation_change_deg;
+        let step = predicted.inverse().translation.norm();
+        let translation = self.max_translation_change > 0.0
+            && from_prediction.translation > self.max_translation_change * step + 0.01;
+        rotation || translation
+    }
+}
+
 /// Monocular initialisation.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -155,6 +210,8 @@ pub struct TrackerConfig {
     /// Default false for now: on the synthetic room orbit the coarse stage measurably loses
     /// track sooner (docs/benchmarks.md, "Tracking"), so it stays opt-in until that is fixed.
     pub coarse_stage: bool,
+    /// Checks on the coarse stage's pose.
+    pub coarse: CoarseParams,
     /// Matches after the last-frame search needed to go on (ORB-SLAM: 20, then a wider search).
     pub min_frame_matches: usize,
     /// Inliers after the pose refinement on the last frame (ORB-SLAM: 10).
@@ -186,6 +243,7 @@ impl Default for TrackerConfig {
             version: CONFIG_VERSION,
             seed: 1,
             coarse_stage: false,
+            coarse: CoarseParams::default(),
             min_frame_matches: 20,
             min_frame_inliers: 10,
             min_local_map_inliers: 30,
@@ -269,6 +327,33 @@ impl TrackerConfig {
                 "keyframes.tracked_ratio",
                 format!("{} (expected 0 < r <= 1)", self.keyframes.tracked_ratio),
             );
+        }
+        let c = &self.coarse;
+        if !(0.0..1.0).contains(&c.min_cost_reduction) {
+            return bad(
+                "coarse.min_cost_reduction",
+                format!("{} (expected 0 <= x < 1)", c.min_cost_reduction),
+            );
+        }
+        if !(c.radius_px >= 0.0 && c.radius_px.is_finite()) {
+            return bad(
+                "coarse.radius_px",
+                format!("{} (expected >= 0; 0 is matching.radius_px)", c.radius_px),
+            );
+        }
+        if !(c.patch_outlier_factor >= 0.0 && c.patch_outlier_factor.is_finite()) {
+            return bad(
+                "coarse.patch_outlier_factor",
+                format!("{} (expected >= 0; 0 is off)", c.patch_outlier_factor),
+            );
+        }
+        for (field, v) in [
+            ("coarse.max_rotation_change_deg", c.max_rotation_change_deg),
+            ("coarse.max_translation_change", c.max_translation_change),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(field, format!("{v} (expected >= 0; 0 is off)"));
+            }
         }
         if self.local_map_keyframes == 0 {
             return bad("local_map_keyframes", "at least 1".into());

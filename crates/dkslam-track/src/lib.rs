@@ -57,10 +57,13 @@ mod tracker;
 pub mod two_view;
 
 pub use config::{
-    InitParams, KeyframeParams, MappingParams, MatchParams, TrackerConfig, CONFIG_VERSION,
+    CoarseParams, InitParams, KeyframeParams, MappingParams, MatchParams, TrackerConfig,
+    CONFIG_VERSION,
 };
 pub use error::{Result, TrackError};
 pub use frame::{pyramid_of, Frame};
+pub use photometric::{CoarseReport, CoarseVerdict};
 pub use tracker::{
-    FrameReport, InitStatus, LostReason, Mapper, StageTimes, Tracker, TrackerMode, TrackingState,
+    FrameReport, InitStatus, LostReason, Mapper, PoseDifference, StageTimes, Tracker, TrackerMode,
+    TrackingState,
 };

@@ -322,12 +322,88 @@ fn coarse_stage_tracks_the_start_of_the_room_orbit() {
     };
     let (_, mapper, reports) = run_with(Preset::RoomOrbit, 640, 480, 30, 1000, config);
     let after = tracked_after_init(&reports);
-    // The stage ran on the tracked frames.
+    // The stage ran on the tracked frames, and its report says what it did.
     assert!(after
         .iter()
         .skip(1)
         .any(|r| r.times.coarse > std::time::Duration::ZERO));
+    assert!(after
+        .iter()
+        .skip(1)
+        .filter(|r| r.state.is_tracked())
+        .all(|r| r.coarse.is_some()));
+    let coarse: Vec<&dkslam_track::CoarseReport> = after
+        .iter()
+        .skip(1)
+        .filter_map(|r| r.coarse.as_ref())
+        .collect();
+    let used = coarse
+        .iter()
+        .filter(|c| c.verdict == dkslam_track::CoarseVerdict::Used)
+        .count();
+    assert!(
+        used * 10 >= coarse.len() * 8,
+        "used on {used} of {}",
+        coarse.len()
+    );
+    // Where it was used, it lowered the photometric cost, and its pose is closer to the final
+    // one than the constant-velocity prediction is (medians over the frames).
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let used: Vec<_> = coarse
+        .iter()
+        .filter(|c| c.verdict == dkslam_track::CoarseVerdict::Used)
+        .collect();
+    let lowered = used.iter().filter(|c| c.cost_after < c.cost_before).count();
+    assert!(
+        lowered * 10 >= used.len() * 8,
+        "cost lowered on {lowered} of {}",
+        used.len()
+    );
+    let err = median(
+        used.iter()
+            .map(|c| c.error.expect("tracked").translation)
+            .collect(),
+    );
+    let pred = median(
+        used.iter()
+            .map(|c| c.prediction_error.expect("tracked").translation)
+            .collect(),
+    );
+    assert!(err < pred, "stage {err} against prediction {pred}");
     mapper.map().check().expect("invariants");
+}
+
+#[test]
+fn a_coarse_pose_that_fails_its_check_leaves_tracking_as_without_the_stage() {
+    // No alignment lowers the cost by 99 %: every frame keeps the prediction, and the
+    // trajectory is the one without the stage.
+    let strict = TrackerConfig {
+        coarse_stage: true,
+        coarse: dkslam_track::CoarseParams {
+            min_cost_reduction: 0.99,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let (_, with, reports) = run_with(Preset::RoomOrbit, 640, 480, 20, 1000, strict);
+    let (_, without, _) = run(Preset::RoomOrbit, 640, 480, 20, 1000);
+    let verdicts: Vec<_> = reports
+        .iter()
+        .filter_map(|r| r.coarse.as_ref().map(|c| c.verdict))
+        .collect();
+    assert!(
+        verdicts.len() > 10,
+        "{} frames with the stage",
+        verdicts.len()
+    );
+    assert!(verdicts
+        .iter()
+        .all(|v| *v != dkslam_track::CoarseVerdict::Used));
+    assert!(verdicts.contains(&dkslam_track::CoarseVerdict::CostNotReduced));
+    assert_eq!(with.map().trajectory(), without.map().trajectory());
 }
 
 #[test]

@@ -130,13 +130,14 @@ impl View<'_> {
         self.camera.is_in_image(&px, 0.0).then_some(px)
     }
 
-    /// Matches the last frame's landmarks, projected from `cam_from_world`, within the
-    /// matching radius (doubled when too few match) and refines the pose.
+    /// Matches the last frame's landmarks, projected from `cam_from_world`, within `radius`
+    /// pixels at level 0 (doubled when too few match) and refines the pose.
     pub(crate) fn track_last_frame(
         &self,
         last: &Frame,
         frame: &mut Frame,
         cam_from_world: &Se3,
+        radius: f32,
     ) -> std::result::Result<Se3, LostReason> {
         let m = &self.config.matching;
         let mut projected = Vec::new();
@@ -165,7 +166,7 @@ impl View<'_> {
             found = search_by_projection(
                 frame,
                 &projected,
-                m.radius_px * widen,
+                radius * widen,
                 1,
                 m.th_high,
                 m.ratio,
@@ -202,11 +203,6 @@ impl View<'_> {
         Ok(pose)
     }
 
-    /// After lost frames, a pose found again by descriptor matching alone must lie near where
-    /// the constant-velocity model puts the camera: within three times the distance it
-    /// predicts travelled since the last tracked frame, plus 0.05 map units (the map's scale is
-    /// set to a median depth of 1 at initialisation). Far points constrain the rotation well
-    /// and the position badly, and a position found from them can be tens of metres off (the
     /// The local keyframes of a frame: those observing its matched landmarks (the one with
     /// most becomes the reference) and their best covisible neighbours.
     pub(crate) fn local_keyframes(&self, frame: &Frame) -> Vec<KeyframeId> {

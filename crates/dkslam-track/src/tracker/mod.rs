@@ -32,7 +32,7 @@ use fine::View;
 pub use home::Mapper;
 use init::{InitStep, Initializer};
 use keyframes::{KeyframeNeed, KeyframePolicy};
-pub use report::{FrameReport, InitStatus, LostReason, StageTimes, TrackingState};
+pub use report::{FrameReport, InitStatus, LostReason, PoseDifference, StageTimes, TrackingState};
 
 /// What a tracker does with the map.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -370,6 +370,7 @@ impl Tracker {
                 mapped,
                 loop_query,
                 local_ba_merged,
+                coarse: None,
                 times,
             }
         };
@@ -469,29 +470,40 @@ impl Tracker {
         };
         // Coarse stage.
         let t = Instant::now();
-        let coarse = if self.config.coarse_stage {
-            photometric::align(
+        let (coarse, coarse_estimate, mut coarse_report) = if self.config.coarse_stage {
+            let a = photometric::align(
                 &home.map,
                 &last,
                 &frame,
                 &self.camera,
                 &predicted_cam_from_world,
-            )
+                &self.config.coarse,
+            );
+            (a.pose, a.estimate, Some(a.report))
         } else {
-            None
+            (None, None, None)
         };
         times.coarse = t.elapsed();
         // Fine stage on the last frame, from the coarse pose; should that fail, from the
         // constant-velocity prediction.
         let t = Instant::now();
         let start = coarse.as_ref().unwrap_or(&predicted_cam_from_world);
-        let mut fine = self.view(home).track_last_frame(&last, &mut frame, start);
+        let radius = match coarse {
+            Some(_) if self.config.coarse.radius_px > 0.0 => self.config.coarse.radius_px,
+            _ => self.config.matching.radius_px,
+        };
+        let mut fine = self
+            .view(home)
+            .track_last_frame(&last, &mut frame, start, radius);
         if fine.is_err() && coarse.is_some() {
             frame.landmarks.iter_mut().for_each(|l| *l = None);
             frame.outliers.iter_mut().for_each(|o| *o = false);
-            fine = self
-                .view(home)
-                .track_last_frame(&last, &mut frame, &predicted_cam_from_world);
+            fine = self.view(home).track_last_frame(
+                &last,
+                &mut frame,
+                &predicted_cam_from_world,
+                self.config.matching.radius_px,
+            );
         }
         if fine.is_err() {
             // No usable motion prior (a sharp turn, or lost): match against keyframes by
@@ -549,7 +561,9 @@ impl Tracker {
                     } else {
                         self.velocity = None;
                     }
-                    return Ok(report(TrackingState::Lost(reason), None, 0, None, times));
+                    let mut r = report(TrackingState::Lost(reason), None, 0, None, times);
+                    r.coarse = coarse_report;
+                    return Ok(r);
                 }
                 home.map.record_lost_frame(timestamp_ns);
                 let young =
@@ -559,9 +573,17 @@ impl Tracker {
                 } else {
                     self.last = Some(last);
                 }
-                Ok(report(TrackingState::Lost(reason), None, 0, None, times))
+                let mut r = report(TrackingState::Lost(reason), None, 0, None, times);
+                r.coarse = coarse_report;
+                Ok(r)
             }
             Ok(cam_from_world) => {
+                if let Some(c) = &mut coarse_report {
+                    let to_final = |p: &Se3| PoseDifference::between(p, &cam_from_world);
+                    c.error = coarse_estimate.as_ref().map(to_final);
+                    c.prediction_error = Some(to_final(&predicted_cam_from_world));
+                    c.motion = Some(to_final(&last.world_from_cam.inverse()));
+                }
                 self.lost_frames = 0;
                 frame.world_from_cam = cam_from_world.inverse();
                 let motion = cam_from_world.compose(&last.world_from_cam);
@@ -611,6 +633,7 @@ impl Tracker {
                 let tracked = frame.tracked();
                 self.last = Some(frame);
                 let mut r = report(TrackingState::Ok, Some(pose), tracked, keyframe, times);
+                r.coarse = coarse_report;
                 if let Some((k, q)) = mapped {
                     // came back from the mapping thread during this frame
                     (r.mapped, r.loop_query) = (Some(k), q);
@@ -655,6 +678,7 @@ impl Tracker {
             mapped: None,
             loop_query: None,
             local_ba_merged: None,
+            coarse: None,
             times: StageTimes::default(),
         }
     }

@@ -109,6 +109,28 @@ impl TrackingState {
     }
 }
 
+/// How far apart two camera poses are: the rotation between them and the distance between
+/// their centres (map units).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PoseDifference {
+    /// Angle of the relative rotation, degrees.
+    pub rotation_deg: f64,
+    /// Distance between the camera centres, map units.
+    pub translation: f64,
+}
+
+impl PoseDifference {
+    /// The difference between two `cam_from_world` poses.
+    pub fn between(a: &Se3, b: &Se3) -> Self {
+        let relative = a.compose(&b.inverse());
+        let (ca, cb) = (a.inverse().translation, b.inverse().translation);
+        Self {
+            rotation_deg: relative.angle().to_degrees(),
+            translation: (ca - cb).norm(),
+        }
+    }
+}
+
 /// Time spent in each stage of one frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StageTimes {
@@ -155,6 +177,9 @@ pub struct FrameReport {
     /// With the mapping thread ([`crate::Tracker::set_local_ba_thread`]): the local BA of an
     /// earlier keyframe written into the map before this frame was tracked.
     pub local_ba_merged: Option<BaImportReport>,
+    /// What the coarse stage did, when it ran ([`crate::TrackerConfig::coarse_stage`]); its
+    /// errors against the final pose are filled in when the frame was tracked.
+    pub coarse: Option<crate::CoarseReport>,
     /// Stage times.
     pub times: StageTimes,
 }
