@@ -140,16 +140,37 @@ fn worse(r: &CoarseRow) -> bool {
 /// Runs the sweep and writes the report. `only` keeps the sequences whose name contains it,
 /// `extractors` is "orb", "learned" or both, `starts` the start frames, `modes` "off", "on"
 /// or both (the coarse stage).
-pub fn run(
-    root: &Path,
-    out: &Path,
-    only: Option<&str>,
-    extractors: &[String],
-    starts: &[usize],
-    modes: &[String],
-    seeds: &[u64],
-    config: Option<&Path>,
-) -> Result<()> {
+/// What `cargo xtask eval coarse` runs.
+pub struct Sweep<'a> {
+    /// The workspace root (`../shared` is found beside it).
+    pub root: &'a Path,
+    /// Output folder.
+    pub out: &'a Path,
+    /// Only the sequences whose name contains this.
+    pub only: Option<&'a str>,
+    /// `orb`, `learned`.
+    pub extractors: &'a [String],
+    /// Start frames.
+    pub starts: &'a [usize],
+    /// `off`, `on`.
+    pub modes: &'a [String],
+    /// `tracker.seed` values.
+    pub seeds: &'a [u64],
+    /// Configuration file for every run.
+    pub config: Option<&'a Path>,
+}
+
+pub fn run(sweep: &Sweep<'_>) -> Result<()> {
+    let &Sweep {
+        root,
+        out,
+        only,
+        extractors,
+        starts,
+        modes,
+        seeds,
+        config,
+    } = sweep;
     let modes: Vec<bool> = modes.iter().map(|m| m == "on").collect();
     // One configuration file per seed: the given one (or the defaults) with `tracker.seed`
     // set. The seed draws the RANSAC samples, and with them the initial map: the spread over

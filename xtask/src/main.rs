@@ -8,6 +8,7 @@
 //! - `cargo xtask fixtures [--check]`: regenerate (or verify) the bundled fixtures.
 
 mod baselines;
+mod coarse_eval;
 mod euroc_eval;
 mod eval;
 mod features_eval;
@@ -17,6 +18,7 @@ mod loops_eval;
 mod ort_setup;
 mod peers;
 mod plot;
+mod python;
 mod synth;
 mod track_eval;
 
@@ -50,6 +52,23 @@ enum Cmd {
     SetupOrt,
     /// Run the whole test suite (`cargo test --workspace`); extra arguments go to cargo test.
     Test {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Build the `dkslam` Python wheel (crates/dkslam-py, PyO3 abi3: one wheel for CPython
+    /// 3.9+) with maturin from PyPI, into target/wheels.
+    Wheel {
+        /// Release build (default: the dev profile, whose SLAM crates are optimised too).
+        #[arg(long)]
+        release: bool,
+    },
+    /// Build the wheel, install it with numpy and pytest into a fresh virtual environment
+    /// (target/py-test) and run the Python tests (crates/dkslam-py/tests); extra arguments go
+    /// to pytest.
+    Pytest {
+        /// Release build of the wheel and of the CLI it is compared with.
+        #[arg(long)]
+        release: bool,
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
@@ -187,6 +206,39 @@ enum EvalSub {
         #[arg(long)]
         only: Option<String>,
     },
+    /// The coarse stage over start frames (issue 25): `dkslam run` (sync) on the KITTI 06
+    /// snippet and the synthetic presets room-orbit, city-loop, fast-motion and exposure-jump,
+    /// ORB and learned, the stage off and on, from each start frame; the median and worst ATE
+    /// per case, and the stage's per-frame record (its pose error against the final pose
+    /// beside the prediction's, by condition). Release build:
+    /// `cargo run --release -p xtask -- eval coarse`.
+    Coarse {
+        /// Output folder (report.md, frames.csv, runs/).
+        #[arg(long, default_value = "out/eval-coarse")]
+        out: PathBuf,
+        /// Only the sequences whose name contains this.
+        #[arg(long)]
+        only: Option<String>,
+        /// Extractors, comma-separated: orb, learned.
+        #[arg(long, default_value = "orb,learned", value_delimiter = ',')]
+        extractor: Vec<String>,
+        /// Start frames, comma-separated.
+        #[arg(
+            long,
+            default_value = "0,2,4,6,8,10,12,14,16,18,20",
+            value_delimiter = ','
+        )]
+        starts: Vec<usize>,
+        /// The coarse stage: off, on or both.
+        #[arg(long, default_value = "off,on", value_delimiter = ',')]
+        modes: Vec<String>,
+        /// Seeds (`tracker.seed`, the RANSAC draws) to run each start with, comma-separated.
+        #[arg(long, default_value = "1,2,3", value_delimiter = ',')]
+        seeds: Vec<u64>,
+        /// Configuration file for every run (e.g. the coarse stage's checks).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// The paper's KITTI experiment: without --results, runs `dkslam run` (release) on each
     /// sequence of a KITTI odometry root (`sequences/NN/` with `poses/NN.txt`, or one sequence
     /// folder with `poses.txt`) and prints t_rel / r_rel per sequence and on average, ATE,
@@ -291,6 +343,8 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::Wheel { release } => python::wheel(&workspace_root(), release).map(|_| ()),
+        Cmd::Pytest { release, args } => python::pytest(&workspace_root(), release, &args),
         Cmd::Eval(cmd) => run_eval(*cmd),
         Cmd::Synth(opts) => synth::run(&opts),
         Cmd::Bench { names } => {
@@ -477,6 +531,28 @@ fn run_eval(cmd: EvalCmd) -> Result<()> {
             sub: Some(EvalSub::Track { out, only }),
             ..
         } => track_eval::run(&workspace_root(), &out, only.as_deref()),
+        EvalCmd {
+            sub:
+                Some(EvalSub::Coarse {
+                    out,
+                    only,
+                    extractor,
+                    starts,
+                    modes,
+                    seeds,
+                    config,
+                }),
+            ..
+        } => coarse_eval::run(&coarse_eval::Sweep {
+            root: &workspace_root(),
+            out: &out,
+            only: only.as_deref(),
+            extractors: &extractor,
+            starts: &starts,
+            modes: &modes,
+            seeds: &seeds,
+            config: config.as_deref(),
+        }),
         EvalCmd {
             sub:
                 Some(EvalSub::Kitti {

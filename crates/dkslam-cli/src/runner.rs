@@ -468,7 +468,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             ms(o.loop_time)
         )?;
         if let (Some(w), Some(c)) = (coarse_csv.as_mut(), &o.report.coarse) {
-            writeln!(w, "{}", outputs::coarse_csv_row(o.report.index, &kind, c))?;
+            writeln!(w, "{}", outputs::coarse_csv_row(o.report.index, kind, c))?;
         }
         // Say why frames are not tracked, once per change of reason (not of its figures).
         let key: String = reason.split(['{', ';']).next().unwrap_or("").to_string();

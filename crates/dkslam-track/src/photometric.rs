@@ -506,11 +506,11 @@ pub fn align(
     if report.iterations == 0 {
         return give_up(report, CoarseVerdict::TooFewPoints);
     }
+    // A NaN cost counts as not reduced.
+    let reduced = report.cost_after <= (1.0 - params.min_cost_reduction) * report.cost_before;
     let verdict = if mean_residual.is_nan() || mean_residual > MAX_MEAN_RESIDUAL {
         CoarseVerdict::HighResidual
-    } else if params.min_cost_reduction > 0.0
-        && !(report.cost_after <= (1.0 - params.min_cost_reduction) * report.cost_before)
-    {
+    } else if params.min_cost_reduction > 0.0 && !reduced {
         CoarseVerdict::CostNotReduced
     } else if params.beyond_motion_model(&report.from_prediction, &predicted) {
         CoarseVerdict::BeyondMotionModel

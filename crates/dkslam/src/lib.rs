@@ -69,7 +69,9 @@ pub use config::{
     ExtractorKind, ExtractorSettings, LocalMapping, Mode, SlamConfig, Threading,
     SLAM_CONFIG_VERSION,
 };
-pub use dkslam_track::{FrameReport, StageTimes, TrackingState};
+pub use dkslam_track::{
+    CoarseReport, CoarseVerdict, FrameReport, PoseDifference, StageTimes, TrackingState,
+};
 pub use observer::{LogObserver, Observer};
 pub use pipeline::{AsyncSlam, QUEUE_FRAMES};
 #[cfg(feature = "rerun")]
