@@ -444,6 +444,7 @@ impl<const W: usize> BowDatabase<W> {
                     snapshot_ids,
                     due_in,
                     state: std::sync::Arc::new(std::sync::Mutex::new(BuildState::Done(built))),
+                    build_ns: std::sync::Arc::default(),
                 })
             }
             other => return Err(r.err(format!("bad background flag {other}"))),
@@ -522,6 +523,7 @@ impl<const W: usize> BowDatabase<W> {
                 background,
                 changed,
                 late,
+                upkeep: crate::index::UpkeepTimes::default(),
             },
             images,
             inverted,

@@ -56,6 +56,6 @@ pub use database::{
 };
 pub use error::{BowError, Result};
 pub use hamming::{hamming, Descriptor256, Descriptor512};
-pub use index::{BinaryIndex, Neighbours, WordId};
+pub use index::{BinaryIndex, Neighbours, UpkeepTimes, WordId};
 pub use io::FORMAT_VERSION;
 pub use params::{BowParams, MergePolicy};

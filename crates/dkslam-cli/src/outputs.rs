@@ -34,7 +34,7 @@ pub(crate) fn indexed_poses(
 /// frames of each map, in order.
 pub(crate) fn write_earlier_maps(
     out: &Path,
-    maps: &[dkslam_map::Map],
+    maps: &[dkslam::ArchivedMap],
     index_of: &BTreeMap<i64, u64>,
 ) -> Result<Vec<usize>> {
     let dir = out.join("earlier_maps");
@@ -49,7 +49,7 @@ pub(crate) fn write_earlier_maps(
     }
     let mut frames = Vec::with_capacity(maps.len());
     for (k, map) in maps.iter().enumerate() {
-        let poses = indexed_poses(map.trajectory(), index_of);
+        let poses = indexed_poses(map.trajectory().iter().copied(), index_of);
         frames.push(poses.len());
         if poses.is_empty() {
             continue;
@@ -62,6 +62,24 @@ pub(crate) fn write_earlier_maps(
         )?;
     }
     Ok(frames)
+}
+
+/// What the BoW databases' upkeep cost over the run, every map given up and the final one
+/// together (`bow_upkeep` of `summary.json`).
+pub(crate) fn bow_upkeep_json(slam: &dkslam::Slam) -> serde_json::Value {
+    let mut all: Vec<dkslam_map::UpkeepTimes> = slam
+        .archived_maps()
+        .iter()
+        .filter_map(dkslam::ArchivedMap::bow_upkeep)
+        .collect();
+    all.extend(slam.map().bow().map(|b| b.index().upkeep_times()));
+    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    serde_json::json!({
+        "trees_built": all.iter().map(|u| u.trees_built).sum::<u32>(),
+        "foreground_ms": ms(all.iter().map(|u| u.foreground).sum()),
+        "longest_foreground_ms": ms(all.iter().map(|u| u.longest_foreground).max().unwrap_or_default()),
+        "background_ms": ms(all.iter().map(|u| u.background).sum()),
+    })
 }
 
 /// The columns of `coarse.csv`: one row per frame the coarse stage ran on. Rotations in

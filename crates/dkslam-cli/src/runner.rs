@@ -225,8 +225,9 @@ impl Source<'_> {
     }
 }
 
-/// Opens `--dataset KIND PATH`; `camera` (from `--camera`) is the one a TUM folder is read
-/// with, whatever its name says.
+/// Opens `--dataset KIND PATH`; `camera` (from `--camera`), when given, is the one every reader
+/// uses: a TUM folder whatever its name says, a KITTI folder without `calib.txt`, a EuRoC
+/// folder without `sensor.yaml`.
 fn open_dataset(v: &[String], camera: Option<PinholeCamera>) -> Result<Box<dyn Dataset>> {
     let [kind, path] = v else {
         bail!("--dataset needs KIND PATH");
@@ -243,11 +244,13 @@ fn open_dataset(v: &[String], camera: Option<PinholeCamera>) -> Result<Box<dyn D
     }
     Ok(match kind {
         Kind::Kitti => Box::new(
-            KittiOdometry::open(&path).with_context(|| format!("opening {}", path.display()))?,
+            KittiOdometry::open_with_camera(&path, camera)
+                .with_context(|| format!("opening {}", path.display()))?,
         ),
-        Kind::Euroc => {
-            Box::new(EurocMav::open(&path).with_context(|| format!("opening {}", path.display()))?)
-        }
+        Kind::Euroc => Box::new(
+            EurocMav::open_with_camera(&path, camera)
+                .with_context(|| format!("opening {}", path.display()))?,
+        ),
         Kind::Tum => Box::new(
             TumRgbd::open(&path, camera).with_context(|| format!("opening {}", path.display()))?,
         ),
@@ -421,7 +424,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     );
     writeln!(
         timings,
-        "frame,timestamp_ns,state,keypoints,tracked,keyframe,extract_ms,init_ms,coarse_ms,fine_ms,local_map_ms,keyframe_ms,loop_ms,reason"
+        "frame,timestamp_ns,state,keypoints,tracked,keyframe,extract_ms,init_ms,coarse_ms,fine_ms,local_map_ms,keyframe_ms,loop_ms,handover_ms,reason"
     )?;
     // The coarse stage's per-frame record (docs/benchmarks.md, "The coarse stage, frame by
     // frame").
@@ -442,15 +445,21 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     let mut interrupted = false;
     let mut done = 0usize;
     let mut last_reason = String::new();
+    // The map's hand-overs with the mapping thread: (frames with one, total, longest).
+    let mut handover = (0usize, std::time::Duration::ZERO, std::time::Duration::ZERO);
     let mut record = |o: &dkslam::FrameOutcome| -> Result<()> {
         tracked += usize::from(o.report.state.is_tracked());
+        let h = o.report.times.handover;
+        if !h.is_zero() {
+            handover = (handover.0 + 1, handover.1 + h, handover.2.max(h));
+        }
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         let state = format!("{:?}", o.report.state);
         let kind = state.split(['(', ' ']).next().unwrap_or("");
         let reason = csv_reason(&o.report.state);
         writeln!(
             timings,
-            "{},{},{kind},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{reason}",
+            "{},{},{kind},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{reason}",
             o.report.index,
             o.report.timestamp_ns,
             o.report.keypoints,
@@ -465,7 +474,8 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             ms(o.report.times.fine),
             ms(o.report.times.local_map),
             ms(o.report.times.keyframe),
-            ms(o.loop_time)
+            ms(o.loop_time),
+            ms(o.report.times.handover)
         )?;
         if let (Some(w), Some(c)) = (coarse_csv.as_mut(), &o.report.coarse) {
             writeln!(w, "{}", outputs::coarse_csv_row(o.report.index, kind, c))?;
@@ -688,6 +698,12 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "loops": slam.loops().len(),
         "wall_s": wall,
         "frames_per_s": n as f64 / wall.max(1e-9),
+        "map_handover": {
+            "frames": handover.0,
+            "total_ms": handover.1.as_secs_f64() * 1e3,
+            "longest_ms": handover.2.as_secs_f64() * 1e3,
+        },
+        "bow_upkeep": outputs::bow_upkeep_json(&slam),
     });
     if earlier.iter().any(|&f| f > 0) {
         summary.push_str(&format!(

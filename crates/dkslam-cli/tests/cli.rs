@@ -664,3 +664,83 @@ fn the_given_camera_opens_a_tum_folder_of_any_name_and_size() {
     );
     assert_eq!(summary["frames"], 5);
 }
+
+/// A camera settings file for the 320x240 city-loop fixture.
+fn fixture_camera(dir: &Path, width: u32) -> PathBuf {
+    let settings = dir.join(format!("cam-{width}.yaml"));
+    std::fs::write(
+        &settings,
+        format!("%YAML:1.0\nCamera.type: \"PinHole\"\nCamera1.fx: 249.6\nCamera1.fy: 249.6\nCamera1.cx: 159.5\nCamera1.cy: 119.5\nCamera.width: {width}\nCamera.height: 240\n"),
+    )
+    .expect("write the camera settings");
+    settings
+}
+
+#[test]
+fn the_given_camera_opens_kitti_and_euroc_folders_without_their_calibration() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = root().join("fixtures/synth/city-loop");
+    let settings = fixture_camera(dir.path(), 320);
+    let wrong = fixture_camera(dir.path(), 640);
+    // KITTI layout with image_0 and times.txt, but no calib.txt.
+    let kitti = dir.path().join("kitti-no-calib");
+    std::fs::create_dir_all(kitti.join("image_0")).unwrap();
+    let mut times = String::new();
+    for i in 0..5 {
+        std::fs::copy(
+            src.join(format!("image_0/{i:06}.png")),
+            kitti.join(format!("image_0/{i:06}.png")),
+        )
+        .unwrap();
+        times.push_str(&format!("{:.6}\n", 0.1 * f64::from(i)));
+    }
+    std::fs::write(kitti.join("times.txt"), &times).unwrap();
+    let kitti_arg = kitti.to_str().unwrap();
+    let o = run_in(dir.path(), &["--dataset", "kitti", kitti_arg], "none");
+    assert_refused(&o, &["calib.txt"]);
+    let given = ["--camera", settings.to_str().unwrap()];
+    let summary = run_ok(
+        dir.path(),
+        &[&["--dataset", "kitti", kitti_arg][..], &given].concat(),
+        "kitti",
+    );
+    assert_eq!(summary["frames"], 5);
+    // A camera of another size than the images is refused, naming both.
+    let o = run_in(
+        dir.path(),
+        &[
+            "--dataset",
+            "kitti",
+            kitti_arg,
+            "--camera",
+            wrong.to_str().unwrap(),
+        ],
+        "wrong",
+    );
+    assert_refused(&o, &["000000.png", "320x240", "640x240"]);
+
+    // EuRoC layout with cam0/data.csv and cam0/data/, but no sensor.yaml.
+    let euroc = dir.path().join("euroc-no-yaml");
+    let cam0 = euroc.join("mav0/cam0");
+    std::fs::create_dir_all(cam0.join("data")).unwrap();
+    let mut csv = String::from("#timestamp [ns],filename\n");
+    for i in 0..5u64 {
+        let t = 1_403_636_579_763_555_584 + 50_000_000 * i;
+        std::fs::copy(
+            src.join(format!("image_0/{i:06}.png")),
+            cam0.join(format!("data/{t}.png")),
+        )
+        .unwrap();
+        csv.push_str(&format!("{t},{t}.png\n"));
+    }
+    std::fs::write(cam0.join("data.csv"), csv).unwrap();
+    let euroc_arg = euroc.to_str().unwrap();
+    let o = run_in(dir.path(), &["--dataset", "euroc", euroc_arg], "enone");
+    assert_refused(&o, &["sensor.yaml"]);
+    let summary = run_ok(
+        dir.path(),
+        &[&["--dataset", "euroc", euroc_arg][..], &given].concat(),
+        "euroc",
+    );
+    assert_eq!(summary["frames"], 5);
+}

@@ -79,7 +79,7 @@ pub use correction::CorrectionReport;
 pub use cull::{CullParams, LandmarkCull};
 /// The BoW types of the map's database ([`MapBow`]): its parameters and what a loop query
 /// returns, so that the crates above the map need no direct dependency on `dkslam-bow`.
-pub use dkslam_bow::{BowParams, LoopResult};
+pub use dkslam_bow::{BowParams, LoopResult, UpkeepTimes};
 pub use error::{MapError, Result};
 pub use ids::{KeyframeId, LandmarkId};
 pub use io::{fuzzing, MAP_FORMAT_VERSION};

@@ -263,6 +263,7 @@ fn raw_report(py: Python<'_>, o: &FrameOutcome, keypoints: Option<Vec<f32>>) -> 
             ("local_map", ms(t.local_map)),
             ("keyframe", ms(t.keyframe)),
             ("loop", ms(o.loop_time)),
+            ("handover", ms(t.handover)),
             ("total", ms(o.latency)),
         ],
         coarse_verdict: o.report.coarse.as_ref().map(|c| c.verdict.name()),

@@ -227,6 +227,11 @@ pub struct TrackerConfig {
     /// lost so soon was most likely initialised badly, and starting again beats relocalising
     /// against it. 0 turns the rule off.
     pub reset_young_map_keyframes: usize,
+    /// Of the maps given up after tracking was lost, how many of the newest stay whole in
+    /// [`crate::Mapper::archived_maps`]; older ones keep only their trajectories and sizes.
+    /// Each whole map costs megabytes (about 4 MB for a 30-keyframe map at 640x480), so a long
+    /// run that keeps losing track would otherwise grow without bound.
+    pub archived_maps_kept_whole: usize,
     /// Matching thresholds.
     pub matching: MatchParams,
     /// Initialisation.
@@ -250,6 +255,7 @@ impl Default for TrackerConfig {
             local_map_keyframes: 40,
             reset_after_lost_frames: 30,
             reset_young_map_keyframes: 5,
+            archived_maps_kept_whole: 1,
             matching: MatchParams::default(),
             init: InitParams::default(),
             keyframes: KeyframeParams::default(),

@@ -64,6 +64,6 @@ pub use error::{Result, TrackError};
 pub use frame::{pyramid_of, Frame};
 pub use photometric::{CoarseReport, CoarseVerdict};
 pub use tracker::{
-    FrameReport, InitStatus, LostReason, Mapper, PoseDifference, StageTimes, Tracker, TrackerMode,
-    TrackingState,
+    ArchivedMap, FrameReport, InitStatus, LostReason, Mapper, PoseDifference, StageTimes, Tracker,
+    TrackerMode, TrackingState,
 };

@@ -175,7 +175,18 @@ fn room_orbit_initialises_and_tracks() {
 /// Tracks the room orbit at 640x480 with frame `black` replaced by a black image; returns the
 /// reports and the number of archived maps.
 fn room_orbit_with_a_black_frame(config: TrackerConfig, black: usize) -> (Vec<FrameReport>, usize) {
-    let seq = sequence(Preset::RoomOrbit, 640, 480, black + 3);
+    let (reports, mapper) = room_orbit_with_black_frames(config, &[black], black + 3);
+    (reports, mapper.archived_maps().len())
+}
+
+/// Tracks `frames` frames of the room orbit at 640x480 with the frames `black` replaced by
+/// black images; returns the reports and the mapper.
+fn room_orbit_with_black_frames(
+    config: TrackerConfig,
+    black: &[usize],
+    frames: usize,
+) -> (Vec<FrameReport>, Mapper) {
+    let seq = sequence(Preset::RoomOrbit, 640, 480, frames);
     let mut tracker = Tracker::new(config, seq.camera).expect("tracker");
     let mut mapper = Mapper::new().expect("mapper");
     let textures = seq.textures();
@@ -184,7 +195,7 @@ fn room_orbit_with_a_black_frame(config: TrackerConfig, black: usize) -> (Vec<Fr
     let mut reports = Vec::new();
     for i in 0..seq.len() {
         let mut image = seq.render_frame(&mut renderer, i);
-        if i == black {
+        if black.contains(&i) {
             image = image::GrayImage::new(image.width(), image.height());
         }
         let r = tracker
@@ -198,7 +209,52 @@ fn room_orbit_with_a_black_frame(config: TrackerConfig, black: usize) -> (Vec<Fr
             .expect("track");
         reports.push(r);
     }
-    (reports, mapper.archived_maps().len())
+    (reports, mapper)
+}
+
+#[test]
+fn only_the_newest_maps_given_up_stay_whole_and_every_one_keeps_its_trajectory() {
+    // Three black frames, each while the map is young, give up three maps.
+    let black = [8, 20, 32];
+    let run = |keep| {
+        let config = TrackerConfig {
+            archived_maps_kept_whole: keep,
+            ..TrackerConfig::default()
+        };
+        room_orbit_with_black_frames(config, &black, 34)
+    };
+    let (reports_one, one) = run(1);
+    let (reports_all, all) = run(usize::MAX);
+    let outcome = |r: &FrameReport| (r.state.clone(), r.world_from_cam);
+    assert!(
+        reports_one
+            .iter()
+            .map(outcome)
+            .eq(reports_all.iter().map(outcome)),
+        "the bound changes no frame"
+    );
+    assert_eq!(one.archived_maps().len(), 3);
+    assert_eq!(all.archived_maps().len(), 3);
+    for (k, (a, b)) in one
+        .archived_maps()
+        .iter()
+        .zip(all.archived_maps())
+        .enumerate()
+    {
+        assert_eq!(a.map().is_some(), k == 2, "map {k} whole");
+        let whole = b.map().expect("kept whole without a bound");
+        assert_eq!(a.trajectory(), whole.trajectory().as_slice());
+        assert_eq!(
+            a.keyframe_trajectory(),
+            whole.keyframe_trajectory().as_slice()
+        );
+        assert_eq!(a.num_keyframes(), whole.num_keyframes());
+        assert_eq!(a.num_landmarks(), whole.num_landmarks());
+        assert!(
+            a.trajectory().iter().filter(|(_, p)| p.is_some()).count() >= 3,
+            "map {k} tracked frames"
+        );
+    }
 }
 
 #[test]

@@ -70,7 +70,8 @@ pub use config::{
     SLAM_CONFIG_VERSION,
 };
 pub use dkslam_track::{
-    CoarseReport, CoarseVerdict, FrameReport, PoseDifference, StageTimes, TrackingState,
+    ArchivedMap, CoarseReport, CoarseVerdict, FrameReport, PoseDifference, StageTimes,
+    TrackingState,
 };
 pub use observer::{LogObserver, Observer};
 pub use pipeline::{AsyncSlam, QUEUE_FRAMES};

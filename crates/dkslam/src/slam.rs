@@ -9,7 +9,9 @@ use dkslam_features::{
 use dkslam_geom::{PinholeCamera, Se3};
 use dkslam_loop::{LoopCloser, LoopClosure, LoopOutcome, LoopWorker};
 use dkslam_map::{BaImportReport, BaWorker, KeyframeId, Map, Pyramid};
-use dkslam_track::{pyramid_of, FrameReport, LostReason, Mapper, Tracker, TrackingState};
+use dkslam_track::{
+    pyramid_of, ArchivedMap, FrameReport, LostReason, Mapper, Tracker, TrackingState,
+};
 use image::GrayImage;
 
 use crate::pipeline::{merge_global_ba, start_global_ba};
@@ -655,8 +657,9 @@ impl Slam {
         self.core.mapper.map()
     }
 
-    /// Maps given up after tracking was lost for too long (oldest first).
-    pub fn archived_maps(&self) -> &[Map] {
+    /// Maps given up after tracking was lost for too long (oldest first): the trajectory and
+    /// sizes of each, and the newest `tracker.archived_maps_kept_whole` maps whole.
+    pub fn archived_maps(&self) -> &[ArchivedMap] {
         self.core.mapper.archived_maps()
     }
 

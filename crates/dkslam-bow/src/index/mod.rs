@@ -91,6 +91,9 @@ pub(crate) struct Background<const W: usize> {
     /// Images (calls of `maybe_rebuild`) left before the swap.
     pub(crate) due_in: u32,
     pub(crate) state: Arc<Mutex<BuildState<W>>>,
+    /// The worker's build time in nanoseconds, once it is done (0 before, and for a build
+    /// read back from a file).
+    pub(crate) build_ns: Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl<const W: usize> Background<W> {
@@ -260,6 +263,32 @@ pub struct Neighbours {
     pub second: Option<u32>,
 }
 
+/// What the trees' upkeep (the rebuilds of [`BinaryIndex::rebuilds`], their swaps and the late
+/// insertions after them) has cost so far, for benchmarks and long-run reports. Not part of
+/// the index's state: it is not saved, starts at zero when an index is read back, and two
+/// indexes compare equal whatever their upkeep times.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct UpkeepTimes {
+    /// Trees rebuilt and swapped in (each rebuild cycle rebuilds every tree).
+    pub trees_built: u32,
+    /// Time on the caller's thread, inside [`crate::BowDatabase::add_image`] and
+    /// [`BinaryIndex::rebuild`]: the snapshots of the live words, the swaps (waiting for a
+    /// worker that is not done yet included), the late insertions, and rebuilds in place when
+    /// no worker thread could be started.
+    pub foreground: std::time::Duration,
+    /// The longest of those per image: the largest stall one image saw.
+    pub longest_foreground: std::time::Duration,
+    /// Time the worker threads spent building trees, beside the caller.
+    pub background: std::time::Duration,
+}
+
+impl PartialEq for UpkeepTimes {
+    /// Always true: timings are not state (see the type's docs).
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
 /// The online binary vocabulary (see the module docs).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BinaryIndex<const W: usize> {
@@ -283,6 +312,8 @@ pub struct BinaryIndex<const W: usize> {
     /// (tree, word): words created during a background build, still to insert into the
     /// swapped-in tree, `LATE_INSERTS_PER_IMAGE` per image (the other trees hold them)
     pub(crate) late: std::collections::VecDeque<(u32, WordId)>,
+    /// What the upkeep has cost so far.
+    pub(crate) upkeep: UpkeepTimes,
 }
 
 impl<const W: usize> BinaryIndex<W> {
@@ -310,7 +341,13 @@ impl<const W: usize> BinaryIndex<W> {
             background: None,
             changed: Vec::new(),
             late: std::collections::VecDeque::new(),
+            upkeep: UpkeepTimes::default(),
         }
+    }
+
+    /// What the trees' upkeep has cost so far ([`UpkeepTimes`]).
+    pub fn upkeep_times(&self) -> UpkeepTimes {
+        self.upkeep
     }
 
     /// Number of live (not purged) words.

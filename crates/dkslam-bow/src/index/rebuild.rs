@@ -7,6 +7,15 @@ impl<const W: usize> BinaryIndex<W> {
     /// of the cycle, or starts a cycle when the vocabulary has outgrown the last build by
     /// `rebuild_factor`.
     pub(crate) fn maybe_rebuild(&mut self) {
+        let t = std::time::Instant::now();
+        self.upkeep_step();
+        let spent = t.elapsed();
+        self.upkeep.foreground += spent;
+        self.upkeep.longest_foreground = self.upkeep.longest_foreground.max(spent);
+    }
+
+    /// [`BinaryIndex::maybe_rebuild`] but for its timing.
+    fn upkeep_step(&mut self) {
         self.insert_late(LATE_INSERTS_PER_IMAGE);
         if let Some(b) = self.background.as_mut() {
             if b.due_in > 0 {
@@ -16,7 +25,11 @@ impl<const W: usize> BinaryIndex<W> {
         }
         if let Some(b) = self.background.take() {
             let (t, snapshot_ids) = (b.tree as usize, b.snapshot_ids);
+            let build_ns = std::sync::Arc::clone(&b.build_ns);
             if let Some(tree) = b.into_result() {
+                self.upkeep.background += std::time::Duration::from_nanos(
+                    build_ns.load(std::sync::atomic::Ordering::Relaxed),
+                );
                 self.install(t, tree, snapshot_ids);
             }
             if let Some(t) = self.rebuild_queue.pop() {
@@ -61,8 +74,14 @@ impl<const W: usize> BinaryIndex<W> {
         let mut rng = self.build_rng(t);
         let snapshot_ids = self.words.len() as u32;
         let due_in = 1 + (self.live / WORDS_PER_IMAGE_OF_DELAY) as u32;
+        let build_ns = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let worker_ns = std::sync::Arc::clone(&build_ns);
         let spawned = dkslam_base::thread::spawn("bow-rebuild", move || {
-            build_tree(&ids, &descs, &params, &mut rng)
+            let t = std::time::Instant::now();
+            let tree = build_tree(&ids, &descs, &params, &mut rng);
+            let ns = u64::try_from(t.elapsed().as_nanos()).unwrap_or(u64::MAX);
+            worker_ns.store(ns, std::sync::atomic::Ordering::Relaxed);
+            tree
         });
         match spawned {
             Ok(handle) => {
@@ -71,6 +90,7 @@ impl<const W: usize> BinaryIndex<W> {
                     snapshot_ids,
                     due_in,
                     state: Arc::new(Mutex::new(BuildState::Running(handle))),
+                    build_ns,
                 });
             }
             Err(_) => self.rebuild_tree(t),
@@ -114,6 +134,7 @@ impl<const W: usize> BinaryIndex<W> {
             }
         }
         let old = std::mem::replace(&mut self.trees[t], tree);
+        self.upkeep.trees_built += 1;
         // Freeing the old tree's many small vectors takes tens of ms at 300k words: not here
         // (when no thread can be started, the closure and the tree are dropped here).
         let _ = dkslam_base::thread::spawn("bow-free", move || drop(old));
@@ -155,6 +176,7 @@ impl<const W: usize> BinaryIndex<W> {
     /// Rebuilds every tree from the live words now, on this thread (a background rebuild in
     /// progress is dropped).
     pub fn rebuild(&mut self) {
+        let t = std::time::Instant::now();
         self.background = None;
         self.changed.clear();
         self.late.clear();
@@ -164,6 +186,9 @@ impl<const W: usize> BinaryIndex<W> {
         }
         self.rebuild_queue.clear();
         self.built_at = self.live;
+        let spent = t.elapsed();
+        self.upkeep.foreground += spent;
+        self.upkeep.longest_foreground = self.upkeep.longest_foreground.max(spent);
     }
 
     pub(super) fn insert_into_tree(&mut self, t: usize, w: WordId) {

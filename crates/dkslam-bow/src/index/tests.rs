@@ -68,6 +68,17 @@ fn background_rebuilds_swap_in_consistent_trees() {
         db.index.rebuilds()
     );
     assert!(swaps >= 2 * params.trees, "{swaps} swaps");
+    // every swap is counted with its worker's build time and the caller's share
+    let upkeep = db.index.upkeep_times();
+    assert_eq!(upkeep.trees_built as usize, swaps);
+    assert!(upkeep.background > std::time::Duration::ZERO);
+    assert!(upkeep.foreground >= upkeep.longest_foreground);
+    assert!(upkeep.longest_foreground > std::time::Duration::ZERO);
+    let bytes = db.to_bytes();
+    let back = crate::BowDatabase::<4>::from_bytes(&bytes, std::path::Path::new("test.bow"))
+        .expect("read back");
+    assert_eq!(back.index.upkeep_times().trees_built, 0, "not saved");
+    assert!(back == db, "upkeep times are not state");
     db.index.insert_late(usize::MAX);
     assert_consistent(&db.index);
     db.index.rebuild();

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use dkslam_geom::{PinholeCamera, Se3};
 
 use super::{
-    check_image_size, entry_lines, folder_name, read_text, require_dir, require_file, two_fields,
-    Dataset, Frame, FrameList,
+    check_given_camera, check_image_size, entry_lines, folder_name, read_text, require_dir,
+    require_file, two_fields, Dataset, Frame, FrameList,
 };
 use crate::calib::{read_euroc_sensor_yaml, EurocCameraInfo};
 use crate::{read_trajectory, DataError, Result, Trajectory, TrajectoryFormat};
@@ -47,6 +47,19 @@ impl EurocMav {
     /// decreasing timestamps; the camera parser's errors (naming `sensor.yaml`, its line and
     /// field); [`DataError::Mismatch`] when the images are not of the calibrated size.
     pub fn open(dir: impl AsRef<Path>) -> Result<Self> {
+        Self::open_with_camera(dir, None)
+    }
+
+    /// [`EurocMav::open`], with `camera` (when given) instead of the intrinsics of
+    /// `cam0/sensor.yaml`: the images must have the camera's size, and `sensor.yaml` is read
+    /// only for `T_BS` (the ground truth's body-to-camera transform) when it is there; without
+    /// it `T_BS` is the identity, so a ground truth is taken as camera poses.
+    ///
+    /// # Errors
+    /// Those of [`EurocMav::open`] (a `sensor.yaml` that is there must still parse); an invalid
+    /// camera, and [`DataError::Mismatch`] when the first image is not of the given camera's
+    /// size.
+    pub fn open_with_camera(dir: impl AsRef<Path>, camera: Option<PinholeCamera>) -> Result<Self> {
         let dir = dir.as_ref();
         let mav_dir = if dir.join(MAV_DIR).is_dir() {
             dir.join(MAV_DIR)
@@ -62,18 +75,41 @@ impl EurocMav {
         let cam_dir = mav_dir.join(CAM_DIR);
         require_dir(&cam_dir, "EuRoC camera folder")?;
         let yaml = cam_dir.join(SENSOR_YAML);
-        require_file(
-            &yaml,
-            "EuRoC camera description (intrinsics, distortion, T_BS)",
-        )?;
-        let info = read_euroc_sensor_yaml(&yaml)?;
+        let (info, given) = match camera {
+            None => {
+                require_file(
+                    &yaml,
+                    "EuRoC camera description (intrinsics, distortion, T_BS)",
+                )?;
+                (read_euroc_sensor_yaml(&yaml)?, false)
+            }
+            Some(c) => {
+                let file = if yaml.is_file() {
+                    Some(read_euroc_sensor_yaml(&yaml)?)
+                } else {
+                    None
+                };
+                let info = EurocCameraInfo {
+                    camera: c,
+                    body_from_cam: file
+                        .as_ref()
+                        .map_or_else(Se3::identity, |i| i.body_from_cam),
+                    rate_hz: file.and_then(|i| i.rate_hz),
+                };
+                (info, true)
+            }
+        };
 
         let csv = cam_dir.join(DATA_CSV);
         require_file(&csv, "EuRoC image index '#timestamp [ns],filename'")?;
         let image_dir = cam_dir.join(IMAGE_DIR);
         require_dir(&image_dir, "EuRoC image folder")?;
         let frames = read_image_index(&csv, &image_dir)?;
-        check_image_size(&info.camera, &frames[0].path, &yaml)?;
+        if given {
+            check_given_camera(&info.camera, &frames[0].path)?;
+        } else {
+            check_image_size(&info.camera, &frames[0].path, &yaml)?;
+        }
 
         // The name of the sequence: the folder above mav0 when there is one.
         let name_dir = if mav_dir.file_name().is_some_and(|n| n == MAV_DIR) {

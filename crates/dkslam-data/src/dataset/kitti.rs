@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use dkslam_geom::PinholeCamera;
 
 use super::{
-    check_increasing, folder_name, image_size, read_text, require_dir, require_file, Dataset, Frame,
+    check_given_camera, check_increasing, folder_name, image_size, read_text, require_dir,
+    require_file, Dataset, Frame,
 };
 use crate::trajectory::parse_seconds_to_ns;
 use crate::{read_trajectory, DataError, Result, Trajectory, TrajectoryFormat};
@@ -46,6 +47,20 @@ impl KittiOdometry {
     /// `times.txt` or the ground truth has a different count than `image_0`;
     /// [`DataError::Image`] when the first image's header cannot be read.
     pub fn open(sequence_dir: impl AsRef<Path>) -> Result<Self> {
+        Self::open_with_camera(sequence_dir, None)
+    }
+
+    /// [`KittiOdometry::open`], with `camera` (when given) instead of `calib.txt`: the folder
+    /// then needs no `calib.txt` (one that is there is not read), and the images must have the
+    /// camera's size.
+    ///
+    /// # Errors
+    /// Those of [`KittiOdometry::open`]; an invalid camera, and [`DataError::Mismatch`] when
+    /// the first image is not of the given camera's size.
+    pub fn open_with_camera(
+        sequence_dir: impl AsRef<Path>,
+        camera: Option<PinholeCamera>,
+    ) -> Result<Self> {
         let dir = sequence_dir.as_ref().to_path_buf();
         require_dir(&dir, "KITTI odometry sequence folder")?;
         let image_dir = dir.join(IMAGE_DIR);
@@ -55,10 +70,18 @@ impl KittiOdometry {
         )?;
         let images = list_images(&image_dir)?;
 
-        let (width, height) = image_size(&images[0])?;
-        let calib = dir.join(CALIB_FILE);
-        require_file(&calib, "KITTI calibration with a 'P0:' row")?;
-        let camera = crate::calib::read_kitti_calib(&calib, width, height)?;
+        let camera = match camera {
+            Some(c) => {
+                check_given_camera(&c, &images[0])?;
+                c
+            }
+            None => {
+                let (width, height) = image_size(&images[0])?;
+                let calib = dir.join(CALIB_FILE);
+                require_file(&calib, "KITTI calibration with a 'P0:' row")?;
+                crate::calib::read_kitti_calib(&calib, width, height)?
+            }
+        };
 
         let times_path = dir.join(TIMES_FILE);
         require_file(&times_path, "timestamps in seconds, one line per image")?;

@@ -182,6 +182,22 @@ fn check_image_size(camera: &PinholeCamera, image: &Path, calibration: &Path) ->
     Ok(())
 }
 
+/// [`DataError::Mismatch`] unless `image` has the size of `camera`, given by the caller instead
+/// of the dataset's calibration; the camera is checked first.
+fn check_given_camera(camera: &PinholeCamera, image: &Path) -> Result<()> {
+    camera.validate()?;
+    let (w, h) = image_size(image)?;
+    if (w, h) != (camera.width, camera.height) {
+        return Err(DataError::Mismatch(format!(
+            "{} is {w}x{h} but the given camera is {}x{}; expected images of the camera's size",
+            image.display(),
+            camera.width,
+            camera.height
+        )));
+    }
+    Ok(())
+}
+
 fn require_file(path: &Path, what: &str) -> Result<()> {
     require(path, path.is_file(), what)
 }

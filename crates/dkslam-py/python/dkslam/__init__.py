@@ -127,7 +127,7 @@ class FrameReport:
         loop_closed: whether a loop was closed at this frame.
         map_keyframes, map_landmarks: the size of the current map after the frame.
         times_ms: the stage times (extract, init, coarse, fine, local_map, keyframe, loop,
-            total), milliseconds.
+            handover: the map's hand-over with the mapping thread, total), milliseconds.
         coarse: the coarse (photometric) stage's record when it ran, else None: `verdict`
             ("used", or why its pose was not: "too_few_points", "too_few_samples",
             "singular", "high_residual", "cost_not_reduced", "beyond_motion_model"), points,

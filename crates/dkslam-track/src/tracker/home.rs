@@ -6,8 +6,10 @@
 
 use std::collections::VecDeque;
 
-use dkslam_geom::PinholeCamera;
-use dkslam_map::{BaImportReport, BaWorker, KeyframeId, LandmarkId, LoopResult, Map, MapBow};
+use dkslam_geom::{PinholeCamera, Se3};
+use dkslam_map::{
+    BaImportReport, BaWorker, KeyframeId, LandmarkId, LoopResult, Map, MapBow, UpkeepTimes,
+};
 
 use crate::config::TrackerConfig;
 use crate::error::{Result, TrackError};
@@ -27,6 +29,72 @@ pub(crate) fn fresh_map() -> Result<Map> {
     Ok(map)
 }
 
+/// What is kept of a map given up after tracking was lost ([`Mapper::archived_maps`]): its
+/// trajectory, its keyframes' poses and its sizes always; the map itself only for the newest
+/// [`TrackerConfig::archived_maps_kept_whole`] maps given up, so that memory stays bounded
+/// over a long run that keeps losing track (each whole map costs megabytes, its trajectory a
+/// few kilobytes).
+#[derive(Debug)]
+pub struct ArchivedMap {
+    trajectory: Vec<(i64, Option<Se3>)>,
+    keyframe_trajectory: Vec<(i64, Se3)>,
+    keyframes: usize,
+    landmarks: usize,
+    bow_upkeep: Option<UpkeepTimes>,
+    map: Option<Map>,
+}
+
+impl ArchivedMap {
+    fn new(map: Map) -> Self {
+        Self {
+            trajectory: map.trajectory(),
+            keyframe_trajectory: map.keyframe_trajectory(),
+            keyframes: map.num_keyframes(),
+            landmarks: map.num_landmarks(),
+            bow_upkeep: map.bow().map(|b| b.index().upkeep_times()),
+            map: Some(map),
+        }
+    }
+
+    /// Every frame recorded in the map with its `world_from_cam` in the map's own coordinate
+    /// frame and scale (`None` for lost frames), as [`Map::trajectory`] gave it when the map
+    /// was given up.
+    pub fn trajectory(&self) -> &[(i64, Option<Se3>)] {
+        &self.trajectory
+    }
+
+    /// The keyframes' timestamps and `world_from_cam`, as [`Map::keyframe_trajectory`].
+    pub fn keyframe_trajectory(&self) -> &[(i64, Se3)] {
+        &self.keyframe_trajectory
+    }
+
+    /// Keyframes in the map when it was given up.
+    pub fn num_keyframes(&self) -> usize {
+        self.keyframes
+    }
+
+    /// Landmarks in the map when it was given up.
+    pub fn num_landmarks(&self) -> usize {
+        self.landmarks
+    }
+
+    /// What its BoW database's upkeep cost ([`UpkeepTimes`]); `None` without a database.
+    pub fn bow_upkeep(&self) -> Option<UpkeepTimes> {
+        self.bow_upkeep
+    }
+
+    /// The whole map, while it is among the newest
+    /// [`TrackerConfig::archived_maps_kept_whole`]; `None` once it was dropped.
+    pub fn map(&self) -> Option<&Map> {
+        self.map.as_ref()
+    }
+
+    /// Takes the whole map out (see [`ArchivedMap::map`]).
+    pub fn take_map(&mut self) -> Option<Map> {
+        self.map.take()
+    }
+}
+
 /// What the tracker wrote into the snapshot while the map was on the mapping thread.
 struct Away {
     /// Frames of the snapshot's trajectory before it was taken.
@@ -41,7 +109,7 @@ struct Away {
 /// each call that tracks; the caller (the `dkslam` back end) keeps it, and with it the map.
 pub struct Mapper {
     pub(crate) map: Map,
-    pub(crate) archived: Vec<Map>,
+    pub(crate) archived: Vec<ArchivedMap>,
     /// Landmarks created by the last keyframes, for recent-landmark culling.
     recent_landmarks: Vec<LandmarkId>,
     /// The BoW loop result of the keyframe mapped in place, for the frame's report.
@@ -55,6 +123,9 @@ pub struct Mapper {
     /// While the map is on the mapping thread: what was written into the snapshot tracked
     /// against meanwhile, to replay on the map when it comes back.
     away: Option<Away>,
+    /// Time spent handing the map over with the mapping thread since the last frame's report
+    /// ([`crate::StageTimes::handover`]).
+    pub(crate) handover: std::time::Duration,
     /// Keyframes whose map came back without being reported yet, oldest first.
     pub(crate) unreported: VecDeque<MappedKeyframe>,
     /// A failure of the mapping thread noticed outside a frame, for the next frame.
@@ -92,6 +163,7 @@ impl Mapper {
             local_ba_for: None,
             mapping_thread: None,
             away: None,
+            handover: std::time::Duration::ZERO,
             unreported: VecDeque::new(),
             mapping_error: None,
         }
@@ -104,8 +176,9 @@ impl Mapper {
         &self.map
     }
 
-    /// Maps given up after tracking was lost for too long (oldest first).
-    pub fn archived_maps(&self) -> &[Map] {
+    /// Maps given up after tracking was lost for too long (oldest first): their trajectories
+    /// always, the maps themselves for the newest [`TrackerConfig::archived_maps_kept_whole`].
+    pub fn archived_maps(&self) -> &[ArchivedMap] {
         &self.archived
     }
 
@@ -137,10 +210,15 @@ impl Mapper {
         self.recent_landmarks.clear();
     }
 
-    /// Gives the map up (kept in `archived`) for a fresh one.
-    pub(crate) fn archive(&mut self) -> Result<()> {
+    /// Gives the map up (kept in `archived`) for a fresh one; of the maps given up, only the
+    /// newest `keep_whole` stay whole.
+    pub(crate) fn archive(&mut self, keep_whole: usize) -> Result<()> {
         let old = std::mem::replace(&mut self.map, fresh_map()?);
-        self.archived.push(old);
+        self.archived.push(ArchivedMap::new(old));
+        let n = self.archived.len();
+        for a in &mut self.archived[..n.saturating_sub(keep_whole)] {
+            a.map = None;
+        }
         self.last_loop_result = None;
         self.recent_landmarks.clear();
         if let Some(w) = self.local_ba.as_mut() {
@@ -165,6 +243,7 @@ impl Mapper {
                 return Err(e);
             }
         };
+        let t = std::time::Instant::now();
         let snapshot = std::mem::replace(&mut self.map, *m.map);
         let away = self.away.take();
         if let Some(a) = away {
@@ -196,6 +275,8 @@ impl Mapper {
                 };
             }
         }
+        drop(snapshot);
+        self.handover += t.elapsed();
         if let Some(e) = m.error {
             return Err(e);
         }
@@ -273,9 +354,11 @@ impl Mapper {
         let recent = std::mem::take(&mut self.recent_landmarks);
         if let Some(thread) = self.mapping_thread.as_mut() {
             // The map goes to the thread; tracking goes on in a snapshot of it.
+            let t = std::time::Instant::now();
             let snapshot = self.map.snapshot();
             let frames_before = snapshot.frames().len();
             let map = std::mem::replace(&mut self.map, snapshot);
+            self.handover += t.elapsed();
             if let Err(map) = thread.start(Box::new(map), kf, recent) {
                 self.map = *map;
                 return Err(crate::mapping_thread::stopped());

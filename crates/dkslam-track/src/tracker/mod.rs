@@ -29,7 +29,7 @@ use crate::frame::Frame;
 use crate::photometric;
 
 use fine::View;
-pub use home::Mapper;
+pub use home::{ArchivedMap, Mapper};
 use init::{InitStep, Initializer};
 use keyframes::{KeyframeNeed, KeyframePolicy};
 pub use report::{FrameReport, InitStatus, LostReason, PoseDifference, StageTimes, TrackingState};
@@ -335,7 +335,14 @@ impl Tracker {
     ///
     /// # Errors
     /// Only on internal failures of the map or BA (bugs); tracking failures are states.
-    pub fn track(&mut self, home: &mut Mapper, mut frame: Frame) -> Result<FrameReport> {
+    pub fn track(&mut self, home: &mut Mapper, frame: Frame) -> Result<FrameReport> {
+        let mut report = self.track_frame(home, frame)?;
+        report.times.handover = std::mem::take(&mut home.handover);
+        Ok(report)
+    }
+
+    /// [`Tracker::track`] but for the map's hand-over time.
+    fn track_frame(&mut self, home: &mut Mapper, mut frame: Frame) -> Result<FrameReport> {
         self.frames_seen += 1;
         // The previous keyframe's local BA goes in before this frame is tracked: tracking
         // against landmarks that a local BA will move two or more frames later loses the
@@ -729,7 +736,7 @@ impl Tracker {
                 "tracking lost soon after initialisation: new map"
             );
         }
-        home.archive()?;
+        home.archive(self.config.archived_maps_kept_whole)?;
         self.init.clear_first();
         self.last = None;
         self.velocity = None;

@@ -146,6 +146,11 @@ pub struct StageTimes {
     pub local_map: Duration,
     /// Keyframe insertion and local mapping.
     pub keyframe: Duration,
+    /// Handing the map over with the mapping thread: taking the snapshot tracked against when
+    /// the map goes to the thread, and, when it comes back, replaying on it what was tracked
+    /// meanwhile and freeing the snapshot. Zero without the mapping thread. Also counted in
+    /// the stage it happened in (mostly [`StageTimes::keyframe`]).
+    pub handover: Duration,
 }
 
 /// What happened to one frame.
