@@ -104,6 +104,25 @@ pub struct Scored {
     pub score: f64,
 }
 
+/// Sizes of a database and an estimate of the memory it holds ([`BowDatabase::stats`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BowStats {
+    /// Images added.
+    pub images: usize,
+    /// Images whose BoW vector is not empty.
+    pub images_with_words: usize,
+    /// Words alive (not purged).
+    pub live_words: usize,
+    /// Word ids ever issued (alive and purged; ids are not reused).
+    pub words_issued: usize,
+    /// Entries of the inverted index (word, image).
+    pub inverted_entries: usize,
+    /// Bytes of the vocabulary: words (purged ones included), their bit counts, the trees.
+    pub vocabulary_bytes: usize,
+    /// Bytes of the images' BoW vectors and the inverted index.
+    pub images_bytes: usize,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct ImageEntry {
     /// (word, weight) sorted by word, L1-normalised
@@ -116,6 +135,9 @@ pub struct BowDatabase<const W: usize> {
     pub(crate) params: BowParams,
     pub(crate) index: BinaryIndex<W>,
     pub(crate) images: Vec<ImageEntry>,
+    /// Images whose BoW vector is not empty (not removed): the document count of the idf.
+    /// Not saved: counted when a database is read back.
+    pub(crate) live_images: usize,
     /// per word: (image, weight), images ascending
     pub(crate) inverted: Vec<Vec<(ImageId, f32)>>,
     /// the previous image's islands and the consistency count
@@ -133,6 +155,7 @@ impl<const W: usize> BowDatabase<W> {
             params,
             index: BinaryIndex::new(params),
             images: Vec::new(),
+            live_images: 0,
             inverted: Vec::new(),
             last_islands: Vec::new(),
             consecutive: 0,
@@ -148,6 +171,57 @@ impl<const W: usize> BowDatabase<W> {
     /// The vocabulary.
     pub fn index(&self) -> &BinaryIndex<W> {
         &self.index
+    }
+
+    /// Sizes and an estimate of the memory held ([`BowStats`]).
+    pub fn stats(&self) -> BowStats {
+        let entries: usize = self.inverted.iter().map(Vec::len).sum();
+        let vec = std::mem::size_of::<Vec<u8>>();
+        let images_bytes = self
+            .images
+            .iter()
+            .map(|e| vec + e.bow.capacity() * std::mem::size_of::<(WordId, f32)>())
+            .sum::<usize>();
+        let inverted_bytes = self
+            .inverted
+            .iter()
+            .map(|l| vec + l.capacity() * std::mem::size_of::<(ImageId, f32)>())
+            .sum::<usize>();
+        BowStats {
+            images: self.images.len(),
+            images_with_words: self.images.iter().filter(|e| !e.bow.is_empty()).count(),
+            live_words: self.index.len(),
+            words_issued: self.index.ids_issued(),
+            inverted_entries: entries,
+            vocabulary_bytes: self.index.memory_bytes(),
+            images_bytes: images_bytes + inverted_bytes,
+        }
+    }
+
+    /// Removes an image from the inverted index (ORB-SLAM's `KeyFrameDatabase::erase`, for a
+    /// keyframe that was culled): queries and loop detection never return it again, its BoW
+    /// vector is emptied and the document count of the idf drops by one. Its id is not reused
+    /// and the words stay (words seen in too few images are purged as usual). Returns whether
+    /// the image was there and not removed yet.
+    pub fn remove_image(&mut self, image: ImageId) -> bool {
+        let Some(entry) = self.images.get_mut(image as usize) else {
+            return false;
+        };
+        if entry.bow.is_empty() {
+            return false;
+        }
+        for (w, _) in std::mem::take(&mut entry.bow) {
+            if let Some(list) = self.inverted.get_mut(w as usize) {
+                if let Ok(p) = list.binary_search_by_key(&image, |e| e.0) {
+                    list.remove(p);
+                }
+                if list.is_empty() {
+                    *list = Vec::new();
+                }
+            }
+        }
+        self.live_images -= 1;
+        true
     }
 
     /// Number of images added.
@@ -182,7 +256,7 @@ impl<const W: usize> BowDatabase<W> {
     fn vector(&self, words: &[WordId], self_included: bool) -> Vec<(WordId, f32)> {
         let mut sorted: Vec<WordId> = words.to_vec();
         sorted.sort_unstable();
-        let n_images = (self.images.len() + usize::from(self_included)) as f64;
+        let n_images = (self.live_images + usize::from(self_included)) as f64;
         let mut v: Vec<(WordId, f32)> = Vec::new();
         let total = sorted.len().max(1) as f64;
         let mut i = 0;
@@ -281,6 +355,7 @@ impl<const W: usize> BowDatabase<W> {
         for &(w, x) in &v {
             self.inverted[w as usize].push((image, x));
         }
+        self.live_images += usize::from(!v.is_empty());
         self.images.push(ImageEntry { bow: v });
         let purged = self.index.purge(image);
         // The shortcut for the next image: this image's descriptors, plus the words of its

@@ -525,6 +525,7 @@ impl<const W: usize> BowDatabase<W> {
                 late,
                 upkeep: crate::index::UpkeepTimes::default(),
             },
+            live_images: images.iter().filter(|e| !e.bow.is_empty()).count(),
             images,
             inverted,
             last_islands,

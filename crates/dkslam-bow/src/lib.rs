@@ -52,7 +52,7 @@ pub mod synthetic;
 mod temporal;
 
 pub use database::{
-    AddOutcome, BowDatabase, ImageId, LoopCandidate, LoopResult, NoLoopReason, Scored,
+    AddOutcome, BowDatabase, BowStats, ImageId, LoopCandidate, LoopResult, NoLoopReason, Scored,
 };
 pub use error::{BowError, Result};
 pub use hamming::{hamming, Descriptor256, Descriptor512};

@@ -339,3 +339,52 @@ fn descriptor_files_round_trip_and_reject_garbage() {
     assert_eq!(decode_descriptor_file(&bytes[..bytes.len() - 1]), None);
     assert_eq!(decode_descriptor_file(b"DKDESC01\xff\xff\xff\xff"), None);
 }
+
+#[test]
+fn a_removed_image_is_never_returned_again_and_frees_its_entries() {
+    let (spec, params) = revisiting(200, (80, 20), 20);
+    let images: Vec<Vec<[u64; 4]>> = Stream::new(spec).take(120).collect();
+    let mut db = BowDatabase::<4>::new(params).expect("valid");
+    for img in &images[..100] {
+        db.add_image(img);
+    }
+    // Image 100 revisits an image of the first pass: the query finds it, after the recent
+    // images.
+    let best = db.query(&images[100], 3);
+    let old = best
+        .iter()
+        .find(|s| s.image < 80)
+        .expect("the revisited image")
+        .image;
+    let before = db.stats();
+    assert_eq!(before.images_with_words, 100);
+    assert!(db.remove_image(old));
+    assert!(!db.remove_image(old), "removed once");
+    assert!(!db.remove_image(1000), "no such image");
+    let after = db.stats();
+    assert_eq!(after.images, 100, "ids are kept");
+    assert_eq!(after.images_with_words, 99);
+    let words = before.inverted_entries - after.inverted_entries;
+    assert!(words >= 100, "{words} inverted entries freed");
+    assert_eq!(db.bow_vector(old), Some(&[][..]));
+    let best = db.query(&images[100], 10);
+    assert!(best.iter().all(|s| s.image != old), "{best:?}");
+    // The state survives saving, and both go on identically.
+    let mut loaded = BowDatabase::<4>::from_bytes(&db.to_bytes(), std::path::Path::new("bow.bin"))
+        .expect("load");
+    assert_eq!(loaded, db);
+    // (the byte estimates follow the capacities, which a load makes tight)
+    let counts = |s: dkslam_bow::BowStats| {
+        (
+            s.images,
+            s.images_with_words,
+            s.live_words,
+            s.words_issued,
+            s.inverted_entries,
+        )
+    };
+    assert_eq!(counts(loaded.stats()), counts(db.stats()));
+    for img in &images[100..] {
+        assert_eq!(loaded.add_image(img), db.add_image(img));
+    }
+}

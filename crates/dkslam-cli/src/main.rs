@@ -157,6 +157,20 @@ fn map_info(path: &Path) -> Result<()> {
         if map.bow().is_some() { "yes" } else { "no" },
         m.total() as f64 / (1024.0 * 1024.0)
     );
+    if let Some(bow) = map.bow() {
+        let s = bow.stats();
+        out!(
+            "BoW: {} images ({} with words), {} words alive of {} issued, {} inverted entries; about {:.1} MiB (vocabulary {:.1}, images and inverted index {:.1})",
+            s.images,
+            s.images_with_words,
+            s.live_words,
+            s.words_issued,
+            s.inverted_entries,
+            (s.vocabulary_bytes + s.images_bytes) as f64 / (1024.0 * 1024.0),
+            s.vocabulary_bytes as f64 / (1024.0 * 1024.0),
+            s.images_bytes as f64 / (1024.0 * 1024.0)
+        );
+    }
     Ok(())
 }
 

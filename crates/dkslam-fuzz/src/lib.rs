@@ -23,6 +23,113 @@ use std::path::Path;
 
 use dkslam_data::{calib, dataset::fuzzing as lists, trajectory, TrajectoryFormat};
 
+/// Size of the image the model targets extract from.
+const MODEL_IMAGE: (u32, u32) = (64, 48);
+
+/// A small keypoint model that keeps the model contract (input `image` [1, 1, H, W]; outputs
+/// `semi` with 65 channels and `desc` with 256 at 1/8 of the image, by 8x8 convolutions of
+/// stride 8), with `metadata` as its ONNX `metadata_props`: the seed of `model_file`, and the
+/// model `model_manifest` writes its manifests into. With a valid manifest it loads and
+/// extracts.
+pub fn small_model(metadata: &[(String, String)]) -> Vec<u8> {
+    use dkslam_features::model::onnx::{Attr, Dim, Graph};
+    let mut g = Graph::default();
+    g.input(
+        "image",
+        &[
+            Dim::Fixed(1),
+            Dim::Fixed(1),
+            Dim::Dynamic("h"),
+            Dim::Dynamic("w"),
+        ],
+    );
+    for (name, channels) in [("semi", 65usize), ("desc", 256)] {
+        let weights: Vec<f32> = (0..channels * 64)
+            .map(|i| ((i * 7919 % 1000) as f32 / 1000.0 - 0.5) * 0.1)
+            .collect();
+        let w = format!("{name}.w");
+        g.initializer(&w, &[channels as i64, 1, 8, 8], &weights);
+        g.node(
+            "Conv",
+            &format!("{name}/Conv"),
+            &["image", &w],
+            &[name],
+            &[
+                Attr::Ints("kernel_shape", vec![8, 8]),
+                Attr::Ints("strides", vec![8, 8]),
+            ],
+        );
+        g.output(
+            name,
+            &[
+                Dim::Fixed(1),
+                Dim::Fixed(channels as i64),
+                Dim::Dynamic("hc"),
+                Dim::Dynamic("wc"),
+            ],
+        );
+    }
+    g.to_model("fuzz", metadata)
+}
+
+/// A valid manifest for [`small_model`] (`lite`, logits).
+pub fn valid_manifest() -> Vec<(String, String)> {
+    use dkslam_features::model::{keys, ARCH_VERSION, MODEL_FORMAT};
+    [
+        (keys::FORMAT, MODEL_FORMAT.to_string()),
+        (keys::ARCHITECTURE, "lite".to_string()),
+        (keys::ARCH_VERSION, ARCH_VERSION.to_string()),
+        (keys::SEMI, "logits".to_string()),
+        (keys::TRAINING_RUN, "fuzz".to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
+/// Loads `bytes` as a keypoint model and, when it loads, extracts from a small textured image;
+/// the number of keypoints, or why not. Used by the model targets, and by the replay test to
+/// check that ONNX Runtime is there (without it every model is refused, and the targets would
+/// test nothing).
+///
+/// # Errors
+/// The loader's or the extraction's error message.
+pub fn load_and_extract(bytes: &[u8]) -> Result<usize, String> {
+    use dkslam_features::{ExtractorConfig, FeatureExtractor, ModelSource, NetworkExtractor};
+    let source = ModelSource::Bytes("fuzz-input".into(), bytes.to_vec());
+    let config = ExtractorConfig {
+        max_keypoints: 50,
+        threads: 1,
+        ..ExtractorConfig::default()
+    };
+    let mut ex = NetworkExtractor::new(&source, config).map_err(|e| e.to_string())?;
+    let (w, h) = MODEL_IMAGE;
+    let pixels = (0..w * h)
+        .map(|i| (((i % w) * 37) ^ ((i / w) * 91)) as u8)
+        .collect();
+    let image = dkslam::GrayImage::from_raw(w, h, pixels).ok_or("image size")?;
+    let f = ex.extract(&image).map_err(|e| e.to_string())?;
+    Ok(f.keypoints.len())
+}
+
+/// The keypoint model loader ([`dkslam_features::NetworkExtractor::new`], the ONNX file
+/// parsed by ONNX Runtime, then the manifest and the inputs and outputs checked) on arbitrary
+/// bytes as the model file; a model that loads also extracts. Errors are fine, panics are not.
+pub fn model_file(data: &[u8]) {
+    let _ = load_and_extract(data);
+}
+
+/// The model manifest: `key=value` lines of the input become the metadata of
+/// [`small_model`], so that every input reaches the manifest checks behind a valid ONNX file.
+pub fn model_manifest(data: &[u8]) {
+    let metadata: Vec<(String, String)> = text(data)
+        .lines()
+        .filter_map(|l| l.split_once('='))
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    let _ = load_and_extract(&small_model(&metadata));
+}
+
 /// The name every target's errors give the input.
 fn input() -> &'static Path {
     Path::new("fuzz-input")
@@ -126,7 +233,7 @@ pub fn tum_list(data: &[u8]) {
 pub type Target = fn(&[u8]);
 
 /// Every target, by name (the names of `fuzz_targets/` and `seeds/`).
-pub const TARGETS: [(&str, Target); 10] = [
+pub const TARGETS: [(&str, Target); 12] = [
     ("map_file", map_file),
     ("bow_file", bow_file),
     ("slam_config", slam_config),
@@ -137,4 +244,6 @@ pub const TARGETS: [(&str, Target); 10] = [
     ("kitti_times", kitti_times),
     ("euroc_csv", euroc_csv),
     ("tum_list", tum_list),
+    ("model_file", model_file),
+    ("model_manifest", model_manifest),
 ];

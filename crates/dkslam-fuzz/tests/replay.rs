@@ -95,6 +95,15 @@ fn every_target_survives_its_corpus_and_its_mutations() {
             bow_database(),
         )
         .expect("write the BoW seed");
+        let manifest = dkslam_fuzz::valid_manifest();
+        std::fs::write(
+            seeds_dir("model_file").join("small-lite.onnx"),
+            dkslam_fuzz::small_model(&manifest),
+        )
+        .expect("write the model seed");
+        let text: String = manifest.iter().map(|(k, v)| format!("{k}={v}\n")).collect();
+        std::fs::write(seeds_dir("model_manifest").join("valid.txt"), text)
+            .expect("write the manifest seed");
     }
     for (target, run) in dkslam_fuzz::TARGETS {
         let mut inputs = seeds(target);
@@ -103,7 +112,11 @@ fn every_target_survives_its_corpus_and_its_mutations() {
             inputs.push(("built".into(), bow_database()));
         }
         // Whole binary files are slow to load: fewer mutations of them.
-        let per_seed = if target.ends_with("_file") { 60 } else { 400 };
+        let per_seed = if target.ends_with("_file") || target.starts_with("model_") {
+            60
+        } else {
+            400
+        };
         let mut executions = 0usize;
         for (k, (name, base)) in inputs.iter().enumerate() {
             let other = &inputs[(k + 1) % inputs.len()].1;
@@ -124,4 +137,27 @@ fn every_target_survives_its_corpus_and_its_mutations() {
         }
         eprintln!("{target}: {executions} inputs");
     }
+}
+
+#[test]
+fn the_model_seeds_load_and_extract() {
+    // Without ONNX Runtime every model is refused and the model targets would test nothing
+    // (`cargo xtask test` provides it): the seeds must load and extract.
+    let (_, model) = seeds("model_file")
+        .into_iter()
+        .find(|(n, _)| n == "small-lite.onnx")
+        .expect("seeds/model_file/small-lite.onnx");
+    let n = dkslam_fuzz::load_and_extract(&model).expect("the model seed loads and extracts");
+    assert!(n > 0, "no keypoints from the model seed");
+    let manifest = dkslam_fuzz::valid_manifest();
+    assert_eq!(
+        model,
+        dkslam_fuzz::small_model(&manifest),
+        "the seed is stale"
+    );
+    // A manifest with a wrong value is refused, naming the key.
+    let mut bad = manifest.clone();
+    bad[3].1 = "softmax".into();
+    let e = dkslam_fuzz::load_and_extract(&dkslam_fuzz::small_model(&bad)).expect_err("refused");
+    assert!(e.contains("dkslam.semi"), "{e}");
 }

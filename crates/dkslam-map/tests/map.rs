@@ -670,8 +670,28 @@ fn save_load_round_trip_is_exact_with_float_descriptors_bow_and_loops() {
     map.record_lost_frame(999);
     let l = map.landmark_ids().nth(3).expect("l");
     map.remove_landmark(l).expect("remove");
+    let image = map
+        .keyframe(ids[3])
+        .and_then(|k| k.bow_image())
+        .expect("image");
+    let before = map.bow().expect("bow").stats();
     map.remove_keyframe(ids[3]).expect("remove kf");
     map.check().expect("invariants");
+    // The culled keyframe left the BoW database too.
+    let after = map.bow().expect("bow").stats();
+    assert_eq!(after.images_with_words + 1, before.images_with_words);
+    assert_eq!(map.bow().and_then(|b| b.bow_vector(image)), Some(&[][..]));
+    let d = map
+        .keyframe(ids[2])
+        .expect("kf")
+        .binary_descriptors()
+        .to_vec();
+    assert!(map
+        .bow()
+        .expect("bow")
+        .query(&d, 100)
+        .iter()
+        .all(|s| s.image != image));
     let dir = tempfile::tempdir().expect("tmp");
     let path = dir.path().join("map.dkmap");
     map.save(&path).expect("save");

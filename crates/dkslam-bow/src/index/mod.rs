@@ -365,6 +365,38 @@ impl<const W: usize> BinaryIndex<W> {
         self.words.len()
     }
 
+    /// An estimate of the bytes held: every word issued (purged ones keep their slot), the
+    /// bit counts of merged words, the leaf slots and the trees' nodes.
+    pub fn memory_bytes(&self) -> usize {
+        let words = self.words.capacity() * std::mem::size_of::<Word<W>>()
+            + self
+                .words
+                .iter()
+                .filter_map(|w| w.counts.as_ref())
+                .map(Vec::capacity)
+                .sum::<usize>();
+        let leaves = self.word_leaf.capacity() * std::mem::size_of::<u32>();
+        let trees: usize = self
+            .trees
+            .iter()
+            .flat_map(|t| &t.nodes)
+            .map(|n| {
+                std::mem::size_of::<Node<W>>()
+                    + match n {
+                        Node::Internal { centers, children } => {
+                            centers.capacity() * std::mem::size_of::<[u64; W]>()
+                                + children.capacity() * 4
+                        }
+                        Node::Leaf { words, descs } => {
+                            words.capacity() * 4
+                                + descs.capacity() * std::mem::size_of::<[u64; W]>()
+                        }
+                    }
+            })
+            .sum();
+        words + leaves + trees
+    }
+
     /// How many rebuild cycles started (each rebuilds every tree, one after the other, in the
     /// background; [`BinaryIndex::rebuild`] counts one too).
     pub fn rebuilds(&self) -> u32 {

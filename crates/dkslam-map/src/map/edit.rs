@@ -300,6 +300,12 @@ impl Map {
         if let Some(kf) = self.keyframes.remove(&id) {
             if let Some(image) = kf.data.bow_image {
                 self.bow_images.remove(&image);
+                // Culled keyframes leave the BoW database too (ORB-SLAM's
+                // KeyFrameDatabase::erase): its images and inverted index would otherwise
+                // grow with every keyframe ever inserted (docs/benchmarks.md, "Long runs").
+                if let Some(bow) = self.bow.as_mut() {
+                    bow.remove_image(image);
+                }
             }
         }
         Ok(removed)
