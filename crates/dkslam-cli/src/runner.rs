@@ -318,8 +318,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     }
     let concurrent_mapping = cfg.threading.local_mapping() == dkslam::LocalMapping::MappingThread;
     let local_ba_thread = cfg.threading.local_mapping() == dkslam::LocalMapping::LocalBaThread;
-    // The camera of `--camera`, read first: a reader that needs one to open the folder (TUM)
-    // takes it.
+    // The camera of `--camera`, read first: every reader opens its folder with it.
     let user_camera = camera_file
         .as_ref()
         .map(|p| dkslam_data::calib::read_orbslam3_settings(p))
@@ -327,7 +326,13 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     let seq;
     let textures;
     let mut data = match dataset {
-        Some(d) => Source::Dataset(open_dataset(d, user_camera)?),
+        Some(d) => Source::Dataset(match (open_dataset(d, user_camera), camera_file) {
+            (Ok(d), _) => d,
+            (Err(e), Some(p)) => {
+                return Err(e.context(format!("with the camera of {}", p.display())))
+            }
+            (Err(e), None) => return Err(e),
+        }),
         None => {
             let preset: Preset = synthetic
                 .parse()

@@ -486,7 +486,7 @@ fn a_corrupt_frame_mid_run_is_skipped_or_ends_the_run_with_every_output_written(
         row.starts_with("36,") && row.contains(",Lost,") && row.contains("BadFrame"),
         "{row}"
     );
-    assert_eq!(row.split(',').count(), 14, "one reason field: {row}");
+    assert_eq!(row.split(',').count(), 15, "one reason field: {row}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["frames"], 44);

@@ -2,7 +2,8 @@
 //! beside OpenCV's ORB on the same frames (`xtask/peers/opencv_orb.py`).
 //!
 //! `cargo run --release -p dkslam-features --example bench_extract -- [--extractor orb |
-//! learned | MODEL.onnx] [--keypoints N] [--levels L] [--threads T] [--repeats R] IMAGE...`
+//! learned | MODEL.onnx] [--keypoints N] [--levels L] [--scale F] [--threads T] [--repeats R]
+//! IMAGE...`
 //! prints one JSON object a line per image and stage, in the schema of the peer script:
 //! `{"image", "name", "ms_median", "ms_min", "keypoints"}`. `learned` is the embedded default
 //! model (ONNX Runtime must be found: `cargo xtask bench features` provisions it), with the
@@ -40,9 +41,18 @@ fn run() -> Result<(), String> {
     let (mut keypoints, mut levels, mut repeats, mut threads) =
         (2000usize, 8usize, 30usize, 1usize);
     let (mut kind, mut images) = (String::from("orb"), vec![]);
+    let mut scale_factor = 1.2f32;
     while let Some(a) = args.next() {
         if a == "--extractor" {
             kind = args.next().ok_or("--extractor needs a name")?;
+            continue;
+        }
+        if a == "--scale" {
+            scale_factor = args
+                .next()
+                .and_then(|v| v.parse().ok())
+                .filter(|s: &f32| *s > 1.0)
+                .ok_or("--scale needs a number above 1")?;
             continue;
         }
         let mut value = |name: &str| -> Result<usize, String> {
@@ -64,7 +74,7 @@ fn run() -> Result<(), String> {
     let config = ExtractorConfig {
         max_keypoints: keypoints,
         levels,
-        scale_factor: 1.2,
+        scale_factor,
         threads,
         ..ExtractorConfig::default()
     };
