@@ -189,7 +189,7 @@ impl<const W: usize> BowDatabase<W> {
             .sum::<usize>();
         BowStats {
             images: self.images.len(),
-            images_with_words: self.images.iter().filter(|e| !e.bow.is_empty()).count(),
+            images_with_words: self.live_images,
             live_words: self.index.len(),
             words_issued: self.index.ids_issued(),
             inverted_entries: entries,

@@ -9,7 +9,11 @@ impl<const W: usize> BinaryIndex<W> {
     pub(crate) fn maybe_rebuild(&mut self) {
         let t = std::time::Instant::now();
         self.upkeep_step();
-        let spent = t.elapsed();
+        self.count_foreground(t.elapsed());
+    }
+
+    /// Adds one image's (or one whole rebuild's) time on the caller's thread to the upkeep.
+    fn count_foreground(&mut self, spent: std::time::Duration) {
         self.upkeep.foreground += spent;
         self.upkeep.longest_foreground = self.upkeep.longest_foreground.max(spent);
     }
@@ -186,9 +190,7 @@ impl<const W: usize> BinaryIndex<W> {
         }
         self.rebuild_queue.clear();
         self.built_at = self.live;
-        let spent = t.elapsed();
-        self.upkeep.foreground += spent;
-        self.upkeep.longest_foreground = self.upkeep.longest_foreground.max(spent);
+        self.count_foreground(t.elapsed());
     }
 
     pub(super) fn insert_into_tree(&mut self, t: usize, w: WordId) {
