@@ -113,11 +113,11 @@ pub struct BowStats {
     pub images_with_words: usize,
     /// Words alive (not purged).
     pub live_words: usize,
-    /// Word ids ever issued (alive and purged; ids are not reused).
+    /// Word slots: the live words plus purged ones whose id no new word has taken yet.
     pub words_issued: usize,
     /// Entries of the inverted index (word, image).
     pub inverted_entries: usize,
-    /// Bytes of the vocabulary: words (purged ones included), their bit counts, the trees.
+    /// Bytes of the vocabulary: word slots (free ones included), their bit counts, the trees.
     pub vocabulary_bytes: usize,
     /// Bytes of the images' BoW vectors and the inverted index.
     pub images_bytes: usize,
@@ -125,8 +125,11 @@ pub struct BowStats {
 
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct ImageEntry {
-    /// (word, weight) sorted by word, L1-normalised
+    /// (word, weight) sorted by word, L1-normalised when added; the words purged since are
+    /// taken out (their ids are reused), the weights stay
     pub(crate) bow: Vec<(WordId, f32)>,
+    /// Added with words and not removed: counted in the idf's document count.
+    pub(crate) live: bool,
 }
 
 /// The online vocabulary plus the images (see the module docs).
@@ -135,8 +138,8 @@ pub struct BowDatabase<const W: usize> {
     pub(crate) params: BowParams,
     pub(crate) index: BinaryIndex<W>,
     pub(crate) images: Vec<ImageEntry>,
-    /// Images whose BoW vector is not empty (not removed): the document count of the idf.
-    /// Not saved: counted when a database is read back.
+    /// Images added with words and not removed: the document count of the idf. Not saved:
+    /// counted when a database is read back.
     pub(crate) live_images: usize,
     /// per word: (image, weight), images ascending
     pub(crate) inverted: Vec<Vec<(ImageId, f32)>>,
@@ -202,14 +205,15 @@ impl<const W: usize> BowDatabase<W> {
     /// keyframe that was culled): queries and loop detection never return it again, its BoW
     /// vector is emptied and the document count of the idf drops by one. Its id is not reused
     /// and the words stay (words seen in too few images are purged as usual). Returns whether
-    /// the image was there and not removed yet.
+    /// the image was there, had words when added and was not removed yet.
     pub fn remove_image(&mut self, image: ImageId) -> bool {
         let Some(entry) = self.images.get_mut(image as usize) else {
             return false;
         };
-        if entry.bow.is_empty() {
+        if !entry.live {
             return false;
         }
+        entry.live = false;
         for (w, _) in std::mem::take(&mut entry.bow) {
             if let Some(list) = self.inverted.get_mut(w as usize) {
                 if let Ok(p) = list.binary_search_by_key(&image, |e| e.0) {
@@ -234,7 +238,9 @@ impl<const W: usize> BowDatabase<W> {
         self.images.is_empty()
     }
 
-    /// The BoW vector of an image: `(word, weight)` sorted by word, weights summing to 1.
+    /// The BoW vector of an image: `(word, weight)` sorted by word, weights summing to 1 when
+    /// it was added. Words purged since are no longer in it (their ids go to new words); the
+    /// weights of the others stay as they were. Empty for a removed image.
     pub fn bow_vector(&self, image: ImageId) -> Option<&[(WordId, f32)]> {
         self.images.get(image as usize).map(|e| e.bow.as_slice())
     }
@@ -356,8 +362,13 @@ impl<const W: usize> BowDatabase<W> {
             self.inverted[w as usize].push((image, x));
         }
         self.live_images += usize::from(!v.is_empty());
-        self.images.push(ImageEntry { bow: v });
-        let purged = self.index.purge(image);
+        self.images.push(ImageEntry {
+            live: !v.is_empty(),
+            bow: v,
+        });
+        let mut purged = Vec::new();
+        self.index.purge(image, &mut purged);
+        self.forget_words(&purged);
         // The shortcut for the next image: this image's descriptors, plus the words of its
         // loop candidate (a revisit's next image sees the same old place, whose descriptors
         // would otherwise all need a tree search).
@@ -368,8 +379,13 @@ impl<const W: usize> BowDatabase<W> {
             }
             LoopResult::NoLoop(_) => None,
         };
-        let mut shortcut_descs = descriptors.to_vec();
-        let mut shortcut_words = words.clone();
+        // (only live words: a purged word's id may go to a new word of the next image)
+        let (mut shortcut_descs, mut shortcut_words): (Vec<[u64; W]>, Vec<WordId>) = descriptors
+            .iter()
+            .zip(&words)
+            .filter(|(_, &w)| self.index.word(w).is_some())
+            .map(|(d, &w)| (*d, w))
+            .unzip();
         if let Some(c) = candidate {
             // the candidate and its neighbours: the revisit goes on forwards or backwards
             let mut prior: Vec<WordId> = (c.saturating_sub(1)..=c + 1)
@@ -390,8 +406,26 @@ impl<const W: usize> BowDatabase<W> {
             image,
             words,
             matched,
-            purged,
+            purged: purged.len(),
             result,
+        }
+    }
+
+    /// Takes purged words out of the inverted index and the images' BoW vectors, so that no
+    /// image refers to their ids when new words take them. (No query can contain a purged
+    /// word, so the scores do not change.)
+    pub(crate) fn forget_words(&mut self, purged: &[WordId]) {
+        for &w in purged {
+            let Some(list) = self.inverted.get_mut(w as usize) else {
+                continue;
+            };
+            for (img, _) in std::mem::take(list) {
+                if let Some(e) = self.images.get_mut(img as usize) {
+                    if let Ok(p) = e.bow.binary_search_by_key(&w, |x| x.0) {
+                        e.bow.remove(p);
+                    }
+                }
+            }
         }
     }
 

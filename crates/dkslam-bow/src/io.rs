@@ -5,7 +5,9 @@
 //! of the payload. A wrong magic, version or width, a short file or a hash mismatch is an error;
 //! nothing is half-loaded. Saving writes a temporary sibling and renames it over the target.
 //! A background rebuild in progress is waited for and saved with its swap time (version 2), so
-//! a loaded database goes on exactly as the saved one would have.
+//! a loaded database goes on exactly as the saved one would have. Version 3 keeps each image's
+//! document-count flag, because an image's BoW vector loses the words purged since it was added
+//! (their ids are reused); reading version 1 or 2 takes the purged words out of the images then.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -20,8 +22,9 @@ use crate::index::{Background, BinaryIndex, BuildState, Node, Tree, Word};
 use crate::params::{BowParams, MergePolicy};
 
 const MAGIC: &[u8; 8] = b"DKBOWIDX";
-/// The format version this build writes. Version 1 (before background rebuilds) is still read.
-pub const FORMAT_VERSION: u32 = 2;
+/// The format version this build writes. Versions 1 (before background rebuilds) and 2 (before
+/// word ids were reused) are still read.
+pub const FORMAT_VERSION: u32 = 3;
 
 struct Reader<'a> {
     d: Decoder<'a>,
@@ -210,6 +213,11 @@ fn read_tree<const W: usize>(r: &mut Reader<'_>, words: &[Word<W>]) -> Result<Tr
 impl<const W: usize> BowDatabase<W> {
     /// The database as bytes (see the module docs).
     pub fn to_bytes(&self) -> Vec<u8> {
+        self.to_bytes_as(FORMAT_VERSION)
+    }
+
+    /// The bytes in format `version` (2 or 3; 2 only for the tests of reading old files).
+    fn to_bytes_as(&self, version: u32) -> Vec<u8> {
         let mut w = Writer::default();
         write_params(&mut w, &self.params);
         let ix = &self.index;
@@ -276,6 +284,9 @@ impl<const W: usize> BowDatabase<W> {
         }
         w.len(self.images.len());
         for img in &self.images {
+            if version >= 3 {
+                w.u8(u8::from(img.live));
+            }
             w.len(img.bow.len());
             for &(word, x) in &img.bow {
                 w.u32(word);
@@ -299,7 +310,7 @@ impl<const W: usize> BowDatabase<W> {
         let payload = w.0;
         let mut out = Vec::with_capacity(payload.len() + 32);
         out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&version.to_le_bytes());
         out.extend_from_slice(&(W as u32).to_le_bytes());
         out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
         out.extend_from_slice(&payload);
@@ -465,18 +476,37 @@ impl<const W: usize> BowDatabase<W> {
         let mut images = Vec::with_capacity(n_images);
         let mut inverted: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n_words];
         for i in 0..n_images {
+            let flag = if version >= 3 { Some(r.u8()?) } else { None };
             let k = r.len(8)?;
             let mut bow = Vec::with_capacity(k);
+            let mut last = None;
             for _ in 0..k {
                 let w = r.u32()?;
                 let x = r.f32()?;
                 if w as usize >= n_words {
                     return Err(r.err(format!("image {i}: word {w} out of range")));
                 }
+                if last.is_some_and(|l| l >= w) {
+                    return Err(r.err(format!("image {i}: words not strictly increasing")));
+                }
+                last = Some(w);
+                if !words[w as usize].alive {
+                    if version >= 3 {
+                        return Err(r.err(format!("image {i}: word {w} was purged")));
+                    }
+                    // (before version 3 the purged words stayed in the images)
+                    continue;
+                }
                 bow.push((w, x));
                 inverted[w as usize].push((i as u32, x));
             }
-            images.push(ImageEntry { bow });
+            let live = match flag {
+                Some(0) => false,
+                Some(1) => true,
+                Some(other) => return Err(r.err(format!("image {i}: bad flag {other}"))),
+                None => k > 0,
+            };
+            images.push(ImageEntry { bow, live });
         }
         let n_islands = r.len(8)?;
         let mut last_islands = Vec::with_capacity(n_islands);
@@ -496,6 +526,10 @@ impl<const W: usize> BowDatabase<W> {
             if w as usize >= n_words {
                 return Err(r.err(format!("recent word {w} out of range")));
             }
+            // (a purged word's id may go to a new word: the shortcut must not return it)
+            if !words[w as usize].alive {
+                continue;
+            }
             recent_descs.push(d);
             recent_words.push(w);
         }
@@ -507,6 +541,9 @@ impl<const W: usize> BowDatabase<W> {
         if live != words.iter().filter(|w| w.alive).count() {
             return Err(r.err("live word count does not match the words"));
         }
+        let free = (0..n_words as u32)
+            .filter(|&w| !words[w as usize].alive)
+            .collect();
         Ok(Self {
             params,
             index: BinaryIndex {
@@ -524,8 +561,9 @@ impl<const W: usize> BowDatabase<W> {
                 changed,
                 late,
                 upkeep: crate::index::UpkeepTimes::default(),
+                free,
             },
-            live_images: images.iter().filter(|e| !e.bow.is_empty()).count(),
+            live_images: images.iter().filter(|e| e.live).count(),
             images,
             inverted,
             last_islands,
@@ -544,5 +582,48 @@ impl<const W: usize> BowDatabase<W> {
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = dkslam_base::fs::read(path)?;
         Self::from_bytes(&bytes, path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{Stream, StreamSpec};
+
+    /// A version 2 file kept the purged words in the images' vectors: reading it takes them
+    /// out, so that the database equals one that ran with this build.
+    #[test]
+    fn a_version_2_file_loses_its_purged_words_on_reading() {
+        let mut db = BowDatabase::<4>::new(BowParams::default()).expect("valid");
+        let spec = StreamSpec {
+            descriptors: 120,
+            revisits: None,
+            ..Default::default()
+        };
+        for img in Stream::new(spec).take(40) {
+            db.add_image(&img);
+        }
+        let dead: Vec<u32> = (0..db.index.words.len() as u32)
+            .filter(|&w| !db.index.words[w as usize].alive)
+            .collect();
+        assert!(dead.len() > 30, "{} purged", dead.len());
+        // what version 2 wrote: every image with the words it was added with
+        let mut old = db.clone();
+        for (k, &w) in dead.iter().enumerate() {
+            let bow = &mut old.images[k % 30].bow;
+            let p = bow.partition_point(|x| x.0 < w);
+            bow.insert(p, (w, 0.01));
+        }
+        let v2 = old.to_bytes_as(2);
+        let back = BowDatabase::<4>::from_bytes(&v2, Path::new("old.dkbow")).expect("version 2");
+        assert!(back == db);
+        assert_eq!(back.index.free.len(), dead.len());
+        // and this build refuses a version 3 file whose image names a purged word
+        let v3 = old.to_bytes();
+        let err = BowDatabase::<4>::from_bytes(&v3, Path::new("bad.dkbow")).expect_err("purged");
+        assert!(
+            err.to_string().contains("bad.dkbow") && err.to_string().contains("was purged"),
+            "{err}"
+        );
     }
 }

@@ -257,7 +257,10 @@ impl Keyframe {
     pub fn descriptor_dim(&self) -> u16 {
         self.data.descriptor_dim
     }
-    /// The BoW vector, when set.
+    /// The BoW vector as it was set (when the keyframe entered the database), when set. The
+    /// database reuses the ids of words it purges, so a word of this copy may since name
+    /// another word; the database's own vector (`map.bow()` then
+    /// [`dkslam_bow::BowDatabase::bow_vector`] of [`Keyframe::bow_image`]) is kept current.
     pub fn bow(&self) -> Option<&[(WordId, f32)]> {
         self.data.bow.as_deref()
     }

@@ -24,7 +24,9 @@ mod tests;
 
 mod rebuild;
 
-/// The id of a word (its index in the vocabulary; ids are never reused).
+/// The id of a word (its slot in the vocabulary). The id of a purged word is given to a later
+/// new word (the smallest free id first, never while a tree is being rebuilt in the
+/// background), so the vocabulary's storage follows its live words, not every word ever made.
 pub type WordId = u32;
 
 pub(crate) const NO_LEAF: u32 = u32::MAX;
@@ -314,6 +316,9 @@ pub struct BinaryIndex<const W: usize> {
     pub(crate) late: std::collections::VecDeque<(u32, WordId)>,
     /// What the upkeep has cost so far.
     pub(crate) upkeep: UpkeepTimes,
+    /// Ids of purged words, for new words to reuse: always exactly the dead slots (so a
+    /// database read back derives it).
+    pub(crate) free: std::collections::BTreeSet<WordId>,
 }
 
 impl<const W: usize> BinaryIndex<W> {
@@ -342,6 +347,7 @@ impl<const W: usize> BinaryIndex<W> {
             changed: Vec::new(),
             late: std::collections::VecDeque::new(),
             upkeep: UpkeepTimes::default(),
+            free: std::collections::BTreeSet::new(),
         }
     }
 
@@ -360,12 +366,13 @@ impl<const W: usize> BinaryIndex<W> {
         self.live == 0
     }
 
-    /// Number of word ids ever issued (live and purged).
+    /// Number of word slots: live words plus purged ones whose id no new word has taken yet
+    /// (every id is below it).
     pub fn ids_issued(&self) -> usize {
         self.words.len()
     }
 
-    /// An estimate of the bytes held: every word issued (purged ones keep their slot), the
+    /// An estimate of the bytes held: every word slot (a purged word's slot waits for reuse), the
     /// bit counts of merged words, the leaf slots and the trees' nodes.
     pub fn memory_bytes(&self) -> usize {
         let words = self.words.capacity() * std::mem::size_of::<Word<W>>()
@@ -534,17 +541,35 @@ impl<const W: usize> BinaryIndex<W> {
     /// database calls this for unmatched descriptors; it is public for users who want the
     /// vocabulary alone.)
     pub fn add_word(&mut self, desc: [u64; W], image: u32) -> WordId {
-        let id = self.words.len() as WordId;
-        self.words.push(Word {
+        let word = Word {
             desc,
             counts: None,
             members: 1,
             images: 0,
             last_image: image,
             alive: true,
-        });
-        self.word_leaf
-            .extend(std::iter::repeat_n(NO_LEAF, self.trees.len()));
+        };
+        // A background build snapshots the ids below `words.len()` and takes every id from
+        // there on as created after it, so no id is reused while one runs.
+        let reused = if self.background.is_none() {
+            self.free.pop_first()
+        } else {
+            None
+        };
+        let id = match reused {
+            Some(id) => {
+                // a purged word's leaf slots are all NO_LEAF already
+                self.words[id as usize] = word;
+                id
+            }
+            None => {
+                let id = self.words.len() as WordId;
+                self.words.push(word);
+                self.word_leaf
+                    .extend(std::iter::repeat_n(NO_LEAF, self.trees.len()));
+                id
+            }
+        };
         self.live += 1;
         for t in 0..self.trees.len() {
             self.insert_into_tree(t, id);
@@ -638,10 +663,10 @@ impl<const W: usize> BinaryIndex<W> {
     }
 
     /// Purges words seen in fewer than `min_word_images` images and not seen for `purge_age`
-    /// images; returns how many. Each word is checked when it comes due (not the whole
-    /// vocabulary per image), so the cost per image does not grow with the vocabulary.
-    pub(crate) fn purge(&mut self, current_image: u32) -> usize {
-        let mut purged = 0;
+    /// images, appending their ids to `purged` (their ids become free for new words, so
+    /// whoever keeps word ids must drop these). Each word is checked when it comes due (not the
+    /// whole vocabulary per image), so the cost per image does not grow with the vocabulary.
+    pub(crate) fn purge(&mut self, current_image: u32, purged: &mut Vec<WordId>) {
         let n_trees = self.trees.len();
         while let Some(&(due, w)) = self.pending.front() {
             if due > current_image {
@@ -676,9 +701,9 @@ impl<const W: usize> BinaryIndex<W> {
             word.alive = false;
             word.counts = None;
             self.live -= 1;
-            purged += 1;
+            self.free.insert(w);
+            purged.push(w);
         }
-        purged
     }
 }
 

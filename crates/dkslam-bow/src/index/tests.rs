@@ -85,3 +85,77 @@ fn background_rebuilds_swap_in_consistent_trees() {
     assert!(!db.index.rebuild_in_progress());
     assert_consistent(&db.index);
 }
+
+/// Purged words give their ids to new words: the slots follow the live words, not every word
+/// ever made, and no image, inverted list or shortcut refers to a free id.
+#[test]
+fn purged_ids_are_reused_and_nothing_refers_to_a_free_one() {
+    let params = BowParams {
+        leaf_size: 16,
+        rebuild_factor: 1.5,
+        ..Default::default()
+    };
+    let mut db = crate::BowDatabase::<4>::new(params).expect("valid");
+    // 30 % new descriptors per image: most are seen once and purged 10 images later
+    let spec = StreamSpec {
+        descriptors: 200,
+        carried: 0.7,
+        revisits: Some((120, 20)),
+        ..Default::default()
+    };
+    let (mut created, mut reused, mut peak_live) = (0usize, 0usize, 0usize);
+    for img in Stream::new(spec).take(400) {
+        let slots = db.index.words.len();
+        let free_before = db.index.free.clone();
+        let out = db.add_image(&img);
+        let new: Vec<WordId> = {
+            let mut n: Vec<WordId> = out.words.clone();
+            n.sort_unstable();
+            n.dedup();
+            n.into_iter()
+                .filter(|&w| free_before.contains(&w) || w as usize >= slots)
+                .collect()
+        };
+        created += new.len();
+        reused += new.iter().filter(|&&w| (w as usize) < slots).count();
+        peak_live = peak_live.max(db.index.len());
+        let dead: Vec<WordId> = (0..db.index.words.len() as WordId)
+            .filter(|&w| !db.index.words[w as usize].alive)
+            .collect();
+        assert_eq!(
+            dead,
+            db.index.free.iter().copied().collect::<Vec<_>>(),
+            "free ids are exactly the dead slots"
+        );
+        for &w in &dead {
+            assert!(db.inverted[w as usize].is_empty(), "word {w} purged");
+        }
+        for (i, e) in db.images.iter().enumerate() {
+            for &(w, _) in &e.bow {
+                assert!(db.index.words[w as usize].alive, "image {i} word {w}");
+                assert!(db.inverted[w as usize].iter().any(|x| x.0 == i as u32));
+            }
+        }
+        assert!(db
+            .recent
+            .words
+            .iter()
+            .all(|&w| db.index.words[w as usize].alive));
+    }
+    let slots = db.index.ids_issued();
+    // (about 11 500 of 26 300 new words took a purged word's id; 14 800 slots for at most
+    // 14 700 live words)
+    assert!(
+        created > slots + slots / 2 && reused == created - slots,
+        "{reused} of {created} new words reused an id, {slots} slots"
+    );
+    assert!(
+        slots <= peak_live + peak_live / 20,
+        "{slots} slots for at most {peak_live} live words"
+    );
+    let mut flushed = db.index.clone();
+    flushed.insert_late(usize::MAX);
+    assert_consistent(&flushed);
+    // the revisits are still found
+    assert!(db.index.rebuilds() >= 1);
+}
