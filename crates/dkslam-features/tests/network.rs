@@ -223,9 +223,12 @@ fn the_fallback_threshold_fills_low_texture_levels_and_leaves_rich_ones_alone() 
     let per_level = |f: &dkslam_features::Features, level: u8| {
         f.keypoints.iter().filter(|k| k.level == level).count()
     };
-    // A low-contrast image: a smooth ramp with faint squares.
+    // A low-contrast image: a smooth ramp with faint squares. (At 6 grey levels the lite-6
+    // model has no probability above even 0.0005 at level 2; at 8 it finds nothing above the
+    // threshold on any level and fills 158 / 85 / 34 of the quotas 158 / 132 / 110 with the
+    // fallback.)
     let low = image::GrayImage::from_fn(320, 240, |x, y| {
-        let faint = u8::from((x / 40 + y / 40) % 2 == 0) * 6;
+        let faint = u8::from((x / 40 + y / 40) % 2 == 0) * 8;
         image::Luma([100 + (x / 16) as u8 + faint])
     });
     let strict = run(&low, 0.015);

@@ -64,22 +64,23 @@ impl Manifest {
 
 /// The default model, embedded in the crate so that a user needs no download.
 ///
-/// The `lite` architecture trained by `dkslam-maml` on this project's own synthetic data
-/// (MagicPoint on synthetic shapes, homographic adaptation, then joint detector/descriptor
-/// training with first-order MAML): the run [`DEFAULT_MODEL_RUN`] under `training/runs/`, whose
-/// configuration and log are in the repository (`training/configs/`, report in
-/// `docs/training.md`). `cargo xtask fixtures` copies the run's `model.onnx` here and `--check`
-/// verifies the copy.
+/// The `lite` architecture trained by `dkslam-maml` on this machine's CPU: MagicPoint on
+/// synthetic shapes, homographic-adaptation labels on real photographs and on the project's
+/// synthetic scene families at 240x320, then joint detector/descriptor training with
+/// first-order MAML, one environment per task: the run [`DEFAULT_MODEL_RUN`] under
+/// `training/runs/`, whose configuration and log are in the repository (`training/configs/`,
+/// report in `docs/training.md`). `cargo xtask fixtures` copies the run's chosen export here
+/// and `--check` verifies the copy.
 pub const DEFAULT_MODEL: &[u8] = include_bytes!("../../models/default.onnx");
 /// The architecture of [`DEFAULT_MODEL`].
 pub const DEFAULT_ARCHITECTURE: Architecture = Architecture::Lite;
 /// The training run (`training/runs/<run>/`) that [`DEFAULT_MODEL`] comes from; its manifest's
 /// training run names it.
-pub const DEFAULT_MODEL_RUN: &str = "lite-4-maml-long";
+pub const DEFAULT_MODEL_RUN: &str = "lite-6-maml-env";
 /// The file in that run's folder that [`DEFAULT_MODEL`] is a copy of: the checkpoint chosen by
-/// `cargo xtask eval features` (iteration 3300 of the run; docs/training.md), exported with
+/// `cargo xtask eval features` (step 1500 of the run; docs/training.md), exported with
 /// `dkslam-train --export`. (`model.onnx` is what the run writes at its end.)
-pub const DEFAULT_MODEL_FILE: &str = "step-3300.onnx";
+pub const DEFAULT_MODEL_FILE: &str = "step-1500.onnx";
 
 /// A model with weights drawn from `seed` and its manifest (for tests, and as the
 /// random-weights floor in evaluations).
