@@ -56,29 +56,8 @@ pub fn decode_semi_above(
     let mut probs = [0.0f32; DETECTOR_CHANNELS];
     for cy in 0..hc {
         for cx in 0..wc {
-            let idx = cy * wc + cx;
-            for (c, p) in probs.iter_mut().enumerate() {
-                *p = semi[c * plane + idx];
-            }
-            if kind == SemiKind::Logits {
-                let dustbin = probs[DETECTOR_CHANNELS - 1];
-                let best = probs[..DETECTOR_CHANNELS - 1]
-                    .iter()
-                    .copied()
-                    .fold(f32::NEG_INFINITY, f32::max);
-                // A margin of 1e-3 in the log against rounding in the softmax.
-                if floor > 0.0 && best - dustbin < floor.ln() - 1e-3 {
-                    continue;
-                }
-                let m = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let mut sum = 0.0;
-                for p in probs.iter_mut() {
-                    *p = (*p - m).exp();
-                    sum += *p;
-                }
-                for p in probs.iter_mut() {
-                    *p /= sum;
-                }
+            if !cell_probabilities(semi, plane, cy * wc + cx, kind, floor, &mut probs) {
+                continue;
             }
             for dy in 0..CELL {
                 for dx in 0..CELL {
@@ -92,6 +71,104 @@ pub fn decode_semi_above(
         height: h,
         data,
     })
+}
+
+/// The 65 probabilities of cell `idx` into `probs` (see [`decode_semi_above`]); false for a
+/// cell of logits skipped because none of its probabilities can exceed `floor`.
+#[inline]
+fn cell_probabilities(
+    semi: &[f32],
+    plane: usize,
+    idx: usize,
+    kind: SemiKind,
+    floor: f32,
+    probs: &mut [f32; DETECTOR_CHANNELS],
+) -> bool {
+    for (c, p) in probs.iter_mut().enumerate() {
+        *p = semi[c * plane + idx];
+    }
+    if kind == SemiKind::Logits {
+        let dustbin = probs[DETECTOR_CHANNELS - 1];
+        let best = probs[..DETECTOR_CHANNELS - 1]
+            .iter()
+            .copied()
+            .fold(f32::NEG_INFINITY, f32::max);
+        // A margin of 1e-3 in the log against rounding in the softmax.
+        if floor > 0.0 && best - dustbin < floor.ln() - 1e-3 {
+            return false;
+        }
+        let m = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let mut sum = 0.0;
+        for p in probs.iter_mut() {
+            *p = (*p - m).exp();
+            sum += *p;
+        }
+        for p in probs.iter_mut() {
+            *p /= sum;
+        }
+    }
+    true
+}
+
+/// [`decode_semi_above`] then [`candidates`] with `threshold = floor`, without the heatmap:
+/// the same candidates (the same probabilities, compared the same way), in cell order rather
+/// than row order ([`nms`] sorts them). Skipping the full-resolution map saves its writes and
+/// the scan of every pixel. `None` when `semi` has the wrong size.
+#[allow(clippy::too_many_arguments)]
+pub fn decode_candidates(
+    semi: &[f32],
+    hc: usize,
+    wc: usize,
+    kind: SemiKind,
+    floor: f32,
+    border: usize,
+    valid_width: usize,
+    valid_height: usize,
+) -> Option<Vec<Candidate>> {
+    let plane = hc * wc;
+    if semi.len() != DETECTOR_CHANNELS * plane {
+        return None;
+    }
+    let (w, h) = (valid_width.min(wc * CELL), valid_height.min(hc * CELL));
+    let mut out = Vec::new();
+    if w <= 2 * border || h <= 2 * border {
+        return Some(out);
+    }
+    let (x_end, y_end) = (w - border, h - border);
+    let mut probs = [0.0f32; DETECTOR_CHANNELS];
+    for cy in 0..hc {
+        let y0 = cy * CELL;
+        if y0 + CELL <= border || y0 >= y_end {
+            continue;
+        }
+        for cx in 0..wc {
+            let x0 = cx * CELL;
+            if x0 + CELL <= border || x0 >= x_end {
+                continue;
+            }
+            if !cell_probabilities(semi, plane, cy * wc + cx, kind, floor, &mut probs) {
+                continue;
+            }
+            for dy in 0..CELL {
+                let y = y0 + dy;
+                if y < border || y >= y_end {
+                    continue;
+                }
+                for dx in 0..CELL {
+                    let x = x0 + dx;
+                    let s = probs[dy * CELL + dx];
+                    if x >= border && x < x_end && s > floor {
+                        out.push(Candidate {
+                            x: x as u32,
+                            y: y as u32,
+                            score: s,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    Some(out)
 }
 
 /// A candidate keypoint at one level, in that level's pixels.
@@ -322,6 +399,43 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn candidates_straight_from_the_cells_are_those_of_the_heatmap() {
+        let (hc, wc) = (7, 10);
+        let plane = hc * wc;
+        let mut state = 11u64;
+        let semi: Vec<f32> = (0..DETECTOR_CHANNELS * plane)
+            .map(|i| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+                let dustbin = i / plane == DETECTOR_CHANNELS - 1;
+                let boost = if dustbin && (i % plane) % 3 != 0 {
+                    9.0
+                } else {
+                    0.0
+                };
+                (state >> 40) as f32 / (1u64 << 24) as f32 * 8.0 + boost
+            })
+            .collect();
+        let key = |c: &Candidate| (c.y, c.x, c.score.to_bits());
+        let mut cases = 0;
+        for floor in [0.001f32, 0.015] {
+            // borders that fall inside cells, and valid regions smaller than the padded map
+            for (border, vw, vh) in [(4, 80, 56), (9, 75, 50), (0, 80, 56), (30, 61, 60)] {
+                let heat = decode_semi_above(&semi, hc, wc, SemiKind::Logits, floor).unwrap();
+                let mut want = candidates(&heat, floor, border, vw, vh);
+                let mut got =
+                    decode_candidates(&semi, hc, wc, SemiKind::Logits, floor, border, vw, vh)
+                        .unwrap();
+                want.sort_by_key(key);
+                got.sort_by_key(key);
+                assert_eq!(got, want, "floor {floor} border {border} {vw}x{vh}");
+                cases += usize::from(!want.is_empty());
+            }
+        }
+        assert!(cases >= 6, "{cases} cases with candidates");
+        assert!(decode_candidates(&semi[1..], hc, wc, SemiKind::Logits, 0.01, 4, 80, 56).is_none());
     }
 
     #[test]

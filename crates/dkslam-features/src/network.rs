@@ -10,7 +10,7 @@ use ort::value::TensorRef;
 
 use crate::describe::describe;
 use crate::detect::{
-    candidates, decode_semi_above, distribute, nms, SemiKind, CELL, DETECTOR_CHANNELS,
+    decode_candidates, distribute, nms, Candidate, SemiKind, CELL, DETECTOR_CHANNELS,
 };
 use crate::extractor::{ExtractorConfig, FeatureExtractor, StageTimes, Stopwatch};
 use crate::model::{keys, Architecture, Manifest, MODEL_FORMAT};
@@ -285,20 +285,26 @@ impl NetworkExtractor {
             SemiKind::Probabilities
         };
         let mut out = Features::default();
+        // Only probabilities above the lower of the two thresholds are read.
+        let floor = cfg.threshold.min(cfg.min_threshold);
         for (level, (img, &scale)) in pyramid.levels.iter().zip(&pyramid.scales).enumerate() {
             let padded = pad_to_cells(img);
             let (semi, desc, hc, wc) = self.infer(&padded)?;
             watch.lap("inference");
-            // Only probabilities above the lower of the two thresholds are read.
-            let floor = cfg.threshold.min(cfg.min_threshold);
-            let heat = decode_semi_above(&semi, hc, wc, kind, floor)
-                .ok_or_else(|| FeatureError::Inference("semi has the wrong size".into()))?;
+            let all = decode_candidates(
+                &semi, hc, wc, kind, floor, cfg.border, img.width, img.height,
+            )
+            .ok_or_else(|| FeatureError::Inference("semi has the wrong size".into()))?;
             watch.lap("decode");
-            let cands = candidates(&heat, cfg.threshold, cfg.border, img.width, img.height);
-            let mut kept = nms(cands, cfg.nms_radius, heat.width, heat.height);
+            let (w, h) = (wc * CELL, hc * CELL);
+            let strong: Vec<Candidate> = all
+                .iter()
+                .filter(|c| c.score > cfg.threshold)
+                .copied()
+                .collect();
+            let mut kept = nms(strong, cfg.nms_radius, w, h);
             if kept.len() < quotas[level] && cfg.min_threshold < cfg.threshold {
-                let weak = candidates(&heat, cfg.min_threshold, cfg.border, img.width, img.height);
-                kept = nms(weak, cfg.nms_radius, heat.width, heat.height);
+                kept = nms(all, cfg.nms_radius, w, h);
             }
             watch.lap("NMS");
             let chosen = distribute(&kept, quotas[level], cfg.cell_px, img.width, img.height);
