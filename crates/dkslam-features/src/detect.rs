@@ -364,24 +364,30 @@ mod tests {
         assert_eq!(by_key, cands);
     }
 
-    #[test]
-    fn skipping_dead_cells_keeps_every_probability_above_the_floor() {
-        let (hc, wc) = (6, 9);
+    /// Logits of `hc x wc` cells, uniform in [0, 8) from `seed`, with the dustbin raised by
+    /// `boost` in every cell but one in `every`.
+    fn random_logits(hc: usize, wc: usize, seed: u64, every: usize, boost: f32) -> Vec<f32> {
         let plane = hc * wc;
-        let mut state = 7u64;
-        let semi: Vec<f32> = (0..DETECTOR_CHANNELS * plane)
+        let mut state = seed;
+        (0..DETECTOR_CHANNELS * plane)
             .map(|i| {
                 state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
                 let dustbin = i / plane == DETECTOR_CHANNELS - 1;
-                // The dustbin dominates three cells in four, as in a trained model.
-                let boost = if dustbin && (i % plane) % 4 != 0 {
-                    12.0
+                let raise = if dustbin && !(i % plane).is_multiple_of(every) {
+                    boost
                 } else {
                     0.0
                 };
-                (state >> 40) as f32 / (1u64 << 24) as f32 * 8.0 + boost
+                (state >> 40) as f32 / (1u64 << 24) as f32 * 8.0 + raise
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn skipping_dead_cells_keeps_every_probability_above_the_floor() {
+        let (hc, wc) = (6, 9);
+        // The dustbin dominates three cells in four, as in a trained model.
+        let semi = random_logits(hc, wc, 7, 4, 12.0);
         let full = decode_semi(&semi, hc, wc, SemiKind::Logits).unwrap();
         for floor in [0.001f32, 0.005, 0.015] {
             let fast = decode_semi_above(&semi, hc, wc, SemiKind::Logits, floor).unwrap();
@@ -404,20 +410,7 @@ mod tests {
     #[test]
     fn candidates_straight_from_the_cells_are_those_of_the_heatmap() {
         let (hc, wc) = (7, 10);
-        let plane = hc * wc;
-        let mut state = 11u64;
-        let semi: Vec<f32> = (0..DETECTOR_CHANNELS * plane)
-            .map(|i| {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
-                let dustbin = i / plane == DETECTOR_CHANNELS - 1;
-                let boost = if dustbin && (i % plane) % 3 != 0 {
-                    9.0
-                } else {
-                    0.0
-                };
-                (state >> 40) as f32 / (1u64 << 24) as f32 * 8.0 + boost
-            })
-            .collect();
+        let semi = random_logits(hc, wc, 11, 3, 9.0);
         let key = |c: &Candidate| (c.y, c.x, c.score.to_bits());
         let mut cases = 0;
         for floor in [0.001f32, 0.015] {
