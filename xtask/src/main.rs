@@ -72,6 +72,27 @@ enum Cmd {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
     },
+    /// Static int8 quantisation of a keypoint model (ONNX Runtime's quantiser, from PyPI into
+    /// target/py-quant; `training/quantize.py`): BatchNorm folded, min-max calibration on
+    /// images from --images, per-channel int8 weights, uint8 activations (docs/training.md).
+    Quantize {
+        /// The float model (a `dkslam-train --export` output).
+        #[arg(long)]
+        model: PathBuf,
+        /// Where to write the int8 model.
+        #[arg(long)]
+        out: PathBuf,
+        /// Folder of calibration images (.jpg/.png, searched recursively). Use training
+        /// images, never the evaluation data.
+        #[arg(long, default_value = "../shared/data/train-images")]
+        images: PathBuf,
+        /// Calibration images drawn from the folder.
+        #[arg(long, default_value_t = 48)]
+        calib: usize,
+        /// Node names left in float, comma-separated (e.g. `convDb/Conv,convPb/Conv`).
+        #[arg(long, default_value = "")]
+        keep: String,
+    },
     /// Evaluate an estimated trajectory against ground truth (ATE, RPE, KITTI t_rel/r_rel).
     Eval(Box<EvalCmd>),
     /// Render a synthetic sequence with ground truth (KITTI layout at --out, EuRoC under --out/mav0).
@@ -345,6 +366,19 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Wheel { release } => python::wheel(&workspace_root(), release).map(|_| ()),
         Cmd::Pytest { release, args } => python::pytest(&workspace_root(), release, &args),
+        Cmd::Quantize {
+            model,
+            out,
+            images,
+            calib,
+            keep,
+        } => {
+            let mut extra = vec!["--calib".to_string(), calib.to_string()];
+            if !keep.is_empty() {
+                extra.extend(["--keep".to_string(), keep]);
+            }
+            python::quantize(&workspace_root(), &model, &out, &images, &extra)
+        }
         Cmd::Eval(cmd) => run_eval(*cmd),
         Cmd::Synth(opts) => synth::run(&opts),
         Cmd::Bench { names } => {

@@ -138,3 +138,64 @@ pub fn pytest(root: &Path, release: bool, args: &[String]) -> Result<()> {
         "pytest",
     )
 }
+
+/// The packages of the quantisation environment (`target/py-quant`): ONNX Runtime at the
+/// version dkslam loads, so that the quantiser writes what that runtime runs.
+fn quant_packages() -> Vec<String> {
+    vec![
+        format!("onnxruntime=={}", dkslam_features::runtime::ORT_VERSION),
+        "onnx>=1.16,<2".into(),
+        "numpy>=1.24".into(),
+        "pillow>=10".into(),
+    ]
+}
+
+/// `cargo xtask quantize` (issue 24): static int8 quantisation of a keypoint model with ONNX
+/// Runtime's quantiser (`training/quantize.py`), in a virtual environment under the target
+/// folder made on first use. None of these packages is a dependency of dkslam.
+pub fn quantize(
+    root: &Path,
+    model: &Path,
+    out: &Path,
+    images: &Path,
+    extra: &[String],
+) -> Result<()> {
+    if !model.is_file() {
+        bail!("{}: no such model file", model.display());
+    }
+    if !images.is_dir() {
+        bail!(
+            "{}: no such folder of calibration images (--images DIR)",
+            images.display()
+        );
+    }
+    let env_dir = target_dir(root).join("py-quant");
+    let py = venv(&env_dir)?;
+    let ready = Command::new(&py)
+        .args(["-c", "import onnxruntime, onnx, numpy, PIL"])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ready {
+        let pkgs = quant_packages();
+        eprintln!(
+            "installing {} into {} (pip, once)",
+            pkgs.join(" "),
+            env_dir.display()
+        );
+        let args: Vec<&str> = pkgs.iter().map(String::as_str).collect();
+        pip_install(&py, &args)?;
+    }
+    run(
+        Command::new(&py)
+            .arg(root.join("training").join("quantize.py"))
+            .arg("--model")
+            .arg(model)
+            .arg("--out")
+            .arg(out)
+            .arg("--images")
+            .arg(images)
+            .args(extra),
+        "training/quantize.py",
+    )
+}

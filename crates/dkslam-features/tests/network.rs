@@ -283,3 +283,66 @@ fn the_fallback_threshold_fills_low_texture_levels_and_leaves_rich_ones_alone() 
     }
     assert!(compared > 0, "no level of the textured frame met its quota");
 }
+
+/// The int8 export of the default model (`cargo xtask quantize`, docs/benchmarks.md "The
+/// network in int8") loads with its manifest and finds nearly the keypoints and descriptors of
+/// the float model it came from: on a rendered frame, most of its keypoints lie within 2 px of a
+/// float keypoint of the same level (560 of 600 when written), and the descriptors of those pairs
+/// differ in a few bits (median 4 of 256 when written). When the default model changes, its
+/// int8 export is made again with `cargo xtask quantize`.
+#[test]
+fn the_int8_model_finds_the_float_models_keypoints() {
+    let run = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../training/runs")
+        .join(dkslam_features::model::DEFAULT_MODEL_RUN);
+    let float_file = run.join(dkslam_features::model::DEFAULT_MODEL_FILE);
+    let int8_file = float_file.with_file_name(format!(
+        "{}-int8.onnx",
+        float_file.file_stem().unwrap().to_str().unwrap()
+    ));
+    let cfg = ExtractorConfig {
+        max_keypoints: 600,
+        ..ExtractorConfig::default()
+    };
+    let mut fx = NetworkExtractor::new(&ModelSource::File(float_file), cfg).unwrap();
+    let mut qx = NetworkExtractor::new(&ModelSource::File(int8_file.clone()), cfg).unwrap();
+    let (fm, qm) = (fx.manifest().clone(), qx.manifest().clone());
+    assert_eq!(qm.architecture, fm.architecture);
+    assert!(
+        qm.training_run.starts_with(&fm.training_run) && qm.training_run.contains("quantized"),
+        "{}: training run '{}'",
+        int8_file.display(),
+        qm.training_run
+    );
+    let img = frame(320, 240);
+    let (f, q) = (fx.extract(&img).unwrap(), qx.extract(&img).unwrap());
+    assert!(
+        q.len() * 10 >= f.len() * 9,
+        "{} against {}",
+        q.len(),
+        f.len()
+    );
+    let mut near = 0;
+    let mut bits = Vec::new();
+    for (i, k) in q.keypoints.iter().enumerate() {
+        let best = f
+            .keypoints
+            .iter()
+            .enumerate()
+            .filter(|(_, g)| g.level == k.level)
+            .map(|(j, g)| (j, (g.x - k.x).hypot(g.y - k.y)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((j, _)) = best.filter(|&(_, d)| d <= 2.0) {
+            near += 1;
+            bits.push(q.binary[i].hamming(&f.binary[j]));
+        }
+    }
+    assert!(
+        near * 10 >= q.len() * 8,
+        "{near} of {} int8 keypoints near a float one",
+        q.len()
+    );
+    bits.sort_unstable();
+    let median = bits[bits.len() / 2];
+    assert!(median <= 16, "median Hamming distance {median} of 256 bits");
+}
