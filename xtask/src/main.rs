@@ -102,9 +102,10 @@ enum Cmd {
     /// `crates/dkslam-ba/examples/bench_ba.rs` (1 and 2 threads), `bow` the growth table of
     /// `crates/dkslam-bow/examples/bench_bow.rs` (to 5000 images), `map` the memory and
     /// save/load table of `crates/dkslam-map/examples/bench_map.rs` (1000 keyframes, 200k
-    /// landmarks); then the criterion benches.
+    /// landmarks), `solvers` only the table of dkslam-track's geometry solvers against
+    /// kornia-3d's (`xtask/peers/kornia3d`); then the criterion benches.
     Bench {
-        /// Benchmark names (synth, features, ba, bow, map).
+        /// Benchmark names (synth, features, ba, bow, map, solvers).
         names: Vec<String>,
     },
     /// Train the keypoint network: runs one training configuration (release build of
@@ -402,10 +403,18 @@ fn run(cli: Cli) -> Result<()> {
             if names.is_empty() || names.iter().any(|n| n == "features") {
                 peers::orb_against_opencv()?;
             }
+            // `solvers` is the kornia-3d peer's table only, not a criterion bench.
+            if names.is_empty() || names.iter().any(|n| n == "solvers") {
+                peers::solvers_against_kornia()?;
+            }
+            let criterion: Vec<&String> = names.iter().filter(|n| *n != "solvers").collect();
+            if !names.is_empty() && criterion.is_empty() {
+                return Ok(());
+            }
             let mut cmd = cargo();
             cmd.current_dir(workspace_root())
                 .args(["bench", "--workspace"]);
-            for n in &names {
+            for n in criterion {
                 cmd.args(["--bench", n]);
             }
             let status = cmd.status().context("running cargo bench")?;

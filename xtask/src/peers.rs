@@ -219,3 +219,67 @@ pub fn orb_against_opencv() -> Result<()> {
     }
     Ok(())
 }
+
+/// One result line of the kornia-3d solver peer.
+#[derive(Debug, serde::Deserialize)]
+struct SolverRow {
+    solver: String,
+    case: String,
+    failures: usize,
+    trials: usize,
+    us_per_call: f64,
+    #[serde(flatten)]
+    error: std::collections::BTreeMap<String, f64>,
+}
+
+/// `cargo xtask bench solvers`: kornia-3d's PnP, homography, fundamental and triangulation
+/// solvers against dkslam-track's on the same synthetic problems (`xtask/peers/kornia3d`, its
+/// own cargo project and target folder: the workspace never depends on kornia-3d).
+pub fn solvers_against_kornia() -> Result<()> {
+    let root = workspace_root();
+    let target = target_dir(&root).join("peers/kornia3d-target");
+    let status = cargo()
+        .current_dir(&root)
+        .env("CARGO_TARGET_DIR", &target)
+        .args(["build", "--release", "--quiet", "--manifest-path"])
+        .arg(root.join("xtask/peers/kornia3d/Cargo.toml"))
+        .status()
+        .context("building the kornia-3d solver peer")?;
+    if !status.success() {
+        bail!("building the kornia-3d solver peer failed ({status})");
+    }
+    let exe = target.join("release/kornia3d-peer");
+    let out = Command::new(&exe)
+        .output()
+        .with_context(|| format!("running {}", exe.display()))?;
+    if !out.status.success() {
+        bail!(
+            "{} failed ({}): {}",
+            exe.display(),
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    println!("\nGeometry solvers, dkslam-track against kornia-3d 0.2.0 (1 thread, synthetic KITTI-like problems)\n");
+    println!("| solver | case | median error | failures | time per call |");
+    println!("|---|---|---|---|---|");
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        if !line.starts_with('{') {
+            continue;
+        }
+        let r: SolverRow = serde_json::from_str(line)
+            .with_context(|| format!("kornia-3d peer: bad line {line}"))?;
+        let err = r
+            .error
+            .iter()
+            .map(|(k, v)| format!("{} {v:.4}", k.trim_start_matches("median_")))
+            .collect::<Vec<_>>()
+            .join(", ");
+        println!(
+            "| {} | {} | {err} | {} of {} | {:.2} us |",
+            r.solver, r.case, r.failures, r.trials, r.us_per_call
+        );
+    }
+    println!();
+    Ok(())
+}

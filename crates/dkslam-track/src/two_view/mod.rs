@@ -221,6 +221,39 @@ fn fundamental_8pt(p1: &[Vector2<f64>], p2: &[Vector2<f64>]) -> Matrix3<f64> {
     }
 }
 
+/// The homography `x2 ~ H x1` of at least four point pairs (pixels or any other coordinates)
+/// by the DLT between Hartley normalisations: the solver the initialiser's RANSAC runs on each
+/// sample, for callers outside it (and the kornia-3d comparison in docs/benchmarks.md). Scaled
+/// to unit Frobenius norm; `None` for fewer than four pairs or unequal lengths.
+pub fn homography_normalised_dlt(p1: &[Vector2<f64>], p2: &[Vector2<f64>]) -> Option<Matrix3<f64>> {
+    if p1.len() < 4 || p1.len() != p2.len() {
+        return None;
+    }
+    let (n1, t1) = normalise(p1);
+    let (n2, t2) = normalise(p2);
+    let h = t2.try_inverse()? * homography_dlt(&n1, &n2) * t1;
+    let norm = h.norm();
+    (norm > 0.0 && norm.is_finite()).then(|| h / norm)
+}
+
+/// The fundamental matrix `x2^T F x1 = 0` of at least eight point pairs by the normalised
+/// eight-point algorithm with rank 2 enforced: the initialiser's per-sample solver, for callers
+/// outside it. Scaled to unit Frobenius norm; `None` for fewer than eight pairs or unequal
+/// lengths.
+pub fn fundamental_normalised_8pt(
+    p1: &[Vector2<f64>],
+    p2: &[Vector2<f64>],
+) -> Option<Matrix3<f64>> {
+    if p1.len() < 8 || p1.len() != p2.len() {
+        return None;
+    }
+    let (n1, t1) = normalise(p1);
+    let (n2, t2) = normalise(p2);
+    let f = t2.transpose() * fundamental_8pt(&n1, &n2) * t1;
+    let norm = f.norm();
+    (norm > 0.0 && norm.is_finite()).then(|| f / norm)
+}
+
 /// ORB-SLAM's homography score and inliers (symmetric transfer error).
 fn score_homography(
     h21: &Matrix3<f64>,

@@ -158,3 +158,49 @@ fn pure_rotation_and_static_views_are_refused() {
     );
     assert_eq!(few, Err(TwoViewFailure::TooFewMatches { matches: 5 }));
 }
+
+#[test]
+fn the_public_solvers_fit_exact_matches_and_refuse_too_few() {
+    let r = Rotation3::from_euler_angles(0.02, -0.05, 0.01).into_inner();
+    let t = Vector3::new(0.4, 0.05, 0.1);
+    let id = Matrix3::identity();
+    let zero = Vector3::zeros();
+    for planar in [true, false] {
+        let pts = scene(planar, 60, 7);
+        let x1: Vec<Vector2<f64>> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| project(&k(), &id, &zero, p, 0.0, i))
+            .collect();
+        let x2: Vec<Vector2<f64>> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| project(&k(), &r, &t, p, 0.0, i))
+            .collect();
+        // Fit on the first pairs, check on the others.
+        let f = fundamental_normalised_8pt(&x1[..12], &x2[..12]);
+        if planar {
+            let h = homography_normalised_dlt(&x1[..6], &x2[..6]).unwrap();
+            assert!((h.norm() - 1.0).abs() < 1e-12);
+            for (a, b) in x1.iter().zip(&x2).skip(6) {
+                let q = h * homogeneous(a);
+                let err = (Vector2::new(q.x / q.z, q.y / q.z) - b).norm();
+                assert!(err < 1e-6, "homography transfer error {err} px");
+            }
+        } else {
+            let f = f.unwrap();
+            assert!((f.norm() - 1.0).abs() < 1e-12);
+            let e = k().transpose() * f * k();
+            assert!(e.svd(false, false).singular_values[2].abs() < 1e-9);
+            for (a, b) in x1.iter().zip(&x2).skip(12) {
+                let line = f * homogeneous(a);
+                let d = homogeneous(b).dot(&line) / line.xy().norm();
+                assert!(d.abs() < 1e-6, "epipolar distance {d} px");
+            }
+        }
+    }
+    let p = [Vector2::new(1.0, 2.0); 7];
+    assert!(homography_normalised_dlt(&p[..3], &p[..3]).is_none());
+    assert!(fundamental_normalised_8pt(&p, &p).is_none());
+    assert!(fundamental_normalised_8pt(&p, &p[..6]).is_none());
+}
