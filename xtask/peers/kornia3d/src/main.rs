@@ -291,55 +291,77 @@ fn v2(v: &[Vector2<f64>]) -> Vec<Vec2F64> {
     v.iter().map(|x| Vec2F64::new(x.x, x.y)).collect()
 }
 
+/// One two-view solver on both sides: the problems, our solver (`None` on failure) and
+/// kornia's (`Err` on failure), each timed over all problems, scored by `err` on the held-out
+/// pairs.
+struct TwoViewCase<'a> {
+    problems: &'a [TwoViews],
+    case: &'a str,
+    err_name: &'a str,
+    err: fn(&Matrix3<f64>, &[(Vector2<f64>, Vector2<f64>)]) -> f64,
+}
+
+impl TwoViewCase<'_> {
+    fn ours(
+        &self,
+        name: &str,
+        solve: fn(&[Vector2<f64>], &[Vector2<f64>]) -> Option<Matrix3<f64>>,
+    ) {
+        let start = Instant::now();
+        let out: Vec<_> = self
+            .problems
+            .iter()
+            .map(|(a, b, _)| black_box(solve(a, b)))
+            .collect();
+        let us = start.elapsed().as_secs_f64() * 1e6 / self.problems.len() as f64;
+        self.score(name, out.into_iter().map(|m| m.ok_or(())).collect(), us);
+    }
+
+    fn kornia<E>(&self, name: &str, solve: fn(&[Vec2F64], &[Vec2F64]) -> Result<Mat3F64, E>) {
+        let conv: Vec<_> = self
+            .problems
+            .iter()
+            .map(|(a, b, _)| (v2(a), v2(b)))
+            .collect();
+        let start = Instant::now();
+        let out: Vec<_> = conv.iter().map(|(a, b)| black_box(solve(a, b))).collect();
+        let us = start.elapsed().as_secs_f64() * 1e6 / self.problems.len() as f64;
+        let out = out
+            .into_iter()
+            .map(|m| m.map(|m| from_mat3f64(&m)).map_err(|_| ()))
+            .collect();
+        self.score(name, out, us);
+    }
+
+    fn score(&self, name: &str, models: Vec<Result<Matrix3<f64>, ()>>, us: f64) {
+        let (mut e, mut fails) = (Vec::new(), 0);
+        for ((_, _, held), m) in self.problems.iter().zip(&models) {
+            match m {
+                Ok(m) => e.push((self.err)(m, held)),
+                Err(()) => fails += 1,
+            }
+        }
+        row(name, self.case, self.err_name, e, fails, us);
+    }
+}
+
 fn homography(trials: usize, n: usize, sigma: f64) {
     let mut rng = Rng(2000 + n as u64);
     let problems: Vec<TwoViews> = (0..trials)
         .map(|_| two_views(&mut rng, n, sigma, true))
         .collect();
     let case = format!("n={n}, noise {sigma} px, plane");
-    let start = Instant::now();
-    let ours: Vec<_> = problems
-        .iter()
-        .map(|(a, b, _)| black_box(homography_normalised_dlt(a, b)))
-        .collect();
-    let us = start.elapsed().as_secs_f64() * 1e6 / trials as f64;
-    let (mut e, mut fails) = (Vec::new(), 0);
-    for ((_, _, held), h) in problems.iter().zip(&ours) {
-        match h {
-            Some(h) => e.push(transfer_err(h, held)),
-            None => fails += 1,
-        }
-    }
-    row(
+    let c = TwoViewCase {
+        problems: &problems,
+        case: &case,
+        err_name: "transfer_px",
+        err: transfer_err,
+    };
+    c.ours(
         "dkslam homography_normalised_dlt",
-        &case,
-        "transfer_px",
-        e,
-        fails,
-        us,
+        homography_normalised_dlt,
     );
-    let conv: Vec<_> = problems.iter().map(|(a, b, _)| (v2(a), v2(b))).collect();
-    let start = Instant::now();
-    let theirs: Vec<_> = conv
-        .iter()
-        .map(|(a, b)| black_box(homography_dlt(a, b)))
-        .collect();
-    let us = start.elapsed().as_secs_f64() * 1e6 / trials as f64;
-    let (mut e, mut fails) = (Vec::new(), 0);
-    for ((_, _, held), h) in problems.iter().zip(&theirs) {
-        match h {
-            Ok(h) => e.push(transfer_err(&from_mat3f64(h), held)),
-            Err(_) => fails += 1,
-        }
-    }
-    row(
-        "kornia-3d homography_dlt",
-        &case,
-        "transfer_px",
-        e,
-        fails,
-        us,
-    );
+    c.kornia("kornia-3d homography_dlt", homography_dlt);
 }
 
 fn fundamental(trials: usize, n: usize, sigma: f64) {
@@ -348,49 +370,17 @@ fn fundamental(trials: usize, n: usize, sigma: f64) {
         .map(|_| two_views(&mut rng, n, sigma, false))
         .collect();
     let case = format!("n={n}, noise {sigma} px");
-    let start = Instant::now();
-    let ours: Vec<_> = problems
-        .iter()
-        .map(|(a, b, _)| black_box(fundamental_normalised_8pt(a, b)))
-        .collect();
-    let us = start.elapsed().as_secs_f64() * 1e6 / trials as f64;
-    let (mut e, mut fails) = (Vec::new(), 0);
-    for ((_, _, held), f) in problems.iter().zip(&ours) {
-        match f {
-            Some(f) => e.push(epipolar_err(f, held)),
-            None => fails += 1,
-        }
-    }
-    row(
+    let c = TwoViewCase {
+        problems: &problems,
+        case: &case,
+        err_name: "epipolar_px",
+        err: epipolar_err,
+    };
+    c.ours(
         "dkslam fundamental_normalised_8pt",
-        &case,
-        "epipolar_px",
-        e,
-        fails,
-        us,
+        fundamental_normalised_8pt,
     );
-    let conv: Vec<_> = problems.iter().map(|(a, b, _)| (v2(a), v2(b))).collect();
-    let start = Instant::now();
-    let theirs: Vec<_> = conv
-        .iter()
-        .map(|(a, b)| black_box(fundamental_8point(a, b)))
-        .collect();
-    let us = start.elapsed().as_secs_f64() * 1e6 / trials as f64;
-    let (mut e, mut fails) = (Vec::new(), 0);
-    for ((_, _, held), f) in problems.iter().zip(&theirs) {
-        match f {
-            Ok(f) => e.push(epipolar_err(&from_mat3f64(f), held)),
-            Err(_) => fails += 1,
-        }
-    }
-    row(
-        "kornia-3d fundamental_8point",
-        &case,
-        "epipolar_px",
-        e,
-        fails,
-        us,
-    );
+    c.kornia("kornia-3d fundamental_8point", fundamental_8point);
 }
 
 fn triangulation(points: usize, sigma: f64) {
