@@ -52,24 +52,30 @@ fn opencv(root: &Path) -> Result<PathBuf> {
     Ok(dir)
 }
 
-/// Builds the kornia-rs peer (`xtask/peers/kornia`, its own cargo project and target folder,
-/// so that the workspace never depends on kornia) and returns its binary.
-fn kornia(root: &Path) -> Result<PathBuf> {
-    let target = target_dir(root).join("peers/kornia-target");
+/// Builds a benchmark peer (`xtask/peers/<folder>`, its own cargo project and target folder
+/// `peers/<folder>-target`, so that the workspace never depends on it) and returns its binary.
+fn build_peer(root: &Path, folder: &str, bin: &str, what: &str) -> Result<PathBuf> {
+    let target = target_dir(root).join(format!("peers/{folder}-target"));
     let status = cargo()
         .current_dir(root)
         .env("CARGO_TARGET_DIR", &target)
         .args(["build", "--release", "--quiet", "--manifest-path"])
-        .arg(root.join("xtask/peers/kornia/Cargo.toml"))
+        .arg(root.join(format!("xtask/peers/{folder}/Cargo.toml")))
         .status()
-        .context("building the kornia-rs peer")?;
+        .with_context(|| format!("building {what}"))?;
     if !status.success() {
-        bail!("building the kornia-rs peer failed ({status})");
+        bail!("building {what} failed ({status})");
     }
-    Ok(target.join("release/kornia-peer"))
+    Ok(target.join("release").join(bin))
 }
 
-fn rows(mut cmd: Command, what: &str) -> Result<Vec<Row>> {
+/// The kornia-rs ORB/FAST peer (`xtask/peers/kornia`).
+fn kornia(root: &Path) -> Result<PathBuf> {
+    build_peer(root, "kornia", "kornia-peer", "the kornia-rs peer")
+}
+
+/// Runs a benchmark command and parses each of its JSON output lines.
+fn rows<T: serde::de::DeserializeOwned>(mut cmd: Command, what: &str) -> Result<Vec<T>> {
     let out = cmd.output().with_context(|| format!("running {what}"))?;
     if !out.status.success() {
         bail!(
@@ -237,38 +243,17 @@ struct SolverRow {
 /// own cargo project and target folder: the workspace never depends on kornia-3d).
 pub fn solvers_against_kornia() -> Result<()> {
     let root = workspace_root();
-    let target = target_dir(&root).join("peers/kornia3d-target");
-    let status = cargo()
-        .current_dir(&root)
-        .env("CARGO_TARGET_DIR", &target)
-        .args(["build", "--release", "--quiet", "--manifest-path"])
-        .arg(root.join("xtask/peers/kornia3d/Cargo.toml"))
-        .status()
-        .context("building the kornia-3d solver peer")?;
-    if !status.success() {
-        bail!("building the kornia-3d solver peer failed ({status})");
-    }
-    let exe = target.join("release/kornia3d-peer");
-    let out = Command::new(&exe)
-        .output()
-        .with_context(|| format!("running {}", exe.display()))?;
-    if !out.status.success() {
-        bail!(
-            "{} failed ({}): {}",
-            exe.display(),
-            out.status,
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
+    let exe = build_peer(
+        &root,
+        "kornia3d",
+        "kornia3d-peer",
+        "the kornia-3d solver peer",
+    )?;
+    let solvers: Vec<SolverRow> = rows(Command::new(&exe), "the kornia-3d solver peer")?;
     println!("\nGeometry solvers, dkslam-track against kornia-3d 0.2.0 (1 thread, synthetic KITTI-like problems)\n");
     println!("| solver | case | median error | failures | time per call |");
     println!("|---|---|---|---|---|");
-    for line in String::from_utf8_lossy(&out.stdout).lines() {
-        if !line.starts_with('{') {
-            continue;
-        }
-        let r: SolverRow = serde_json::from_str(line)
-            .with_context(|| format!("kornia-3d peer: bad line {line}"))?;
+    for r in solvers {
         let err = r
             .error
             .iter()
