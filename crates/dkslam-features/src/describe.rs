@@ -48,9 +48,14 @@ pub fn describe(
             .iter()
             .map(|&(x, y)| Taps::at(hc, wc, x, y))
             .collect();
+        // The points in the order of their cells, so that the gather walks each plane from
+        // its start to its end (the hardware prefetcher follows that; in the points' order the
+        // reads jump around a plane that is not in cache yet, and wait on memory).
+        let mut order: Vec<u32> = (0..taps.len() as u32).collect();
+        order.sort_unstable_by_key(|&i| taps[i as usize].index[0]);
         for (c, p) in desc.chunks_exact(plane).take(DESCRIPTOR_DIM).enumerate() {
-            for (t, out) in taps.iter().zip(floats.chunks_exact_mut(DESCRIPTOR_DIM)) {
-                out[c] = t.sample(p);
+            for &i in &order {
+                floats[i as usize * DESCRIPTOR_DIM + c] = taps[i as usize].sample(p);
             }
         }
         for out in floats.chunks_exact_mut(DESCRIPTOR_DIM) {

@@ -135,6 +135,24 @@ pub fn decode_candidates(
         return Some(out);
     }
     let (x_end, y_end) = (w - border, h - border);
+    // The test of `cell_probabilities` that skips a cell, for all cells at once: the best of
+    // the 64 positions a plane at a time (contiguous, vectorised reads) instead of 65 reads
+    // a plane apart per cell. A cell it skips, `cell_probabilities` would skip too (the same
+    // maximum and comparison), so the candidates are the same.
+    let skip: Option<Vec<bool>> = (kind == SemiKind::Logits && floor > 0.0).then(|| {
+        let mut best = vec![f32::NEG_INFINITY; plane];
+        for p in semi.chunks_exact(plane).take(DETECTOR_CHANNELS - 1) {
+            for (b, &v) in best.iter_mut().zip(p) {
+                *b = b.max(v);
+            }
+        }
+        let dustbin = &semi[(DETECTOR_CHANNELS - 1) * plane..];
+        let limit = floor.ln() - 1e-3;
+        best.iter()
+            .zip(dustbin)
+            .map(|(&b, &d)| b - d < limit)
+            .collect()
+    });
     let mut probs = [0.0f32; DETECTOR_CHANNELS];
     for cy in 0..hc {
         let y0 = cy * CELL;
@@ -146,7 +164,10 @@ pub fn decode_candidates(
             if x0 + CELL <= border || x0 >= x_end {
                 continue;
             }
-            if !cell_probabilities(semi, plane, cy * wc + cx, kind, floor, &mut probs) {
+            let idx = cy * wc + cx;
+            if skip.as_ref().is_some_and(|s| s[idx])
+                || !cell_probabilities(semi, plane, idx, kind, floor, &mut probs)
+            {
                 continue;
             }
             for dy in 0..CELL {

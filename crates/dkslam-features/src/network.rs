@@ -123,6 +123,18 @@ impl NetworkExtractor {
     /// # Errors
     /// [`FeatureError::Inference`] when the runtime fails or an output has the wrong shape.
     pub fn infer(&mut self, img: &ImageF32) -> Result<(Vec<f32>, Vec<f32>, usize, usize)> {
+        self.infer_with(img, |semi, desc, hc, wc| {
+            (semi.to_vec(), desc.to_vec(), hc, wc)
+        })
+    }
+
+    /// [`Self::infer`] without copying the outputs: `f` reads `semi` and `desc` where the
+    /// runtime wrote them (at level 0 of a KITTI frame they are 9 MB together).
+    fn infer_with<R>(
+        &mut self,
+        img: &ImageF32,
+        f: impl FnOnce(&[f32], &[f32], usize, usize) -> R,
+    ) -> Result<R> {
         let (h, w) = (img.height, img.width);
         let input = ndarray::ArrayView4::from_shape((1, 1, h, w), &img.data)
             .map_err(|e| FeatureError::Inference(e.to_string()))?;
@@ -133,7 +145,7 @@ impl NetworkExtractor {
             .run(ort::inputs!["image" => tensor])
             .map_err(|e| FeatureError::Inference(format!("{}: {e}", self.source.display())))?;
         let (hc, wc) = (h / CELL, w / CELL);
-        let take = |name: &str, channels: usize| -> Result<Vec<f32>> {
+        let take = |name: &str, channels: usize| -> Result<&[f32]> {
             let v = outputs.get(name).ok_or_else(|| {
                 FeatureError::Inference(format!("the model returned no '{name}' output"))
             })?;
@@ -147,11 +159,11 @@ impl NetworkExtractor {
                     "output '{name}' has shape {dims:?}, expected {expected:?} for a {w}x{h} input"
                 )));
             }
-            Ok(data.to_vec())
+            Ok(data)
         };
         let semi = take("semi", DETECTOR_CHANNELS)?;
         let desc = take("desc", DESCRIPTOR_DIM)?;
-        Ok((semi, desc, hc, wc))
+        Ok(f(semi, desc, hc, wc))
     }
 }
 
@@ -289,35 +301,37 @@ impl NetworkExtractor {
         let floor = cfg.threshold.min(cfg.min_threshold);
         for (level, (img, &scale)) in pyramid.levels.iter().zip(&pyramid.scales).enumerate() {
             let padded = pad_to_cells(img);
-            let (semi, desc, hc, wc) = self.infer(&padded)?;
-            watch.lap("inference");
-            let all = decode_candidates(
-                &semi, hc, wc, kind, floor, cfg.border, img.width, img.height,
-            )
-            .ok_or_else(|| FeatureError::Inference("semi has the wrong size".into()))?;
-            watch.lap("decode");
-            let (w, h) = (wc * CELL, hc * CELL);
-            let strong: Vec<Candidate> = all
-                .iter()
-                .filter(|c| c.score > cfg.threshold)
-                .copied()
-                .collect();
-            let mut kept = nms(strong, cfg.nms_radius, w, h);
-            if kept.len() < quotas[level] && cfg.min_threshold < cfg.threshold {
-                kept = nms(all, cfg.nms_radius, w, h);
-            }
-            watch.lap("NMS");
-            let chosen = distribute(&kept, quotas[level], cfg.cell_px, img.width, img.height);
-            watch.lap("spread");
-            let pts: Vec<(f32, f32)> = chosen.iter().map(|c| (c.x as f32, c.y as f32)).collect();
-            let (floats, bins) = describe(&desc, hc, wc, &pts);
-            for c in &chosen {
-                out.keypoints
-                    .push(Keypoint::at_level(c.x, c.y, level, scale, c.score, None));
-            }
-            out.descriptors.extend(floats);
-            out.binary.extend(bins);
-            watch.lap("descriptors");
+            self.infer_with(&padded, |semi, desc, hc, wc| -> Result<()> {
+                watch.lap("inference");
+                let all =
+                    decode_candidates(semi, hc, wc, kind, floor, cfg.border, img.width, img.height)
+                        .ok_or_else(|| FeatureError::Inference("semi has the wrong size".into()))?;
+                watch.lap("decode");
+                let (w, h) = (wc * CELL, hc * CELL);
+                let strong: Vec<Candidate> = all
+                    .iter()
+                    .filter(|c| c.score > cfg.threshold)
+                    .copied()
+                    .collect();
+                let mut kept = nms(strong, cfg.nms_radius, w, h);
+                if kept.len() < quotas[level] && cfg.min_threshold < cfg.threshold {
+                    kept = nms(all, cfg.nms_radius, w, h);
+                }
+                watch.lap("NMS");
+                let chosen = distribute(&kept, quotas[level], cfg.cell_px, img.width, img.height);
+                watch.lap("spread");
+                let pts: Vec<(f32, f32)> =
+                    chosen.iter().map(|c| (c.x as f32, c.y as f32)).collect();
+                let (floats, bins) = describe(desc, hc, wc, &pts);
+                for c in &chosen {
+                    out.keypoints
+                        .push(Keypoint::at_level(c.x, c.y, level, scale, c.score, None));
+                }
+                out.descriptors.extend(floats);
+                out.binary.extend(bins);
+                watch.lap("descriptors");
+                Ok(())
+            })??;
         }
         Ok((out, watch.finish()))
     }

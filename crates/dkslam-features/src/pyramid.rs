@@ -64,13 +64,19 @@ impl ImageF32 {
         let ty = resample_taps(height, self.height, sy, shrink);
         // Horizontal pass over every input row, then the vertical pass.
         let mut tmp = vec![0.0f32; width * self.height];
-        for (row_in, row_out) in self
-            .data
-            .chunks_exact(self.width)
-            .zip(tmp.chunks_exact_mut(width))
+        // Every output sample has the same number of taps (4 when shrinking, else 2): as
+        // fixed arrays the sum unrolls (the same products added in the same order).
+        if !(horizontal::<4>(&self.data, self.width, &tx, width, &mut tmp)
+            || horizontal::<2>(&self.data, self.width, &tx, width, &mut tmp))
         {
-            for (o, taps) in row_out.iter_mut().zip(&tx) {
-                *o = taps.iter().map(|&(i, w)| row_in[i] * w).sum();
+            for (row_in, row_out) in self
+                .data
+                .chunks_exact(self.width)
+                .zip(tmp.chunks_exact_mut(width))
+            {
+                for (o, taps) in row_out.iter_mut().zip(&tx) {
+                    *o = taps.iter().map(|&(i, w)| row_in[i] * w).sum();
+                }
             }
         }
         let mut data = vec![0.0f32; width * height];
@@ -88,6 +94,33 @@ impl ImageF32 {
             data,
         }
     }
+}
+
+/// The horizontal pass of [`Image::resized`] when every sample has `N` taps; false (nothing
+/// written) otherwise.
+fn horizontal<const N: usize>(
+    data: &[f32],
+    in_width: usize,
+    taps: &[Vec<(usize, f32)>],
+    out_width: usize,
+    tmp: &mut [f32],
+) -> bool {
+    let Ok(fixed) = taps
+        .iter()
+        .map(|t| <[(usize, f32); N]>::try_from(t.as_slice()))
+        .collect::<Result<Vec<_>, _>>()
+    else {
+        return false;
+    };
+    for (row_in, row_out) in data
+        .chunks_exact(in_width)
+        .zip(tmp.chunks_exact_mut(out_width))
+    {
+        for (o, taps) in row_out.iter_mut().zip(&fixed) {
+            *o = taps.iter().map(|&(i, w)| row_in[i] * w).sum();
+        }
+    }
+    true
 }
 
 /// Taps `(input index, weight)` of each output sample along one axis: one bilinear sample at the
@@ -177,6 +210,33 @@ pub fn level_quotas(total: usize, levels: usize, scale_factor: f32) -> Vec<usize
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fixed_tap_pass_is_the_generic_pass_bit_for_bit() {
+        let (w, h) = (37, 5);
+        let data: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 251) as f32 / 251.0).collect();
+        // shrinking (4 taps), enlarging (2 taps)
+        for (ow, taps) in [(23, 4), (51, 2)] {
+            let s = w as f32 / ow as f32;
+            let tx = resample_taps(ow, w, s, s > 1.0);
+            assert!(tx.iter().all(|t| t.len() == taps));
+            let mut generic = vec![0.0f32; ow * h];
+            for (row_in, row_out) in data.chunks_exact(w).zip(generic.chunks_exact_mut(ow)) {
+                for (o, t) in row_out.iter_mut().zip(&tx) {
+                    *o = t.iter().map(|&(i, wt)| row_in[i] * wt).sum();
+                }
+            }
+            let mut fixed = vec![0.0f32; ow * h];
+            assert!(!horizontal::<3>(&data, w, &tx, ow, &mut fixed));
+            let done = horizontal::<4>(&data, w, &tx, ow, &mut fixed)
+                || horizontal::<2>(&data, w, &tx, ow, &mut fixed);
+            assert!(done);
+            assert!(fixed
+                .iter()
+                .zip(&generic)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
 
     #[test]
     fn quotas_sum_and_decrease() {
