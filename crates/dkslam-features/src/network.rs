@@ -250,24 +250,29 @@ fn check_io(session: &Session, label: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Pads an image to multiples of 8 by repeating its last row and column.
-fn pad_to_cells(img: &ImageF32) -> ImageF32 {
+/// Pads an image to multiples of 8 by repeating its last row and column (borrowed as it is
+/// when it needs no padding).
+fn pad_to_cells(img: &ImageF32) -> std::borrow::Cow<'_, ImageF32> {
     let w = img.width.div_ceil(CELL) * CELL;
     let h = img.height.div_ceil(CELL) * CELL;
     if (w, h) == (img.width, img.height) {
-        return img.clone();
+        return std::borrow::Cow::Borrowed(img);
     }
     let mut data = Vec::with_capacity(w * h);
+    let last_row = img.height.saturating_sub(1);
     for y in 0..h {
-        for x in 0..w {
-            data.push(img.at_clamped(x as isize, y as isize));
-        }
+        // A row copied, then its last pixel repeated (what `at_clamped` reads).
+        let start = y.min(last_row) * img.width;
+        let row = &img.data[start..start + img.width];
+        data.extend_from_slice(row);
+        let edge = row.last().copied().unwrap_or(0.0);
+        data.resize(data.len() + (w - img.width), edge);
     }
-    ImageF32 {
+    std::borrow::Cow::Owned(ImageF32 {
         width: w,
         height: h,
         data,
-    }
+    })
 }
 
 impl NetworkExtractor {
@@ -288,7 +293,7 @@ impl NetworkExtractor {
             )));
         }
         let mut watch = Stopwatch::start();
-        let pyramid = Pyramid::new(&ImageF32::from_gray(image), cfg.levels, cfg.scale_factor);
+        let pyramid = Pyramid::from_image(ImageF32::from_gray(image), cfg.levels, cfg.scale_factor);
         watch.lap("pyramid");
         let quotas = level_quotas(cfg.max_keypoints, pyramid.levels.len(), cfg.scale_factor);
         let kind = if self.manifest.semi_is_logits {
@@ -344,5 +349,34 @@ impl FeatureExtractor for NetworkExtractor {
 
     fn name(&self) -> String {
         format!("network:{}", self.manifest.architecture.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn padding_repeats_the_last_row_and_column() {
+        for (w, h) in [(13, 9), (16, 8), (8, 11), (21, 16)] {
+            let img = ImageF32 {
+                width: w,
+                height: h,
+                data: (0..w * h).map(|i| i as f32 * 0.5).collect(),
+            };
+            let p = pad_to_cells(&img);
+            assert_eq!((p.width % CELL, p.height % CELL), (0, 0));
+            assert!(p.width >= w && p.width < w + CELL && p.height >= h && p.height < h + CELL);
+            for y in 0..p.height {
+                for x in 0..p.width {
+                    let want = img.at_clamped(x as isize, y as isize);
+                    assert_eq!(
+                        p.data[y * p.width + x].to_bits(),
+                        want.to_bits(),
+                        "{w}x{h} at {x},{y}"
+                    );
+                }
+            }
+        }
     }
 }

@@ -164,12 +164,18 @@ pub struct Pyramid {
 impl Pyramid {
     /// Builds `levels` levels (at least 1); levels smaller than 16 pixels are dropped.
     pub fn new(img: &ImageF32, levels: usize, scale_factor: f32) -> Self {
-        let mut out = vec![img.clone()];
+        Self::from_image(img.clone(), levels, scale_factor)
+    }
+
+    /// [`Pyramid::new`] taking the image as level 0 without a copy.
+    pub fn from_image(img: ImageF32, levels: usize, scale_factor: f32) -> Self {
+        let (width, height) = (img.width, img.height);
+        let mut out = vec![img];
         let mut scales = vec![1.0f32];
         for k in 1..levels.max(1) {
             let s = scale_factor.powi(k as i32);
-            let w = (img.width as f32 / s).round() as usize;
-            let h = (img.height as f32 / s).round() as usize;
+            let w = (width as f32 / s).round() as usize;
+            let h = (height as f32 / s).round() as usize;
             if w < 16 || h < 16 {
                 break;
             }
@@ -214,7 +220,9 @@ mod tests {
     #[test]
     fn the_fixed_tap_pass_is_the_generic_pass_bit_for_bit() {
         let (w, h) = (37, 5);
-        let data: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 251) as f32 / 251.0).collect();
+        let data: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 251) as f32 / 251.0)
+            .collect();
         // shrinking (4 taps), enlarging (2 taps)
         for (ow, taps) in [(23, 4), (51, 2)] {
             let s = w as f32 / ow as f32;
