@@ -53,7 +53,8 @@ pub fn local_mapping(
     let cull = CullParams::default();
     let mut recent = map.cull_recent_landmarks(kf, &recent, &cull).still_recent;
     let recent_culled = t.elapsed();
-    recent.extend(triangulate_new(map, kf, config, camera)?);
+    let (created, solves) = triangulate_new(map, kf, config, camera)?;
+    recent.extend(created);
     let triangulated = t.elapsed();
     fuse(map, kf, config)?;
     let fused = t.elapsed();
@@ -66,7 +67,7 @@ pub fn local_mapping(
     } else {
         None
     };
-    tracing::debug!(%kf, ?recent_culled, ?triangulated, ?fused, ?ba, total = ?t.elapsed(), "local mapping (cumulative times)");
+    tracing::debug!(%kf, ?recent_culled, ?triangulated, solves, ?fused, ?ba, total = ?t.elapsed(), "local mapping (cumulative times)");
     Ok((recent, loop_result))
 }
 
@@ -100,18 +101,20 @@ fn median_depth(map: &Map, kf: KeyframeId) -> Option<f64> {
 }
 
 /// New landmarks from descriptor matches between `kf` and its best covisible keyframes that
-/// agree with the epipolar geometry of their poses.
+/// agree with the epipolar geometry of their poses, and how many pairs went to the
+/// triangulation solver (for the debug log: what a faster solver would save).
 fn triangulate_new(
     map: &mut Map,
     kf: KeyframeId,
     config: &TrackerConfig,
     camera: &PinholeCamera,
-) -> Result<Vec<LandmarkId>> {
+) -> Result<(Vec<LandmarkId>, usize)> {
     let mut created = Vec::new();
+    let mut solves = 0usize;
     let neighbours = map.best_covisible(kf, config.mapping.triangulation_neighbours)?;
     let k = camera.k_matrix();
     let Some(k_inv) = k.try_inverse() else {
-        return Ok(created);
+        return Ok((created, solves));
     };
     for n in neighbours {
         let (Some(a), Some(b)) = (map.keyframe(kf), map.keyframe(n)) else {
@@ -217,6 +220,7 @@ fn triangulate_new(
             if !(cos > 0.0 && cos < COS_MAX_PARALLAX) {
                 continue;
             }
+            solves += 1;
             let Some(x) = triangulate(&pxa, &pxb, &pa, &pb) else {
                 continue;
             };
@@ -279,7 +283,7 @@ fn triangulate_new(
             }
         }
     }
-    Ok(created)
+    Ok((created, solves))
 }
 
 /// Projects the landmarks of `from` into `into` and fuses or adds them (ORB-SLAM's `Fuse`).
