@@ -78,9 +78,9 @@ pub const DEFAULT_ARCHITECTURE: Architecture = Architecture::Lite;
 /// training run names it.
 pub const DEFAULT_MODEL_RUN: &str = "lite-6-maml-env";
 /// The file in that run's folder that [`DEFAULT_MODEL`] is a copy of: the checkpoint chosen by
-/// `cargo xtask eval features` and end to end (step 3800 of the run; docs/training.md), exported with
+/// `cargo xtask eval features` and end to end (step 4500 of the run; docs/training.md), exported with
 /// `dkslam-train --export`. (`model.onnx` is what the run writes at its end.)
-pub const DEFAULT_MODEL_FILE: &str = "step-3800.onnx";
+pub const DEFAULT_MODEL_FILE: &str = "step-4500.onnx";
 
 /// A model with weights drawn from `seed` and its manifest (for tests, and as the
 /// random-weights floor in evaluations).
