@@ -53,12 +53,15 @@ pub fn decode_semi_above(
     }
     let (w, h) = (wc * CELL, hc * CELL);
     let mut data = vec![0.0f32; w * h];
+    let skip = skipped_cells(semi, plane, kind, floor);
     let mut probs = [0.0f32; DETECTOR_CHANNELS];
     for cy in 0..hc {
         for cx in 0..wc {
-            if !cell_probabilities(semi, plane, cy * wc + cx, kind, floor, &mut probs) {
+            let idx = cy * wc + cx;
+            if skip.as_ref().is_some_and(|s| s[idx]) {
                 continue;
             }
+            cell_probabilities(semi, plane, idx, kind, &mut probs);
             for dy in 0..CELL {
                 for dx in 0..CELL {
                     data[(cy * CELL + dy) * w + cx * CELL + dx] = probs[dy * CELL + dx];
@@ -73,30 +76,43 @@ pub fn decode_semi_above(
     })
 }
 
-/// The 65 probabilities of cell `idx` into `probs` (see [`decode_semi_above`]); false for a
-/// cell of logits skipped because none of its probabilities can exceed `floor`.
+/// The cells of logits none of whose probabilities can exceed `floor` (see
+/// [`decode_semi_above`]): the best of the 64 positions, a plane at a time (contiguous reads),
+/// against the dustbin. `None` (nothing skipped) for probabilities or `floor <= 0`.
+fn skipped_cells(semi: &[f32], plane: usize, kind: SemiKind, floor: f32) -> Option<Vec<bool>> {
+    if kind != SemiKind::Logits || floor <= 0.0 {
+        return None;
+    }
+    let mut best = vec![f32::NEG_INFINITY; plane];
+    for p in semi.chunks_exact(plane).take(DETECTOR_CHANNELS - 1) {
+        for (b, &v) in best.iter_mut().zip(p) {
+            *b = b.max(v);
+        }
+    }
+    let dustbin = &semi[(DETECTOR_CHANNELS - 1) * plane..];
+    // A margin of 1e-3 in the log against rounding in the softmax.
+    let limit = floor.ln() - 1e-3;
+    Some(
+        best.iter()
+            .zip(dustbin)
+            .map(|(&b, &d)| b - d < limit)
+            .collect(),
+    )
+}
+
+/// The 65 probabilities of cell `idx` into `probs` (see [`decode_semi_above`]).
 #[inline]
 fn cell_probabilities(
     semi: &[f32],
     plane: usize,
     idx: usize,
     kind: SemiKind,
-    floor: f32,
     probs: &mut [f32; DETECTOR_CHANNELS],
-) -> bool {
+) {
     for (c, p) in probs.iter_mut().enumerate() {
         *p = semi[c * plane + idx];
     }
     if kind == SemiKind::Logits {
-        let dustbin = probs[DETECTOR_CHANNELS - 1];
-        let best = probs[..DETECTOR_CHANNELS - 1]
-            .iter()
-            .copied()
-            .fold(f32::NEG_INFINITY, f32::max);
-        // A margin of 1e-3 in the log against rounding in the softmax.
-        if floor > 0.0 && best - dustbin < floor.ln() - 1e-3 {
-            return false;
-        }
         let m = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let mut sum = 0.0;
         for p in probs.iter_mut() {
@@ -107,7 +123,6 @@ fn cell_probabilities(
             *p /= sum;
         }
     }
-    true
 }
 
 /// [`decode_semi_above`] then [`candidates`] with `threshold = floor`, without the heatmap:
@@ -135,24 +150,7 @@ pub fn decode_candidates(
         return Some(out);
     }
     let (x_end, y_end) = (w - border, h - border);
-    // The test of `cell_probabilities` that skips a cell, for all cells at once: the best of
-    // the 64 positions a plane at a time (contiguous, vectorised reads) instead of 65 reads
-    // a plane apart per cell. A cell it skips, `cell_probabilities` would skip too (the same
-    // maximum and comparison), so the candidates are the same.
-    let skip: Option<Vec<bool>> = (kind == SemiKind::Logits && floor > 0.0).then(|| {
-        let mut best = vec![f32::NEG_INFINITY; plane];
-        for p in semi.chunks_exact(plane).take(DETECTOR_CHANNELS - 1) {
-            for (b, &v) in best.iter_mut().zip(p) {
-                *b = b.max(v);
-            }
-        }
-        let dustbin = &semi[(DETECTOR_CHANNELS - 1) * plane..];
-        let limit = floor.ln() - 1e-3;
-        best.iter()
-            .zip(dustbin)
-            .map(|(&b, &d)| b - d < limit)
-            .collect()
-    });
+    let skip = skipped_cells(semi, plane, kind, floor);
     let mut probs = [0.0f32; DETECTOR_CHANNELS];
     for cy in 0..hc {
         let y0 = cy * CELL;
@@ -165,11 +163,10 @@ pub fn decode_candidates(
                 continue;
             }
             let idx = cy * wc + cx;
-            if skip.as_ref().is_some_and(|s| s[idx])
-                || !cell_probabilities(semi, plane, idx, kind, floor, &mut probs)
-            {
+            if skip.as_ref().is_some_and(|s| s[idx]) {
                 continue;
             }
+            cell_probabilities(semi, plane, idx, kind, &mut probs);
             for dy in 0..CELL {
                 let y = y0 + dy;
                 if y < border || y >= y_end {

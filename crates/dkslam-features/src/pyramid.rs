@@ -66,18 +66,12 @@ impl ImageF32 {
         let mut tmp = vec![0.0f32; width * self.height];
         // Every output sample has the same number of taps (4 when shrinking, else 2): as
         // fixed arrays the sum unrolls (the same products added in the same order).
-        if !(horizontal::<4>(&self.data, self.width, &tx, width, &mut tmp)
-            || horizontal::<2>(&self.data, self.width, &tx, width, &mut tmp))
-        {
-            for (row_in, row_out) in self
-                .data
-                .chunks_exact(self.width)
-                .zip(tmp.chunks_exact_mut(width))
-            {
-                for (o, taps) in row_out.iter_mut().zip(&tx) {
-                    *o = taps.iter().map(|&(i, w)| row_in[i] * w).sum();
-                }
-            }
+        if let Some(t) = fixed::<4>(&tx) {
+            horizontal(&self.data, self.width, &t, width, &mut tmp);
+        } else if let Some(t) = fixed::<2>(&tx) {
+            horizontal(&self.data, self.width, &t, width, &mut tmp);
+        } else {
+            horizontal(&self.data, self.width, &tx, width, &mut tmp);
         }
         let mut data = vec![0.0f32; width * height];
         for (row_out, taps) in data.chunks_exact_mut(width).zip(&ty) {
@@ -96,31 +90,30 @@ impl ImageF32 {
     }
 }
 
-/// The horizontal pass of [`Image::resized`] when every sample has `N` taps; false (nothing
-/// written) otherwise.
-fn horizontal<const N: usize>(
+/// The taps as arrays of `N`, when every sample has `N`.
+fn fixed<const N: usize>(taps: &[Vec<(usize, f32)>]) -> Option<Vec<[(usize, f32); N]>> {
+    taps.iter()
+        .map(|t| <[(usize, f32); N]>::try_from(t.as_slice()).ok())
+        .collect()
+}
+
+/// The horizontal pass of [`Image::resized`]: each row of `data` (`in_width` wide) resampled
+/// through `taps` into a row of `tmp` (`out_width` wide).
+fn horizontal<T: AsRef<[(usize, f32)]>>(
     data: &[f32],
     in_width: usize,
-    taps: &[Vec<(usize, f32)>],
+    taps: &[T],
     out_width: usize,
     tmp: &mut [f32],
-) -> bool {
-    let Ok(fixed) = taps
-        .iter()
-        .map(|t| <[(usize, f32); N]>::try_from(t.as_slice()))
-        .collect::<Result<Vec<_>, _>>()
-    else {
-        return false;
-    };
+) {
     for (row_in, row_out) in data
         .chunks_exact(in_width)
         .zip(tmp.chunks_exact_mut(out_width))
     {
-        for (o, taps) in row_out.iter_mut().zip(&fixed) {
-            *o = taps.iter().map(|&(i, w)| row_in[i] * w).sum();
+        for (o, taps) in row_out.iter_mut().zip(taps) {
+            *o = taps.as_ref().iter().map(|&(i, w)| row_in[i] * w).sum();
         }
     }
-    true
 }
 
 /// Taps `(input index, weight)` of each output sample along one axis: one bilinear sample at the
@@ -228,18 +221,15 @@ mod tests {
             let s = w as f32 / ow as f32;
             let tx = resample_taps(ow, w, s, s > 1.0);
             assert!(tx.iter().all(|t| t.len() == taps));
+            assert!(fixed::<3>(&tx).is_none());
             let mut generic = vec![0.0f32; ow * h];
-            for (row_in, row_out) in data.chunks_exact(w).zip(generic.chunks_exact_mut(ow)) {
-                for (o, t) in row_out.iter_mut().zip(&tx) {
-                    *o = t.iter().map(|&(i, wt)| row_in[i] * wt).sum();
-                }
+            horizontal(&data, w, &tx, ow, &mut generic);
+            let mut unrolled = vec![0.0f32; ow * h];
+            match taps {
+                4 => horizontal(&data, w, &fixed::<4>(&tx).unwrap(), ow, &mut unrolled),
+                _ => horizontal(&data, w, &fixed::<2>(&tx).unwrap(), ow, &mut unrolled),
             }
-            let mut fixed = vec![0.0f32; ow * h];
-            assert!(!horizontal::<3>(&data, w, &tx, ow, &mut fixed));
-            let done = horizontal::<4>(&data, w, &tx, ow, &mut fixed)
-                || horizontal::<2>(&data, w, &tx, ow, &mut fixed);
-            assert!(done);
-            assert!(fixed
+            assert!(unrolled
                 .iter()
                 .zip(&generic)
                 .all(|(a, b)| a.to_bits() == b.to_bits()));
