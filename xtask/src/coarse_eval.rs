@@ -93,6 +93,16 @@ fn parse_rows(path: &Path) -> Result<Vec<CoarseRow>> {
     Ok(rows)
 }
 
+/// `x` to three decimals, or `-` where there is no value (NaN: no run had an ATE, no frame
+/// had both errors).
+fn three(x: f64) -> String {
+    if x.is_nan() {
+        "-".into()
+    } else {
+        format!("{x:.3}")
+    }
+}
+
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -274,19 +284,19 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
                             .filter(|r| r.seed == *seed)
                             .filter_map(|r| r.ate)
                             .collect();
-                        format!("{:.3}", median(&mut v))
+                        three(median(&mut v))
                     })
                     .collect();
                 let worst = ates.iter().copied().fold(f64::NAN, f64::max);
                 writeln!(
                     cases,
-                    "| {seq} | {extractor} | {} | {} | {tracked} / {frames} ({:.1} %) | {:.3} | {} | {:.3} | {without} |",
+                    "| {seq} | {extractor} | {} | {} | {tracked} / {frames} ({:.1} %) | {} | {} | {} | {without} |",
                     if coarse { "on" } else { "off" },
                     results.len(),
                     100.0 * tracked as f64 / frames.max(1) as f64,
-                    median(&mut ates),
+                    three(median(&mut ates)),
                     per_seed.join(" / "),
-                    worst,
+                    three(worst),
                 )?;
             }
             // The stage's own record.
@@ -302,7 +312,7 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
                 .collect();
             let pick = |f: &dyn Fn(&CoarseRow) -> f64| {
                 let mut v: Vec<f64> = both.iter().map(|r| f(r)).collect();
-                median(&mut v)
+                three(median(&mut v))
             };
             let step = |r: &CoarseRow| r.motion.map_or(1.0, |m| m.1.max(1e-6));
             let worse_n = both.iter().filter(|r| worse(r)).count();
@@ -313,7 +323,7 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
                 .collect();
             writeln!(
                 stage,
-                "| {seq} | {extractor} | {} | {used} ({:.0} %) | {} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {worse_n} of {} ({:.0} %) |",
+                "| {seq} | {extractor} | {} | {used} ({:.0} %) | {} | {} / {} | {} / {} | {} | {worse_n} of {} ({:.0} %) |",
                 rows.len(),
                 100.0 * used as f64 / rows.len().max(1) as f64,
                 if verdicts.is_empty() {
@@ -329,7 +339,7 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
                 pick(&|r| r.pred_error.map_or(f64::NAN, |e| e.0)),
                 pick(&|r| r.error.map_or(f64::NAN, |e| e.1) / step(r)),
                 pick(&|r| r.pred_error.map_or(f64::NAN, |e| e.1) / step(r)),
-                median(&mut ratio),
+                three(median(&mut ratio)),
                 both.len(),
                 100.0 * worse_n as f64 / both.len().max(1) as f64,
             )?;
@@ -383,4 +393,16 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
     print!("{md}");
     eprintln!("wrote {}", path.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{median, three};
+
+    #[test]
+    fn a_missing_median_prints_as_a_dash() {
+        assert_eq!(three(median(&mut [])), "-");
+        assert_eq!(three(median(&mut [0.2, 0.1, 0.4])), "0.200");
+        assert_eq!(three(median(&mut [0.1, 0.2])), "0.150");
+    }
 }

@@ -403,7 +403,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         .min(data.len());
     let n = end - first;
     eprintln!(
-        "dkslam: {} ({n} frames, {}x{}), extractor {}, loop closing {}, {} mode{}",
+        "dkslam: {} ({n} frames, {}x{}), extractor {}, loop closing {}, {} mode{}{}",
         data.name(),
         camera.width,
         camera.height,
@@ -420,6 +420,12 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
             " (local BA on a mapping thread)"
         } else {
             ""
+        },
+        match cfg.extractor.extraction_workers() {
+            w if w > 1 && cfg.threading.mode() == dkslam::Mode::Async => {
+                format!(", {w} extraction workers")
+            }
+            _ => String::new(),
         }
     );
     let timings_path = out.join("timings.csv");
@@ -692,6 +698,11 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "mode": cfg.threading.mode().name(),
         "local_ba_thread": local_ba_thread,
         "mapping_thread": concurrent_mapping,
+        "extraction_workers": if cfg.threading.mode() == dkslam::Mode::Async {
+            cfg.extractor.extraction_workers()
+        } else {
+            1
+        },
         "frames": n,
         "tracked": tracked,
         "bad_frames_skipped": skipped,

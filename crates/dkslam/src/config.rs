@@ -220,6 +220,9 @@ impl Mode {
     }
 }
 
+/// The most extraction workers ([`ExtractorSettings::workers`]).
+pub const MAX_EXTRACTION_WORKERS: usize = 16;
+
 /// Keypoint extraction.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -237,6 +240,14 @@ pub struct ExtractorSettings {
     pub scale_factor: f32,
     /// Extraction threads (default 1; the other core runs mapping in async mode).
     pub threads: usize,
+    /// Async mode: extraction workers, each with its own copy of the extractor (and its
+    /// `threads`) on a thread of its own; consecutive frames go to the workers in turn and
+    /// their features reach tracking in frame order, so the results are those of one worker.
+    /// 0 (the default) picks: 2 for `learned` on a machine with two cores or more, where
+    /// extraction is the slower stage (KITTI snippet, 2 cores: 7.6-8.3 -> 10.8-12.4 frames/s
+    /// in float), else 1 (ORB: no gain, tracking is then as slow as extraction);
+    /// `docs/benchmarks.md`, "Extraction workers". Sync mode always uses one.
+    pub workers: usize,
     /// `learned`: the detector's probability threshold (default 0.015, SuperPoint's).
     pub threshold: f32,
     /// `learned`: the fallback threshold for pyramid levels where fewer keypoints than their
@@ -257,6 +268,7 @@ impl Default for ExtractorSettings {
             levels: 8,
             scale_factor: 1.2,
             threads: 1,
+            workers: 0,
             threshold: 0.015,
             min_threshold: 0.005,
         }
@@ -264,6 +276,21 @@ impl Default for ExtractorSettings {
 }
 
 impl ExtractorSettings {
+    /// The extraction workers of an async run: [`Self::workers`], or what 0 picks.
+    pub fn extraction_workers(&self) -> usize {
+        match self.workers {
+            0 => {
+                let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+                if self.kind == ExtractorKind::Learned && cores >= 2 {
+                    2
+                } else {
+                    1
+                }
+            }
+            n => n,
+        }
+    }
+
     /// The extractor configuration for images of `width x height`.
     pub fn extractor_config(&self, width: u32, height: u32) -> ExtractorConfig {
         let pixels = u64::from(width) * u64::from(height);
@@ -336,6 +363,12 @@ impl SlamConfig {
         }
         if e.threads == 0 {
             return Err(SlamError::Config("`extractor.threads` must be >= 1".into()));
+        }
+        if e.workers > MAX_EXTRACTION_WORKERS {
+            return Err(SlamError::Config(format!(
+                "`extractor.workers` is {} (expected 0 to pick, or 1 to {MAX_EXTRACTION_WORKERS})",
+                e.workers
+            )));
         }
         if !(0.0..1.0).contains(&e.threshold) {
             return Err(SlamError::Config(format!(

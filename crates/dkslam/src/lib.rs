@@ -67,7 +67,7 @@ mod slam;
 
 pub use config::{
     ExtractorKind, ExtractorSettings, LocalMapping, Mode, SlamConfig, Threading,
-    SLAM_CONFIG_VERSION,
+    MAX_EXTRACTION_WORKERS, SLAM_CONFIG_VERSION,
 };
 pub use dkslam_track::{
     ArchivedMap, CoarseReport, CoarseVerdict, FrameReport, PoseDifference, StageTimes,

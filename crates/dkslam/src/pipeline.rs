@@ -11,7 +11,10 @@
 //! ```
 //!
 //! Extraction and tracking of consecutive frames overlap, so the rate is set by the slower of
-//! the two instead of their sum. By default local mapping (triangulation, fusion, culling)
+//! the two instead of their sum. With [`crate::ExtractorSettings::workers`] above 1 there are
+//! that many extraction threads, each with its own extractor, taking the frames in turn (and
+//! tracking takes their features in the same turn, so in frame order): the rate is then set by
+//! tracking or by the extraction time over the workers, as far as the cores allow. By default local mapping (triangulation, fusion, culling)
 //! stays on the tracking thread, between frames; its local BA stays there too unless
 //! [`crate::SlamConfig::local_ba_thread`] is set, which solves it on a mapping thread
 //! ([`dkslam_track::Tracker::set_local_ba_thread`]) and writes it back before the next frame
@@ -45,10 +48,13 @@ use dkslam_map::{map_ba_options, BaExportOptions, BaImportReport, BaSelection, B
 use dkslam_track::LostReason;
 use image::GrayImage;
 
-use crate::slam::{extract, Core, Extracted, FrameOutcome, InputCheck, Slam, SlamError};
+use crate::slam::{
+    build_extractor, extract, Core, Extracted, FrameOutcome, InputCheck, Slam, SlamError,
+};
 use crate::{LocalMapping, SlamConfig};
 
-/// Frames waiting for extraction, and extracted frames waiting for tracking.
+/// Frames waiting for each extraction worker, and extracted frames of each waiting for
+/// tracking.
 pub const QUEUE_FRAMES: usize = 2;
 
 /// Exports a global BA of `map` (the `epoch`-th map) and hands it to `worker`.
@@ -114,7 +120,8 @@ enum Job {
 }
 
 /// The SLAM system in async mode: [`AsyncSlam::submit`] hands an image over and returns at
-/// once (it blocks only while [`QUEUE_FRAMES`] images wait for extraction); the outcomes come
+/// once (it blocks only while [`QUEUE_FRAMES`] images wait for the extraction worker whose turn
+/// it is); the outcomes come
 /// back in frame order through [`AsyncSlam::try_recv`] / [`AsyncSlam::recv`];
 /// [`AsyncSlam::finish`] waits for the rest and gives back the [`Slam`] (trajectory, map,
 /// save). Observers added to the [`Slam`] before [`AsyncSlam::from_slam`] run on the tracking
@@ -137,9 +144,12 @@ enum Job {
 pub struct AsyncSlam {
     input: InputCheck,
     extractor_name: String,
-    images: Option<SyncSender<Input>>,
+    /// One queue per extraction worker ([`crate::ExtractorSettings::workers`]).
+    images: Option<Vec<SyncSender<Input>>>,
+    /// The worker that takes the next frame.
+    next_worker: usize,
     outcomes: Receiver<crate::Result<FrameOutcome>>,
-    extraction: Option<JoinHandle<Box<dyn FeatureExtractor>>>,
+    extraction: Vec<JoinHandle<Box<dyn FeatureExtractor>>>,
     tracking: Option<JoinHandle<Core>>,
     pending: usize,
     /// Frames [`AsyncSlam::try_submit`] dropped since the last frame handed over.
@@ -170,7 +180,17 @@ impl AsyncSlam {
     /// [`SlamError::Pipeline`] when a thread cannot be started.
     pub fn from_slam(slam: Slam) -> crate::Result<Self> {
         let extractor_name = slam.extractor_name();
-        let (input, mut extractor, mut core) = slam.into_parts();
+        let (input, extractor, mut core) = slam.into_parts();
+        // One extractor per worker: the Slam's, and copies built from the configuration.
+        let workers = core.config.extractor.extraction_workers();
+        let mut extractors = vec![extractor];
+        for _ in 1..workers {
+            let ex_config = core
+                .config
+                .extractor
+                .extractor_config(core.camera.width, core.camera.height);
+            extractors.push(build_extractor(&core.config, ex_config)?);
+        }
         if core.config.loop_closing.enabled && core.config.loop_closing.global_ba {
             core.run_global_ba_on_a_thread()?;
         }
@@ -184,40 +204,30 @@ impl AsyncSlam {
             LocalMapping::LocalBaThread => core.run_local_ba_on_a_thread()?,
             LocalMapping::MappingThread => core.run_local_mapping_on_a_thread()?,
         }
-        let (images, image_rx) = mpsc::sync_channel::<Input>(QUEUE_FRAMES);
-        let (features, feature_rx) = mpsc::sync_channel::<crate::Result<Work>>(QUEUE_FRAMES);
-        let (outcome_tx, outcomes) = mpsc::channel();
         let spawn_error = |what: &str, e: std::io::Error| {
             SlamError::Pipeline(format!("cannot start the {what} thread: {e}"))
         };
-        let extraction = dkslam_base::thread::spawn("extract", move || {
-            for input in image_rx {
-                let Input {
-                    index,
-                    timestamp_ns,
-                    submitted,
-                    dropped,
-                    item,
-                } = input;
-                let job = match item {
-                    Item::Image(image) => extract(extractor.as_mut(), index, &image, timestamp_ns)
-                        .map(|mut e| {
-                            e.submitted = submitted;
-                            Job::Frame(e)
-                        }),
-                    Item::Skip(reason) => Ok(Job::Skip(timestamp_ns, reason)),
-                };
-                let e = job.map(|job| Work { dropped, job });
-                let failed = e.is_err();
-                if features.send(e).is_err() || failed {
-                    break;
-                }
-            }
-            extractor
-        })
-        .map_err(|e| spawn_error("extraction", e))?;
+        let (mut images, mut feature_rxs, mut extraction) = (vec![], vec![], vec![]);
+        for (k, extractor) in extractors.into_iter().enumerate() {
+            let (image_tx, image_rx) = mpsc::sync_channel::<Input>(QUEUE_FRAMES);
+            let (features, feature_rx) = mpsc::sync_channel::<crate::Result<Work>>(QUEUE_FRAMES);
+            let name = if workers == 1 {
+                "extract".to_string()
+            } else {
+                format!("extract-{k}")
+            };
+            let handle = dkslam_base::thread::spawn(&name, move || {
+                extraction_worker(extractor, &image_rx, &features)
+            })
+            .map_err(|e| spawn_error("extraction", e))?;
+            images.push(image_tx);
+            feature_rxs.push(feature_rx);
+            extraction.push(handle);
+        }
+        let (outcome_tx, outcomes) = mpsc::channel();
         let tracking = dkslam_base::thread::spawn("track", move || {
-            for e in feature_rx {
+            // The workers took the frames in turn; take their features in the same turn.
+            for e in feature_rxs.iter().cycle().map_while(|rx| rx.recv().ok()) {
                 let out = e.and_then(|w| {
                     // The frames dropped before this one come out first, in their order.
                     for t in w.dropped {
@@ -240,8 +250,9 @@ impl AsyncSlam {
             input,
             extractor_name,
             images: Some(images),
+            next_worker: 0,
             outcomes,
-            extraction: Some(extraction),
+            extraction,
             tracking: Some(tracking),
             pending: 0,
             dropped: Vec::new(),
@@ -292,7 +303,7 @@ impl AsyncSlam {
 
     /// Hands one image over if the pipeline can take it now, without waiting: for a live
     /// camera that must not be held up. When [`QUEUE_FRAMES`] images already wait for
-    /// extraction, the frame is dropped instead and `Ok(false)` says so; it keeps its index and
+    /// the extraction worker whose turn it is, the frame is dropped instead and `Ok(false)` says so; it keeps its index and
     /// its place in the trajectory, and its outcome comes back in order, untracked, with
     /// [`LostReason::Dropped`]. Nothing is dropped silently, and the queues stay bounded.
     /// [`FrameOutcome::latency`] shows how long the frames that were taken waited.
@@ -316,10 +327,11 @@ impl AsyncSlam {
     ) -> crate::Result<bool> {
         let stopped =
             || SlamError::Pipeline("the pipeline stopped; recv or finish gives the reason".into());
-        let sender = self
+        let senders = self
             .images
             .as_ref()
             .ok_or_else(|| SlamError::Pipeline("finished".into()))?;
+        let sender = &senders[self.next_worker];
         let mut check = self.input;
         let input = Input {
             index: admit(&mut check)?,
@@ -344,6 +356,9 @@ impl AsyncSlam {
         };
         self.input = check;
         self.pending += 1;
+        if taken {
+            self.next_worker = (self.next_worker + 1) % senders.len();
+        }
         Ok(taken)
     }
 
@@ -378,10 +393,10 @@ impl AsyncSlam {
     /// The first error among those outcomes; [`SlamError::Pipeline`] when a thread panicked.
     pub fn finish(mut self) -> crate::Result<(Slam, Vec<FrameOutcome>)> {
         // Frames dropped after the last one taken still get their outcome.
-        if let Some(sender) = self.images.as_ref() {
+        if let Some(senders) = self.images.as_ref() {
             let dropped = std::mem::take(&mut self.dropped);
             if let Some((&last, before)) = dropped.split_last() {
-                let _ = sender.send(Input {
+                let _ = senders[self.next_worker].send(Input {
                     index: usize::MAX,
                     timestamp_ns: last,
                     submitted: Instant::now(),
@@ -401,12 +416,16 @@ impl AsyncSlam {
                 }
             }
         }
-        let extractor = join(self.extraction.take(), "extraction")?;
+        let mut extractors = Vec::new();
+        for handle in std::mem::take(&mut self.extraction) {
+            extractors.extend(join(Some(handle), "extraction")?);
+        }
         let core = join(self.tracking.take(), "tracking")?;
         if let Some(e) = first_error {
             return Err(e);
         }
-        let (Some(extractor), Some(mut core)) = (extractor, core) else {
+        // The first worker's extractor is the Slam's own; the copies go.
+        let (Some(extractor), Some(mut core)) = (extractors.into_iter().next(), core) else {
             return Err(SlamError::Pipeline("finished twice".into()));
         };
         if let Some(r) = core.finish_threads()? {
@@ -414,6 +433,40 @@ impl AsyncSlam {
         }
         Ok((Slam::from_parts(self.input, extractor, core), rest))
     }
+}
+
+/// An extraction worker: extracts the frames of `images` in their order and sends each
+/// result on; stops at the first error (sent on) or when either side has gone. Returns its
+/// extractor.
+fn extraction_worker(
+    mut extractor: Box<dyn FeatureExtractor>,
+    images: &Receiver<Input>,
+    features: &SyncSender<crate::Result<Work>>,
+) -> Box<dyn FeatureExtractor> {
+    for input in images {
+        let Input {
+            index,
+            timestamp_ns,
+            submitted,
+            dropped,
+            item,
+        } = input;
+        let job = match item {
+            Item::Image(image) => {
+                extract(extractor.as_mut(), index, &image, timestamp_ns).map(|mut e| {
+                    e.submitted = submitted;
+                    Job::Frame(e)
+                })
+            }
+            Item::Skip(reason) => Ok(Job::Skip(timestamp_ns, reason)),
+        };
+        let e = job.map(|job| Work { dropped, job });
+        let failed = e.is_err();
+        if features.send(e).is_err() || failed {
+            break;
+        }
+    }
+    extractor
 }
 
 /// Waits for a pipeline thread, if it was started; a panic becomes [`SlamError::Pipeline`]

@@ -464,7 +464,7 @@ fn same_kind(a: &TrackingState, b: &TrackingState) -> bool {
 }
 
 /// The extractor a configuration names.
-fn build_extractor(
+pub(crate) fn build_extractor(
     config: &SlamConfig,
     ex_config: dkslam_features::ExtractorConfig,
 ) -> crate::Result<Box<dyn FeatureExtractor>> {

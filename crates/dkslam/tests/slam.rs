@@ -545,3 +545,51 @@ fn try_submit_drops_frames_when_the_pipeline_is_busy_and_says_so() {
         assert_eq!(trajectory.len(), seq.len() - from);
     }
 }
+
+#[test]
+fn extraction_workers_take_the_frames_in_turn_and_give_the_sync_results() {
+    let seq = sequence(40);
+    let (sync, sync_out) = run(&seq);
+    let mut config = SlamConfig::default();
+    config.extractor.workers = 3;
+    let mut slam = dkslam::AsyncSlam::new(config.clone(), seq.camera).expect("async");
+    let textures = seq.textures();
+    let mut renderer = seq.renderer(&textures);
+    let mut outcomes = submit_all(&mut slam, &seq, &mut renderer);
+    let (slam, rest) = slam.finish().expect("finish");
+    outcomes.extend(rest);
+    assert_eq!(outcomes.len(), seq.len());
+    for (a, s) in outcomes.iter().zip(&sync_out) {
+        assert_eq!(a.report.index, s.report.index);
+        assert_eq!(a.report.world_from_cam, s.report.world_from_cam);
+        assert_eq!(a.report.keyframe, s.report.keyframe);
+    }
+    assert_eq!(slam.trajectory(), sync.trajectory());
+    assert_eq!(slam.map().num_landmarks(), sync.map().num_landmarks());
+
+    // A flood into two workers: every frame comes out once, in order, dropped ones marked.
+    config.extractor.workers = 2;
+    let images: Vec<_> = (0..seq.len())
+        .map(|i| seq.render_frame(&mut renderer, i))
+        .collect();
+    let mut flood = dkslam::AsyncSlam::new(config.clone(), seq.camera).expect("async");
+    let mut taken = Vec::new();
+    for (i, image) in images.into_iter().enumerate() {
+        taken.push(flood.try_submit(image, seq.timestamps_ns[i]).unwrap());
+    }
+    let (_, outcomes) = flood.finish().unwrap();
+    assert!(taken.iter().any(|t| !*t), "a flood must drop some");
+    assert_eq!(outcomes.len(), seq.len());
+    for (i, o) in outcomes.iter().enumerate() {
+        assert_eq!(o.report.index, i);
+        let is_dropped = matches!(
+            o.report.state,
+            TrackingState::Lost(dkslam_track::LostReason::Dropped)
+        );
+        assert_eq!(is_dropped, !taken[i], "frame {i}");
+    }
+
+    config.extractor.workers = dkslam::MAX_EXTRACTION_WORKERS + 1;
+    let e = dkslam::AsyncSlam::new(config, seq.camera).unwrap_err();
+    assert!(e.to_string().contains("extractor.workers"), "{e}");
+}

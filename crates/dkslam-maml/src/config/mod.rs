@@ -158,10 +158,31 @@ pub struct ScheduleConfig {
     /// Keep this many most recent checkpoints (older ones are deleted).
     #[serde(default = "default_keep")]
     pub keep_checkpoints: usize,
+    /// Steps after which the learning rate is multiplied by `lr_gamma` (a step decay, as
+    /// PyTorch's `MultiStepLR`): the steps after milestone `m` run at `lr * lr_gamma^k`, `k` the
+    /// number of milestones at or below the step count. Increasing; empty (the default): a
+    /// constant rate. A run resumed from a checkpoint follows the same schedule.
+    #[serde(default)]
+    pub lr_milestones: Vec<usize>,
+    /// The factor of each milestone, in (0, 1].
+    #[serde(default = "default_gamma")]
+    pub lr_gamma: f64,
 }
 
 fn default_keep() -> usize {
     3
+}
+
+fn default_gamma() -> f64 {
+    0.1
+}
+
+impl ScheduleConfig {
+    /// The (outer) learning rate of the step that follows `done` completed steps.
+    pub fn lr_at(&self, done: usize) -> f64 {
+        let k = self.lr_milestones.iter().filter(|&&m| m <= done).count();
+        self.lr * self.lr_gamma.powi(k as i32)
+    }
 }
 
 /// The loss weights (eqs. 8-9).
@@ -588,6 +609,18 @@ impl TrainConfig {
                     return Err(bad(
                         "schedule.lr",
                         format!("{} is not a positive rate", s.lr),
+                    ));
+                }
+                if !(s.lr_gamma > 0.0 && s.lr_gamma <= 1.0) {
+                    return Err(bad(
+                        "schedule.lr_gamma",
+                        format!("{} is not in (0, 1]", s.lr_gamma),
+                    ));
+                }
+                if let Some(w) = s.lr_milestones.windows(2).find(|w| w[0] >= w[1]) {
+                    return Err(bad(
+                        "schedule.lr_milestones",
+                        format!("must increase, but {} comes before {}", w[0], w[1]),
                     ));
                 }
                 if s.checkpoint_every == 0 || s.log_every == 0 || s.keep_checkpoints == 0 {

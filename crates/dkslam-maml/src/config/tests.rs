@@ -127,3 +127,34 @@ fn relative_paths_follow_the_config_file() {
     let (dir, c) = load_written(&detector(), "c.toml");
     assert_eq!(c.output, dir.path().join("runs/t"));
 }
+
+#[test]
+fn the_learning_rate_decays_after_each_milestone() {
+    let c = TrainConfig::parse(&detector(), Path::new("t.toml")).unwrap();
+    let s = c.schedule.unwrap();
+    assert!(s.lr_milestones.is_empty());
+    assert_eq!((s.lr_at(0), s.lr_at(10_000)), (0.001, 0.001));
+    let text = detector().replace("log_every = 1", "log_every = 1\nlr_milestones = [4, 8]");
+    let s = TrainConfig::parse(&text, Path::new("t.toml"))
+        .unwrap()
+        .schedule
+        .unwrap();
+    let rates: Vec<f64> = (0..10).map(|d| s.lr_at(d)).collect();
+    for (d, r) in rates.iter().enumerate() {
+        let want = match d {
+            0..=3 => 1e-3,
+            4..=7 => 1e-4,
+            _ => 1e-5,
+        };
+        assert!((r - want).abs() < 1e-12, "after {d} steps: {r}");
+    }
+    let cases: [(&str, &[&str]); 3] = [
+        ("lr_milestones = [8, 4]", &["schedule.lr_milestones", "8"]),
+        ("lr_gamma = 0", &["schedule.lr_gamma"]),
+        ("lr_gamma = 1.5", &["schedule.lr_gamma", "1.5"]),
+    ];
+    for (extra, names) in cases {
+        let text = detector().replace("log_every = 1", &format!("log_every = 1\n{extra}"));
+        assert_parse_error(&text, "t.toml", names);
+    }
+}

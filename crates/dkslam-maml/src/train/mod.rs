@@ -407,6 +407,8 @@ impl Trainer {
                 checkpoint_every: 1,
                 log_every: 1,
                 keep_checkpoints: 1,
+                lr_milestones: Vec::new(),
+                lr_gamma: 1.0,
             })
     }
 
@@ -488,6 +490,7 @@ impl Trainer {
     /// query sets for MAML).
     fn one_step(&mut self) -> LossTerms {
         let s = self.schedule();
+        let lr = s.lr_at(self.step);
         let loss_cfg = self.cfg.loss.clone();
         let dparams = DescriptorLossParams {
             margin: loss_cfg.margin,
@@ -516,7 +519,7 @@ impl Trainer {
                     .collect();
                 let device = self.device.clone();
                 let model = self.model.clone();
-                let (model, terms) = plain_step(model, &mut self.optim, s.lr, &(batch, labels), {
+                let (model, terms) = plain_step(model, &mut self.optim, lr, &(batch, labels), {
                     move |m: &KeypointNet, (batch, labels): &(Vec<Labelled>, Vec<Vec<u32>>)| {
                         let maps: Vec<&Map> = batch.iter().map(|b| &b.image).collect();
                         let (semi, _) = m.forward(data::stack(&maps, &device));
@@ -558,7 +561,7 @@ impl Trainer {
                     None => {
                         let model = self.model.clone();
                         let (model, terms) =
-                            plain_step(model, &mut self.optim, s.lr, &pairs, |m, b| loss(m, b));
+                            plain_step(model, &mut self.optim, lr, &pairs, |m, b| loss(m, b));
                         self.model = model;
                         terms
                     }
@@ -583,7 +586,7 @@ impl Trainer {
                             model,
                             theta_a,
                             &mut self.optim,
-                            s.lr,
+                            lr,
                             &inner,
                             &tasks,
                             |m, b: &&[_]| loss(m, b),
