@@ -60,6 +60,16 @@ impl<const W: usize> DescriptorBits for [u64; W] {
 
     fn from_signs(v: &[f32]) -> Self {
         let mut d = [0u64; W];
+        if v.len() >= Self::BITS {
+            // A word at a time (the compiler vectorises the compares); the same bits.
+            for (word, chunk) in d.iter_mut().zip(v.chunks_exact(64)) {
+                *word = chunk
+                    .iter()
+                    .enumerate()
+                    .fold(0, |b, (j, &x)| b | (u64::from(x >= 0.0) << j));
+            }
+            return d;
+        }
         for i in 0..Self::BITS {
             let x = v.get(i).copied().unwrap_or(0.0);
             if x >= 0.0 {
@@ -103,5 +113,29 @@ mod tests {
             .all(|w| *w == u64::MAX));
         assert_eq!(d.to_bytes().len(), 32);
         assert_eq!(d.to_bytes()[..8], d[0].to_le_bytes());
+    }
+
+    #[test]
+    fn word_at_a_time_signs_are_the_bit_rule() {
+        // Full-length input (the word-at-a-time path), with -0.0 and NaN among the values.
+        let v: Vec<f32> = (0..300)
+            .map(|i| match i % 7 {
+                0 => -0.0,
+                1 => f32::NAN,
+                2 => -1e-30,
+                3 => 0.0,
+                k => (k as f32 - 4.5) * (i as f32),
+            })
+            .collect();
+        let d = Descriptor256::from_signs(&v);
+        for (i, x) in v.iter().enumerate().take(256) {
+            assert_eq!(d.bit(i), *x >= 0.0, "bit {i} of {x}");
+        }
+        // A short input: the missing values count as 0.0 (positive).
+        let short = Descriptor256::from_signs(&v[..100]);
+        for i in 0..256 {
+            let want = v.get(i).filter(|_| i < 100).is_none_or(|x| *x >= 0.0);
+            assert_eq!(short.bit(i), want, "bit {i}");
+        }
     }
 }

@@ -35,12 +35,27 @@ pub fn describe(
     wc: usize,
     points: &[(f32, f32)],
 ) -> (Vec<f32>, Vec<Descriptor256>) {
+    let (mut floats, mut bins) = (Vec::new(), Vec::new());
+    describe_into(desc, hc, wc, points, &mut floats, &mut bins);
+    (floats, bins)
+}
+
+/// [`describe`], appending to `floats` (`DESCRIPTOR_DIM` values a point) and `bins`.
+pub fn describe_into(
+    desc: &[f32],
+    hc: usize,
+    wc: usize,
+    points: &[(f32, f32)],
+    floats: &mut Vec<f32>,
+    bins: &mut Vec<Descriptor256>,
+) {
     let plane = hc * wc;
-    let mut floats = vec![0.0f32; points.len() * DESCRIPTOR_DIM];
+    let base = floats.len();
+    floats.resize(base + points.len() * DESCRIPTOR_DIM, 0.0);
+    let rows = &mut floats[base..];
     if points.is_empty() || plane == 0 || desc.len() < DESCRIPTOR_DIM * plane {
         // What `sample_descriptor` does for each point (it panics on a short map too).
-        for (i, &(x, y)) in points.iter().enumerate() {
-            let out = &mut floats[i * DESCRIPTOR_DIM..(i + 1) * DESCRIPTOR_DIM];
+        for (out, &(x, y)) in rows.chunks_exact_mut(DESCRIPTOR_DIM).zip(points) {
             sample_descriptor(desc, DESCRIPTOR_DIM, hc, wc, x, y, out);
         }
     } else {
@@ -53,20 +68,32 @@ pub fn describe(
         // reads jump around a plane that is not in cache yet, and wait on memory).
         let mut order: Vec<u32> = (0..taps.len() as u32).collect();
         order.sort_unstable_by_key(|&i| taps[i as usize].index[0]);
+        // Each point's sum of squares grows with its channels, in channel order: the sum
+        // `l2_normalize` forms, term by term, but the points' sums are independent (no chain
+        // of 256 dependent adds per point).
+        let mut squares = vec![0.0f32; points.len()];
         for (c, p) in desc.chunks_exact(plane).take(DESCRIPTOR_DIM).enumerate() {
             for &i in &order {
-                floats[i as usize * DESCRIPTOR_DIM + c] = taps[i as usize].sample(p);
+                let i = i as usize;
+                let v = taps[i].sample(p);
+                rows[i * DESCRIPTOR_DIM + c] = v;
+                squares[i] += v * v;
             }
         }
-        for out in floats.chunks_exact_mut(DESCRIPTOR_DIM) {
-            l2_normalize(out);
+        for (out, &sq) in rows.chunks_exact_mut(DESCRIPTOR_DIM).zip(&squares) {
+            let n = sq.sqrt();
+            if n > 0.0 {
+                for x in out {
+                    *x /= n;
+                }
+            }
         }
     }
-    let bins = floats
-        .chunks_exact(DESCRIPTOR_DIM)
-        .map(Descriptor256::from_signs)
-        .collect();
-    (floats, bins)
+    bins.extend(
+        floats[base..]
+            .chunks_exact(DESCRIPTOR_DIM)
+            .map(Descriptor256::from_signs),
+    );
 }
 
 /// The four cells and weights of a bilinear sample of the coarse map.

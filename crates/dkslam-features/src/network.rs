@@ -8,7 +8,7 @@ use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
 use ort::value::TensorRef;
 
-use crate::describe::describe;
+use crate::describe::describe_into;
 use crate::detect::{
     decode_candidates, distribute, nms, Candidate, SemiKind, CELL, DETECTOR_CHANNELS,
 };
@@ -302,6 +302,10 @@ impl NetworkExtractor {
             SemiKind::Probabilities
         };
         let mut out = Features::default();
+        // Room for every keypoint at once (no copies as the levels add theirs).
+        out.keypoints.reserve(cfg.max_keypoints);
+        out.descriptors.reserve(cfg.max_keypoints * DESCRIPTOR_DIM);
+        out.binary.reserve(cfg.max_keypoints);
         // Only probabilities above the lower of the two thresholds are read.
         let floor = cfg.threshold.min(cfg.min_threshold);
         for (level, (img, &scale)) in pyramid.levels.iter().zip(&pyramid.scales).enumerate() {
@@ -327,13 +331,11 @@ impl NetworkExtractor {
                 watch.lap("spread");
                 let pts: Vec<(f32, f32)> =
                     chosen.iter().map(|c| (c.x as f32, c.y as f32)).collect();
-                let (floats, bins) = describe(desc, hc, wc, &pts);
+                describe_into(desc, hc, wc, &pts, &mut out.descriptors, &mut out.binary);
                 for c in &chosen {
                     out.keypoints
                         .push(Keypoint::at_level(c.x, c.y, level, scale, c.score, None));
                 }
-                out.descriptors.extend(floats);
-                out.binary.extend(bins);
                 watch.lap("descriptors");
                 Ok(())
             })??;
