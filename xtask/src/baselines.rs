@@ -33,6 +33,9 @@ struct Case {
     /// Async mode with the local BA on a mapping thread (`dkslam run --local-ba-thread`).
     #[serde(default)]
     local_ba_thread: bool,
+    /// The learned extractor with the embedded model (`dkslam run --learned`).
+    #[serde(default)]
+    learned: bool,
     /// Measured: ATE after Sim(3) alignment, metres.
     ate_sim3_m: f64,
     /// Measured: fraction of frames tracked.
@@ -98,13 +101,15 @@ fn read(path: &Path) -> Result<Baselines> {
 pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result<()> {
     let b = read(file)?;
     let release = !cfg!(debug_assertions);
+    let selected = |c: &&Case| only.is_none_or(|o| c.name.contains(o));
+    if b.case.iter().filter(selected).any(|c| c.learned) {
+        // The learned extractor loads ONNX Runtime from the environment variable.
+        let lib = crate::ort_setup::ensure_onnxruntime(root)?;
+        std::env::set_var("ORT_DYLIB_PATH", &lib);
+    }
     let mut rows = Vec::new();
     let mut failures = Vec::new();
-    for c in b
-        .case
-        .iter()
-        .filter(|c| only.is_none_or(|o| c.name.contains(o)))
-    {
+    for c in b.case.iter().filter(selected) {
         let dataset = match &c.dataset {
             Some([kind, path]) => {
                 let p: PathBuf = root.join(path);
@@ -130,6 +135,7 @@ pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result
             no_loop: c.no_loop,
             async_mode: c.async_mode,
             local_ba_thread: c.local_ba_thread,
+            learned: c.learned,
             ..Default::default()
         })
         .with_context(|| format!("running case `{}`", c.name))?;
