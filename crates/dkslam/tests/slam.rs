@@ -499,6 +499,23 @@ fn a_bad_image_mid_run_is_refused_then_skipped_and_tracking_goes_on() {
     assert_eq!(async_slam.trajectory(), trajectory);
 }
 
+/// Every frame of a flood of `try_submit`s comes out once, in order; each dropped one (not
+/// `taken`) says so, and each taken one has waited.
+fn assert_flood_outcomes(outcomes: &[dkslam::FrameOutcome], taken: &[bool]) {
+    assert_eq!(outcomes.len(), taken.len());
+    for (i, o) in outcomes.iter().enumerate() {
+        assert_eq!(o.report.index, i);
+        let is_dropped = matches!(
+            o.report.state,
+            TrackingState::Lost(dkslam_track::LostReason::Dropped)
+        );
+        assert_eq!(is_dropped, !taken[i], "frame {i}");
+        if taken[i] {
+            assert!(o.latency > std::time::Duration::ZERO, "frame {i}");
+        }
+    }
+}
+
 #[test]
 fn try_submit_drops_frames_when_the_pipeline_is_busy_and_says_so() {
     let seq = sequence(30);
@@ -521,19 +538,7 @@ fn try_submit_drops_frames_when_the_pipeline_is_busy_and_says_so() {
         "30 frames at once into a queue of 2 must drop some"
     );
     assert!(taken[0], "an idle pipeline takes the first frame");
-    // Every frame comes out once, in order; each dropped one says so.
-    assert_eq!(outcomes.len(), seq.len());
-    for (i, o) in outcomes.iter().enumerate() {
-        assert_eq!(o.report.index, i);
-        let is_dropped = matches!(
-            o.report.state,
-            TrackingState::Lost(dkslam_track::LostReason::Dropped)
-        );
-        assert_eq!(is_dropped, !taken[i], "frame {i}");
-        if taken[i] {
-            assert!(o.latency > std::time::Duration::ZERO, "frame {i}");
-        }
-    }
+    assert_flood_outcomes(&outcomes, &taken);
     // Once a map exists, the frames after its first keep their places (dropped ones too).
     let trajectory = slam.trajectory();
     if let Some(first) = trajectory.first() {
@@ -579,15 +584,7 @@ fn extraction_workers_take_the_frames_in_turn_and_give_the_sync_results() {
     }
     let (_, outcomes) = flood.finish().unwrap();
     assert!(taken.iter().any(|t| !*t), "a flood must drop some");
-    assert_eq!(outcomes.len(), seq.len());
-    for (i, o) in outcomes.iter().enumerate() {
-        assert_eq!(o.report.index, i);
-        let is_dropped = matches!(
-            o.report.state,
-            TrackingState::Lost(dkslam_track::LostReason::Dropped)
-        );
-        assert_eq!(is_dropped, !taken[i], "frame {i}");
-    }
+    assert_flood_outcomes(&outcomes, &taken);
 
     config.extractor.workers = dkslam::MAX_EXTRACTION_WORKERS + 1;
     let e = dkslam::AsyncSlam::new(config, seq.camera).unwrap_err();
