@@ -14,8 +14,10 @@
 //! the two instead of their sum. With [`crate::ExtractorSettings::workers`] above 1 there are
 //! that many extraction threads, each with its own extractor, taking the frames in turn (and
 //! tracking takes their features in the same turn, so in frame order): the rate is then set by
-//! tracking or by the extraction time over the workers, as far as the cores allow. By default local mapping (triangulation, fusion, culling)
-//! stays on the tracking thread, between frames; its local BA stays there too unless
+//! tracking or by the extraction time over the workers, as far as the cores allow.
+//!
+//! By default local mapping (triangulation, fusion, culling) stays on the tracking thread,
+//! between frames; its local BA stays there too unless
 //! [`crate::SlamConfig::local_ba_thread`] is set, which solves it on a mapping thread
 //! ([`dkslam_track::Tracker::set_local_ba_thread`]) and writes it back before the next frame
 //! is tracked. With [`crate::SlamConfig::mapping_thread`] the whole of local mapping runs on a
