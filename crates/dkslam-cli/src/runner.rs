@@ -318,6 +318,12 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
     }
     let concurrent_mapping = cfg.threading.local_mapping() == dkslam::LocalMapping::MappingThread;
     let local_ba_thread = cfg.threading.local_mapping() == dkslam::LocalMapping::LocalBaThread;
+    // Sync mode always extracts on the caller's thread.
+    let extraction_workers = if cfg.threading.mode() == dkslam::Mode::Async {
+        cfg.extractor.extraction_workers()
+    } else {
+        1
+    };
     // The camera of `--camera`, read first: every reader opens its folder with it.
     let user_camera = camera_file
         .as_ref()
@@ -421,11 +427,10 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         } else {
             ""
         },
-        match cfg.extractor.extraction_workers() {
-            w if w > 1 && cfg.threading.mode() == dkslam::Mode::Async => {
-                format!(", {w} extraction workers")
-            }
-            _ => String::new(),
+        if extraction_workers > 1 {
+            format!(", {extraction_workers} extraction workers")
+        } else {
+            String::new()
         }
     );
     let timings_path = out.join("timings.csv");
@@ -698,11 +703,7 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         "mode": cfg.threading.mode().name(),
         "local_ba_thread": local_ba_thread,
         "mapping_thread": concurrent_mapping,
-        "extraction_workers": if cfg.threading.mode() == dkslam::Mode::Async {
-            cfg.extractor.extraction_workers()
-        } else {
-            1
-        },
+        "extraction_workers": extraction_workers,
         "frames": n,
         "tracked": tracked,
         "bad_frames_skipped": skipped,

@@ -1,6 +1,8 @@
 //! Descriptors from the network's coarse descriptor map.
 
-use crate::descriptor::{l2_normalize, Descriptor256, DescriptorBits, DESCRIPTOR_DIM};
+use crate::descriptor::{
+    divide_by_norm, l2_normalize, Descriptor256, DescriptorBits, DESCRIPTOR_DIM,
+};
 use crate::detect::CELL;
 
 /// Samples the coarse descriptor map (`[dim, hc, wc]`, channel-major) at a level pixel
@@ -81,12 +83,7 @@ pub fn describe_into(
             }
         }
         for (out, &sq) in rows.chunks_exact_mut(DESCRIPTOR_DIM).zip(&squares) {
-            let n = sq.sqrt();
-            if n > 0.0 {
-                for x in out {
-                    *x /= n;
-                }
-            }
+            divide_by_norm(out, sq);
         }
     }
     bins.extend(

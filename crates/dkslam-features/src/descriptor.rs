@@ -8,7 +8,14 @@ pub const DESCRIPTOR_DIM: usize = 256;
 
 /// L2-normalises `v` in place; a zero vector stays zero.
 pub fn l2_normalize(v: &mut [f32]) {
-    let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let squares = v.iter().map(|x| x * x).sum::<f32>();
+    divide_by_norm(v, squares);
+}
+
+/// Divides `v` by the square root of `squares`, the sum of its squared components (as
+/// [`l2_normalize`] forms it); a zero sum leaves `v` as it is.
+pub fn divide_by_norm(v: &mut [f32], squares: f32) {
+    let n = squares.sqrt();
     if n > 0.0 {
         for x in v {
             *x /= n;

@@ -185,12 +185,12 @@ impl AsyncSlam {
         let (input, extractor, mut core) = slam.into_parts();
         // One extractor per worker: the Slam's, and copies built from the configuration.
         let workers = core.config.extractor.extraction_workers();
+        let ex_config = core
+            .config
+            .extractor
+            .extractor_config(core.camera.width, core.camera.height);
         let mut extractors = vec![extractor];
         for _ in 1..workers {
-            let ex_config = core
-                .config
-                .extractor
-                .extractor_config(core.camera.width, core.camera.height);
             extractors.push(build_extractor(&core.config, ex_config)?);
         }
         if core.config.loop_closing.enabled && core.config.loop_closing.global_ba {
