@@ -67,6 +67,12 @@ pub struct CoarseParams {
     /// Projection search radius on the last frame (level 0, pixels) when the fine stage
     /// starts from the stage's pose (0: `matching.radius_px`, as from the prediction).
     pub radius_px: f32,
+    /// Let the features decide: when the fine stage on the last frame succeeds from the
+    /// stage's pose, run it again from the constant-velocity prediction (at
+    /// `matching.radius_px`) and keep the result with more pose inliers (the stage's on a
+    /// tie); the frames where the prediction wins get the verdict `fewer_inliers`. Costs a
+    /// second projection search and pose refinement per frame.
+    pub compare_inliers: bool,
 }
 
 impl Default for CoarseParams {
@@ -78,6 +84,7 @@ impl Default for CoarseParams {
             patches: 0,
             patch_outlier_factor: 0.0,
             radius_px: 0.0,
+            compare_inliers: false,
         }
     }
 }

@@ -53,6 +53,9 @@ pub enum CoarseVerdict {
     CostNotReduced,
     /// The pose moved further from the prediction than [`CoarseParams`] allows.
     BeyondMotionModel,
+    /// The fine stage found more inliers from the constant-velocity prediction than from the
+    /// stage's pose ([`CoarseParams::compare_inliers`]).
+    FewerInliers,
 }
 
 impl CoarseVerdict {
@@ -66,6 +69,7 @@ impl CoarseVerdict {
             Self::HighResidual => "high_residual",
             Self::CostNotReduced => "cost_not_reduced",
             Self::BeyondMotionModel => "beyond_motion_model",
+            Self::FewerInliers => "fewer_inliers",
         }
     }
 }

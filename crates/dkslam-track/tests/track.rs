@@ -463,6 +463,46 @@ fn a_coarse_pose_that_fails_its_check_leaves_tracking_as_without_the_stage() {
 }
 
 #[test]
+fn compared_on_inliers_the_prediction_wins_where_the_stage_pose_searches_too_narrowly() {
+    // A 1 px window around the stage's pose finds fewer matches than the 7 px window around
+    // the prediction: with `compare_inliers` the prediction's result is kept on those frames
+    // (verdict `FewerInliers`), and tracking goes on as well as with the stage alone.
+    let narrow = |compare_inliers| TrackerConfig {
+        coarse_stage: true,
+        coarse: dkslam_track::CoarseParams {
+            radius_px: 1.0,
+            compare_inliers,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let (_, compared, reports) = run_with(Preset::RoomOrbit, 640, 480, 20, 1000, narrow(true));
+    let (_, _, alone) = run_with(Preset::RoomOrbit, 640, 480, 20, 1000, narrow(false));
+    let verdicts: Vec<_> = reports
+        .iter()
+        .filter_map(|r| r.coarse.as_ref().map(|c| c.verdict))
+        .collect();
+    let kept = verdicts
+        .iter()
+        .filter(|v| **v == dkslam_track::CoarseVerdict::FewerInliers)
+        .count();
+    assert!(
+        kept * 2 >= verdicts.len() && !verdicts.is_empty(),
+        "the prediction kept on {kept} of {} frames",
+        verdicts.len()
+    );
+    let tracked =
+        |r: &[dkslam_track::FrameReport]| r.iter().filter(|r| r.state.is_tracked()).count();
+    assert!(
+        tracked(&reports) >= tracked(&alone),
+        "{} frames tracked compared, {} with the stage alone",
+        tracked(&reports),
+        tracked(&alone)
+    );
+    compared.map().check().expect("invariants");
+}
+
+#[test]
 fn configuration_reads_toml_and_refuses_unknown_fields() {
     let defaults = TrackerConfig::default();
     let text = toml::to_string(&defaults).expect("serialise");

@@ -502,6 +502,27 @@ impl Tracker {
         let mut fine = self
             .view(home)
             .track_last_frame(&last, &mut frame, start, radius);
+        if fine.is_ok() && coarse.is_some() && self.config.coarse.compare_inliers {
+            // The features decide between the stage's pose and the prediction.
+            let from_stage = (frame.landmarks.clone(), frame.outliers.clone());
+            let stage_inliers = frame.tracked();
+            frame.landmarks.iter_mut().for_each(|l| *l = None);
+            frame.outliers.iter_mut().for_each(|o| *o = false);
+            let from_prediction = self.view(home).track_last_frame(
+                &last,
+                &mut frame,
+                &predicted_cam_from_world,
+                self.config.matching.radius_px,
+            );
+            if from_prediction.is_ok() && frame.tracked() > stage_inliers {
+                fine = from_prediction;
+                if let Some(r) = &mut coarse_report {
+                    r.verdict = photometric::CoarseVerdict::FewerInliers;
+                }
+            } else {
+                (frame.landmarks, frame.outliers) = from_stage;
+            }
+        }
         if fine.is_err() && coarse.is_some() {
             frame.landmarks.iter_mut().for_each(|l| *l = None);
             frame.outliers.iter_mut().for_each(|o| *o = false);
