@@ -4,7 +4,8 @@
 # all four stand at about the same step and can be compared. Run again to resume: every run
 # resumes from its newest checkpoint. TRAIN="path/to/dkslam-train" runs a built binary instead
 # of cargo (so that a background run is not rebuilt under it). The label pools of
-# lite-6-label-*.toml (not committed: regenerated, deterministically, where missing) come first.
+# lite-6-label-*.toml come first: their labels (index.tsv, checksums.tsv) are committed and
+# their images restored in seconds (`--restore-images`); a pool without labels is labelled (an hour).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 chunk=${CHUNK:-250}
@@ -14,7 +15,11 @@ train() {
 }
 for env in bsds500 imagenet urban100 sun-hays80 set14 synth-city-loop synth-room-orbit \
     synth-textureless-corridor synth-fast-motion synth-exposure-jump synth-pure-rotation; do
-  [ -f "training/runs/lite-6-label/$env/index.tsv" ] || train "lite-6-label-$env"
+  pool="training/runs/lite-6-label/$env"
+  if [ ! -f "$pool/index.tsv" ]; then train "lite-6-label-$env"
+  elif [ ! -f "$pool/checksums.tsv" ] || [ ! -d "$pool/images" ]; then
+    train "lite-6-label-$env" --restore-images
+  fi
 done
 for ((until = chunk; until <= 1500; until += chunk)); do
   for run in maml-s1 plain-s1 maml-s2 plain-s2; do

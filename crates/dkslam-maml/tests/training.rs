@@ -16,7 +16,9 @@ use dkslam_maml::data::{self, shapes_sample, Labelled, Pool};
 use dkslam_maml::model::KeypointNet;
 use dkslam_maml::rng::Rng;
 use dkslam_maml::shapes::ShapesParams;
-use dkslam_maml::train::{label, load_weights, read_log, save_weights, Trainer};
+use dkslam_maml::train::{
+    label, load_weights, read_log, restore_images, save_weights, Trainer, POOL_CHECKSUMS,
+};
 
 /// burn's CPU backend splits reductions over a shared thread pool: runs in concurrent tests
 /// would see different splits (and round differently), so the tests of this file run one at a
@@ -304,6 +306,42 @@ threshold = 0.001
         .unwrap_err()
         .to_string();
     assert!(e.contains("already holds a pool"), "{e}");
+
+    // The labels alone restore the images: the replay writes the same pixels.
+    let config = parse(&cfg(&run.join("final.safetensors"), &pool));
+    let first = std::fs::read(pool.join("images/000001.png")).unwrap();
+    std::fs::remove_dir_all(pool.join("images")).unwrap();
+    let r = restore_images(&config).unwrap();
+    assert_eq!((r.written, r.verified, r.checksums_written), (3, 0, false));
+    assert_eq!(Pool::load(&pool, 48, 32).unwrap(), back);
+    // Checksums are written where a pool has none, after checking the images present.
+    std::fs::remove_file(pool.join(POOL_CHECKSUMS)).unwrap();
+    let r = restore_images(&config).unwrap();
+    assert_eq!((r.written, r.verified, r.checksums_written), (0, 3, true));
+    // An image that is not the replayed one is named, and nothing is overwritten.
+    let mut other = image::open(pool.join("images/000001.png"))
+        .unwrap()
+        .to_luma8();
+    other.put_pixel(0, 0, image::Luma([other.get_pixel(0, 0)[0] ^ 1]));
+    other.save(pool.join("images/000001.png")).unwrap();
+    let changed = std::fs::read(pool.join("images/000001.png")).unwrap();
+    assert_ne!(changed, first);
+    let e = restore_images(&config).unwrap_err().to_string();
+    assert!(e.contains("000001.png") && e.contains("differs"), "{e}");
+    assert_eq!(
+        std::fs::read(pool.join("images/000001.png")).unwrap(),
+        changed
+    );
+    // A different seed replays different crops: the checksums catch it.
+    std::fs::remove_dir_all(pool.join("images")).unwrap();
+    let mut reseeded = config.clone();
+    reseeded.seed += 1;
+    let e = restore_images(&reseeded).unwrap_err().to_string();
+    assert!(
+        e.contains("checksums.tsv") && e.contains("000000.png"),
+        "{e}"
+    );
+    assert!(!pool.join("images/000000.png").exists());
 }
 
 #[test]

@@ -3,6 +3,7 @@
 //! ```text
 //! dkslam-train --config training/configs/lite-1-magicpoint.toml [--resume] [--until STEP]
 //! dkslam-train --export run/checkpoints/step-0001000.safetensors --architecture lite --out m.onnx
+//! dkslam-train --config training/configs/lite-6-label-bsds500.toml --restore-images
 //! ```
 
 use std::path::PathBuf;
@@ -15,7 +16,7 @@ use dkslam_features::model::Architecture;
 use dkslam_maml::config::{Stage, TrainConfig};
 use dkslam_maml::export::export_onnx;
 use dkslam_maml::model::KeypointNet;
-use dkslam_maml::train::{compute_device, label_on, load_weights, Trainer};
+use dkslam_maml::train::{compute_device, label_on, load_weights, restore_images, Trainer};
 use dkslam_maml::TrainError;
 
 /// Train dkslam's keypoint network (DK-SLAM section III.A).
@@ -41,6 +42,11 @@ struct Cli {
     /// Stop after this step (checkpointed), to be resumed later.
     #[arg(long)]
     until: Option<usize>,
+    /// For a label configuration whose pool keeps its labels (`index.tsv`) but not its
+    /// images: restore the images by replaying the label stage's random draws (seconds, no
+    /// teacher), checked against the pool's `checksums.tsv`.
+    #[arg(long)]
+    restore_images: bool,
     /// Compute device: cpu, cuda, cuda:N (cargo feature `cuda`) or wgpu (feature `wgpu`).
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -75,6 +81,27 @@ fn run(cli: &Cli) -> Result<(), TrainError> {
     let cfg = TrainConfig::load(config)?;
     let device = compute_device(&cli.device)?;
     match cfg.stage {
+        Stage::Label if cli.restore_images => {
+            let s = restore_images(&cfg)?;
+            println!(
+                "{}: {} images restored, {} already present and equal to the replay{}; pool at {}",
+                cfg.name,
+                s.written,
+                s.verified,
+                if s.checksums_written {
+                    ", checksums.tsv written"
+                } else {
+                    ", all equal to checksums.tsv"
+                },
+                cfg.output.display()
+            );
+        }
+        _ if cli.restore_images => {
+            return Err(TrainError::Data(format!(
+                "{}: --restore-images needs a label configuration (stage = \"label\")",
+                config.display()
+            )));
+        }
         Stage::Label => {
             let s = label_on(&cfg, &device)?;
             println!(

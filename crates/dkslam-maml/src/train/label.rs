@@ -1,6 +1,7 @@
 //! The detector's heatmap and keypoints of an image, the compute device, and the label stage (homographic adaptation of a teacher over a pool).
 
 use super::*;
+use crate::homography::sample_homography;
 
 /// The detector's heatmap of one image: `semi` decoded (softmax, dustbin removed,
 /// depth-to-space) as a [`Map`] of the image's size.
@@ -121,15 +122,7 @@ pub fn label_on(cfg: &TrainConfig, device: &Device) -> Result<LabelSummary, Trai
         ));
     };
     let (w, h) = (cfg.data.width, cfg.data.height);
-    let source = match &cfg.data.source {
-        DataSource::Synth { presets, seeds } => ImageSource::synth(presets, seeds, w, h)?,
-        DataSource::Folder { path } => ImageSource::folder(path)?,
-        _ => {
-            return Err(TrainError::Data(
-                "the label stage reads a \"synth\" or \"folder\" source".into(),
-            ))
-        }
-    };
+    let source = label_source(cfg)?;
     if cfg.output.join(data::POOL_INDEX).exists() {
         return Err(TrainError::Data(format!(
             "{} already holds a pool: choose another `output` or remove it",
@@ -161,6 +154,7 @@ pub fn label_on(cfg: &TrainConfig, device: &Device) -> Result<LabelSummary, Trai
             );
         }
     }
+    write_checksums(&cfg.output, items.iter().map(|it| &it.image))?;
     Pool { items }.write(&cfg.output)?;
     let text = toml::to_string(cfg).map_err(|e| TrainError::Data(e.to_string()))?;
     let p = cfg.output.join("config.toml");
@@ -170,4 +164,191 @@ pub fn label_on(cfg: &TrainConfig, device: &Device) -> Result<LabelSummary, Trai
         mean_keypoints: total as f64 / lc.images.max(1) as f64,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// The image source of a label configuration.
+fn label_source(cfg: &TrainConfig) -> Result<ImageSource, TrainError> {
+    let (w, h) = (cfg.data.width, cfg.data.height);
+    match &cfg.data.source {
+        DataSource::Synth { presets, seeds } => ImageSource::synth(presets, seeds, w, h),
+        DataSource::Folder { path } => ImageSource::folder(path),
+        _ => Err(TrainError::Data(
+            "the label stage reads a \"synth\" or \"folder\" source".into(),
+        )),
+    }
+}
+
+/// The file beside a pool's `index.tsv` that holds a checksum of every image's pixels.
+pub const POOL_CHECKSUMS: &str = "checksums.tsv";
+
+/// FNV-1a (64 bit) of an image's size and 8-bit pixels, as written in [`POOL_CHECKSUMS`].
+pub fn image_checksum(img: &image::GrayImage) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let size = [img.width().to_le_bytes(), img.height().to_le_bytes()].concat();
+    for &b in size.iter().chain(img.as_raw()) {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+fn write_checksums<'a>(
+    dir: &Path,
+    images: impl Iterator<Item = &'a Map>,
+) -> Result<(), TrainError> {
+    fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
+    let mut text = String::from("# dkslam pool checksums v1: image<TAB>FNV-1a 64 of the pixels\n");
+    for (i, m) in images.enumerate() {
+        text.push_str(&format!(
+            "images/{i:06}.png\t{:016x}\n",
+            image_checksum(&data::to_gray(m))
+        ));
+    }
+    dkslam_data::write_atomic(&dir.join(POOL_CHECKSUMS), text.as_bytes())
+        .map_err(|e| TrainError::Data(e.to_string()))
+}
+
+/// What [`restore_images`] did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RestoreSummary {
+    /// Images written (they were missing).
+    pub written: usize,
+    /// Images already present, checked equal to the replayed ones.
+    pub verified: usize,
+    /// Whether [`POOL_CHECKSUMS`] was written (it was missing).
+    pub checksums_written: bool,
+}
+
+/// Restores the images of a pool whose labels (`index.tsv`) are kept but whose images are
+/// not (they are large, and the repository keeps only the labels): the label stage's draws
+/// are replayed from its seed (the image crops, and the warps' random draws without the
+/// warps or the teacher), which takes seconds where labelling took an hour. Every replayed
+/// image is checked against [`POOL_CHECKSUMS`] when the pool has one, and against the image
+/// file when that is present; a missing checksum file is written.
+///
+/// # Errors
+/// A configuration that is not a label stage, a pool without `index.tsv`, an index that does
+/// not list `images/000000.png` ... in order for `label.images` images, and any replayed
+/// image that differs from its checksum or its file (the source images changed): nothing is
+/// overwritten then.
+pub fn restore_images(cfg: &TrainConfig) -> Result<RestoreSummary, TrainError> {
+    let Some(lc) = &cfg.label else {
+        return Err(TrainError::Data(
+            "the configuration has no [label] table".into(),
+        ));
+    };
+    let (w, h) = (cfg.data.width, cfg.data.height);
+    let index_path = cfg.output.join(data::POOL_INDEX);
+    let index = fs::read_to_string(&index_path).map_err(|e| TrainError::io(&index_path, e))?;
+    let names: Vec<&str> = index
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| l.split('\t').next().unwrap_or(""))
+        .collect();
+    if names.len() != lc.images {
+        return Err(TrainError::Data(format!(
+            "{}: {} images listed, the configuration labels {}",
+            index_path.display(),
+            names.len(),
+            lc.images
+        )));
+    }
+    let sums_path = cfg.output.join(POOL_CHECKSUMS);
+    let sums: Option<Vec<u64>> = match fs::read_to_string(&sums_path) {
+        Ok(text) => {
+            let mut v = Vec::new();
+            for (n, line) in text.lines().enumerate() {
+                if line.starts_with('#') || line.trim().is_empty() {
+                    continue;
+                }
+                let sum = line
+                    .split_once('\t')
+                    .and_then(|(_, s)| u64::from_str_radix(s.trim(), 16).ok())
+                    .ok_or_else(|| TrainError::Format {
+                        path: sums_path.clone(),
+                        line: n + 1,
+                        message: "expected `image<TAB>hex checksum`".into(),
+                    })?;
+                v.push(sum);
+            }
+            if v.len() != names.len() {
+                return Err(TrainError::Data(format!(
+                    "{}: {} checksums for {} images",
+                    sums_path.display(),
+                    v.len(),
+                    names.len()
+                )));
+            }
+            Some(v)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => return Err(TrainError::io(&sums_path, e)),
+    };
+    let source = label_source(cfg)?;
+    let params = cfg.homography.params();
+    let mut rng = Rng::new(cfg.seed ^ 0x1abe1);
+    let mut replayed = Vec::with_capacity(names.len());
+    for (i, name) in names.iter().enumerate() {
+        let expected = format!("images/{i:06}.png");
+        if *name != expected {
+            return Err(TrainError::Data(format!(
+                "{}: entry {} is {name:?}, expected {expected:?}",
+                index_path.display(),
+                i + 1
+            )));
+        }
+        let image = source.sample(w, h, &mut rng)?;
+        // The same draws as `homographic_adaptation`, without warping or the teacher.
+        for _ in 0..lc.warps {
+            if sample_homography(w as u32, h as u32, &params, &mut rng).is_none() {
+                break;
+            }
+        }
+        let gray = data::to_gray(&image);
+        let sum = image_checksum(&gray);
+        if let Some(s) = &sums {
+            if s[i] != sum {
+                return Err(TrainError::Data(format!(
+                    "{}: the replayed {name} differs from its checksum (were the source images changed?)",
+                    sums_path.display()
+                )));
+            }
+        }
+        let path = cfg.output.join(name);
+        let present = match image::open(&path) {
+            Ok(img) => {
+                if image_checksum(&img.to_luma8()) != sum {
+                    return Err(TrainError::Data(format!(
+                        "{}: differs from the replayed image (were the source images changed?)",
+                        path.display()
+                    )));
+                }
+                true
+            }
+            Err(_) if !path.exists() => false,
+            Err(e) => return Err(TrainError::Data(format!("{}: {e}", path.display()))),
+        };
+        replayed.push((path, gray, present));
+    }
+    let images_dir = cfg.output.join("images");
+    fs::create_dir_all(&images_dir).map_err(|e| TrainError::io(&images_dir, e))?;
+    let mut summary = RestoreSummary {
+        written: 0,
+        verified: 0,
+        checksums_written: false,
+    };
+    for (path, gray, present) in &replayed {
+        if *present {
+            summary.verified += 1;
+        } else {
+            gray.save(path)
+                .map_err(|e| TrainError::Data(format!("{}: {e}", path.display())))?;
+            summary.written += 1;
+        }
+    }
+    if sums.is_none() {
+        let maps: Vec<Map> = replayed.iter().map(|(_, g, _)| data::to_map(g)).collect();
+        write_checksums(&cfg.output, maps.iter())?;
+        summary.checksums_written = true;
+    }
+    Ok(summary)
 }
