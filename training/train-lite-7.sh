@@ -9,6 +9,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 chunk=${CHUNK:-250}
+# The last step of all four: 1000 by issue 22's CPU budget (docs/training.md, "lite-7"); the
+# configurations' schedules run to 1500.
+last=${LAST:-1000}
 train() {
   if [ -n "${TRAIN:-}" ]; then "$TRAIN" --config "training/configs/$1.toml" "${@:2}"
   else cargo xtask train --config "training/configs/$1.toml" "${@:2}"; fi
@@ -21,7 +24,7 @@ for env in bsds500 imagenet urban100 sun-hays80 set14 synth-city-loop synth-room
     train "lite-6-label-$env" --restore-images
   fi
 done
-for ((until = chunk; until <= 1500; until += chunk)); do
+for ((until = chunk; until <= last; until += chunk)); do
   for run in maml-s1 plain-s1 maml-s2 plain-s2; do
     resume=""; [ -d "training/runs/lite-7-$run/checkpoints" ] && resume=--resume
     train "lite-7-$run" $resume --until "$until"
