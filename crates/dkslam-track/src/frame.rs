@@ -132,6 +132,12 @@ impl Frame {
             .count()
     }
 
+    /// Forgets every match (landmark and outlier flag), as before matching.
+    pub fn clear_matches(&mut self) {
+        self.landmarks.iter_mut().for_each(|l| *l = None);
+        self.outliers.iter_mut().for_each(|o| *o = false);
+    }
+
     /// Drops the matches marked as outliers.
     pub fn drop_outliers(&mut self) {
         for (l, o) in self.landmarks.iter_mut().zip(self.outliers.iter_mut()) {

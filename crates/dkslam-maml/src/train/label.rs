@@ -154,7 +154,12 @@ pub fn label_on(cfg: &TrainConfig, device: &Device) -> Result<LabelSummary, Trai
             );
         }
     }
-    write_checksums(&cfg.output, items.iter().map(|it| &it.image))?;
+    write_checksums(
+        &cfg.output,
+        items
+            .iter()
+            .map(|it| image_checksum(&data::to_gray(&it.image))),
+    )?;
     Pool { items }.write(&cfg.output)?;
     let text = toml::to_string(cfg).map_err(|e| TrainError::Data(e.to_string()))?;
     let p = cfg.output.join("config.toml");
@@ -191,17 +196,11 @@ pub fn image_checksum(img: &image::GrayImage) -> u64 {
     h
 }
 
-fn write_checksums<'a>(
-    dir: &Path,
-    images: impl Iterator<Item = &'a Map>,
-) -> Result<(), TrainError> {
+fn write_checksums(dir: &Path, sums: impl Iterator<Item = u64>) -> Result<(), TrainError> {
     fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
     let mut text = String::from("# dkslam pool checksums v1: image<TAB>FNV-1a 64 of the pixels\n");
-    for (i, m) in images.enumerate() {
-        text.push_str(&format!(
-            "images/{i:06}.png\t{:016x}\n",
-            image_checksum(&data::to_gray(m))
-        ));
+    for (i, sum) in sums.enumerate() {
+        text.push_str(&format!("images/{i:06}.png\t{sum:016x}\n"));
     }
     dkslam_data::write_atomic(&dir.join(POOL_CHECKSUMS), text.as_bytes())
         .map_err(|e| TrainError::Data(e.to_string()))
@@ -327,7 +326,7 @@ pub fn restore_images(cfg: &TrainConfig) -> Result<RestoreSummary, TrainError> {
             Err(_) if !path.exists() => false,
             Err(e) => return Err(TrainError::Data(format!("{}: {e}", path.display()))),
         };
-        replayed.push((path, gray, present));
+        replayed.push((path, gray, sum, present));
     }
     let images_dir = cfg.output.join("images");
     fs::create_dir_all(&images_dir).map_err(|e| TrainError::io(&images_dir, e))?;
@@ -336,7 +335,7 @@ pub fn restore_images(cfg: &TrainConfig) -> Result<RestoreSummary, TrainError> {
         verified: 0,
         checksums_written: false,
     };
-    for (path, gray, present) in &replayed {
+    for (path, gray, _, present) in &replayed {
         if *present {
             summary.verified += 1;
         } else {
@@ -346,8 +345,7 @@ pub fn restore_images(cfg: &TrainConfig) -> Result<RestoreSummary, TrainError> {
         }
     }
     if sums.is_none() {
-        let maps: Vec<Map> = replayed.iter().map(|(_, g, _)| data::to_map(g)).collect();
-        write_checksums(&cfg.output, maps.iter())?;
+        write_checksums(&cfg.output, replayed.iter().map(|(_, _, sum, _)| *sum))?;
         summary.checksums_written = true;
     }
     Ok(summary)

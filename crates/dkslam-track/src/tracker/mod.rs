@@ -506,8 +506,7 @@ impl Tracker {
             // The features decide between the stage's pose and the prediction.
             let from_stage = (frame.landmarks.clone(), frame.outliers.clone());
             let stage_inliers = frame.tracked();
-            frame.landmarks.iter_mut().for_each(|l| *l = None);
-            frame.outliers.iter_mut().for_each(|o| *o = false);
+            frame.clear_matches();
             let from_prediction = self.view(home).track_last_frame(
                 &last,
                 &mut frame,
@@ -524,8 +523,7 @@ impl Tracker {
             }
         }
         if fine.is_err() && coarse.is_some() {
-            frame.landmarks.iter_mut().for_each(|l| *l = None);
-            frame.outliers.iter_mut().for_each(|o| *o = false);
+            frame.clear_matches();
             fine = self.view(home).track_last_frame(
                 &last,
                 &mut frame,
@@ -536,8 +534,7 @@ impl Tracker {
         if fine.is_err() {
             // No usable motion prior (a sharp turn, or lost): match against keyframes by
             // descriptor alone, the reference keyframe first, then BoW candidates.
-            frame.landmarks.iter_mut().for_each(|l| *l = None);
-            frame.outliers.iter_mut().for_each(|o| *o = false);
+            frame.clear_matches();
             if home.mapping_busy() {
                 // The BoW candidates need the map itself, not the snapshot.
                 self.collect_map_in_frame(home, true, &mut mapped, mapped_before.is_some())?;

@@ -159,8 +159,7 @@ impl View<'_> {
                 frame.drop_outliers();
                 return Some(pose);
             }
-            frame.landmarks.iter_mut().for_each(|l| *l = None);
-            frame.outliers.iter_mut().for_each(|o| *o = false);
+            frame.clear_matches();
         }
         None
     }
