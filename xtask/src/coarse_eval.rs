@@ -103,6 +103,55 @@ fn three(x: f64) -> String {
     }
 }
 
+/// Sim(3) ATE of two runs of the same frames (the stage off and on) over only the frames that
+/// both tracked in their final maps, against the ground truth the runs wrote: where the stage
+/// keeps a map longer, its whole-map ATE covers frames the other run never scored. `None`
+/// when the runs share fewer than 3 frames or a run has no ground truth.
+fn common_ate(off: &Path, on: &Path) -> Result<Option<(usize, f64, f64)>> {
+    use dkslam_data::metrics::{associate, ate, Association};
+    use dkslam_data::{read_trajectory, Trajectory, TrajectoryFormat};
+    let gt_path = off.join("groundtruth_tum.txt");
+    if !gt_path.is_file() {
+        return Ok(None);
+    }
+    // A run whose final map holds no frame writes an empty file.
+    let read = |p: &Path| -> Result<Trajectory> {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        if text.trim().is_empty() {
+            return Ok(Trajectory::default());
+        }
+        Ok(read_trajectory(p, TrajectoryFormat::Tum)?)
+    };
+    let gt = read(&gt_path)?;
+    let a = read(&off.join("trajectory_tum.txt"))?;
+    let b = read(&on.join("trajectory_tum.txt"))?;
+    let times = |t: &Trajectory| -> std::collections::BTreeSet<i64> {
+        t.poses.iter().filter_map(|p| p.timestamp_ns).collect()
+    };
+    let common: std::collections::BTreeSet<i64> =
+        times(&a).intersection(&times(&b)).copied().collect();
+    if common.len() < 3 {
+        return Ok(None);
+    }
+    let score = |t: &Trajectory| -> Result<f64> {
+        let kept = Trajectory {
+            poses: t
+                .poses
+                .iter()
+                .filter(|p| p.timestamp_ns.is_some_and(|x| common.contains(&x)))
+                .copied()
+                .collect(),
+            explicit_frames: false,
+        };
+        let pairs = associate(&gt, &kept, Association::default())?;
+        Ok(ate(&pairs, Some(dkslam_geom::AlignmentKind::Sim3))?
+            .stats
+            .rmse)
+    };
+    Ok(Some((common.len(), score(&a)?, score(&b)?)))
+}
+
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -209,6 +258,9 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
     let mut cases = String::new();
     let mut stage = String::new();
     let mut conditions = String::new();
+    let mut common = String::new();
+    writeln!(common, "| sequence | extractor | pairs | pairs with under 3 common frames (left out) | common frames (median) | off: median / worst (m) | on: median / worst (m) | pairs where on is better |")?;
+    writeln!(common, "|---|---|---|---|---|---|---|---|")?;
     writeln!(cases, "| sequence | extractor | coarse | runs | tracked | ATE median (m) | median per seed | ATE worst (m) | runs without an ATE |")?;
     writeln!(cases, "|---|---|---|---|---|---|---|---|---|")?;
     writeln!(stage, "| sequence | extractor | frames | used | verdicts (not used) | rotation error, stage / prediction (deg, median) | translation error / step, stage / prediction (median) | cost after / before (median) | stage worse than the prediction |")?;
@@ -229,6 +281,9 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
         for extractor in extractors {
             let learned = extractor == "learned";
             let mut rows_all: Vec<(usize, u64, CoarseRow)> = Vec::new();
+            // Each run's folder by (stage on, start, seed), for the ATE over common frames.
+            let mut dirs: std::collections::BTreeMap<(bool, usize, u64), std::path::PathBuf> =
+                Default::default();
             for &coarse in &modes {
                 let mut results = Vec::new();
                 for (&start, (seed, config)) in starts
@@ -271,6 +326,7 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
                     }
                     // The maps are not needed for the report (about 1-4 MB a run).
                     let _ = std::fs::remove_file(dir.join("map.dkmap"));
+                    dirs.insert((coarse, start, *seed), dir);
                 }
                 let frames: usize = results.iter().map(|r| r.frames).sum();
                 let tracked: usize = results.iter().map(|r| r.tracked).sum();
@@ -297,6 +353,40 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
                     three(median(&mut ates)),
                     per_seed.join(" / "),
                     three(worst),
+                )?;
+            }
+            // Both settings scored over the frames both kept.
+            let mut pairs_off = Vec::new();
+            let mut pairs_on = Vec::new();
+            let mut shared = Vec::new();
+            let mut on_better = 0usize;
+            let mut no_common = 0usize;
+            for (&(coarse, start, seed), off_dir) in &dirs {
+                let Some(on_dir) = dirs.get(&(true, start, seed)).filter(|_| !coarse) else {
+                    continue;
+                };
+                if let Some((n, off, on)) = common_ate(off_dir, on_dir)
+                    .with_context(|| format!("{seq} {extractor} start {start} seed {seed}"))?
+                {
+                    shared.push(n as f64);
+                    pairs_off.push(off);
+                    pairs_on.push(on);
+                    on_better += usize::from(on < off);
+                } else {
+                    no_common += 1;
+                }
+            }
+            if !pairs_off.is_empty() || no_common > 0 {
+                let worst = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::max);
+                writeln!(
+                    common,
+                    "| {seq} | {extractor} | {} | {no_common} | {:.0} | {} / {} | {} / {} | {on_better} |",
+                    pairs_off.len(),
+                    median(&mut shared),
+                    three(median(&mut pairs_off.clone())),
+                    three(worst(&pairs_off)),
+                    three(median(&mut pairs_on.clone())),
+                    three(worst(&pairs_on)),
                 )?;
             }
             // The stage's own record.
@@ -385,6 +475,7 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
     )?;
     writeln!(md, "`dkslam run` (sync, default configuration{}) from start frames {starts:?}, each with the seeds {seeds:?}; KITTI 06 snippet (51 frames), synthetic presets at 640x480 (room-orbit and city-loop: 200 frames from the start). ATE: Sim(3), over the final map.\n", config.map_or(String::new(), |c| format!(", {}", c.display())))?;
     writeln!(md, "## Runs\n\n{cases}")?;
+    writeln!(md, "## Over the frames both settings track\n\nEach pair: the runs with the stage off and on from the same start and seed, Sim(3) ATE of each over only the frames both final maps hold (the whole-map ATEs above cover different frames when one run keeps its map longer).\n\n{common}")?;
     writeln!(md, "## The stage, frame by frame (runs with it on)\n\nErrors against the final (local-map) pose; the step is the distance the camera moved since the last frame. \"Worse\": the stage's translation error above the prediction's and above 10 % of the step, or its rotation error above the prediction's and above 0.1 degrees.\n\n{stage}")?;
     writeln!(md, "## Where it is worse, by condition\n\nFirst match: poor prediction (translation error above half the step or rotation error above 0.5 degrees), fast rotation (above 2 degrees a frame), exposure change (gain off 1 by more than 0.1 or offset above 0.05), low texture (fewer than 100 patches).\n\n{conditions}")?;
     let path = out.join("report.md");
@@ -397,7 +488,63 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::{median, three};
+    use super::{common_ate, median, three};
+
+    /// TUM lines `t x 0 0 0 0 0 1` for the given (time s, x) pairs.
+    fn tum(points: &[(f64, f64)]) -> String {
+        points
+            .iter()
+            .map(|(t, x)| format!("{t:.1} {x} 0 0 0 0 0 1\n"))
+            .collect()
+    }
+
+    #[test]
+    fn the_common_frames_ate_scores_both_runs_over_the_frames_both_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let (off, on) = (dir.path().join("off"), dir.path().join("on"));
+        for d in [&off, &on] {
+            std::fs::create_dir_all(d).unwrap();
+        }
+        // Ground truth along x with a bend at t = 4 (y = 1 from there), so that a
+        // trajectory that goes straight cannot be aligned onto it.
+        let mut gt = String::new();
+        for i in 0..10 {
+            let y = if i >= 4 { 1.0 } else { 0.0 };
+            gt.push_str(&format!("{:.1} {i} {y} 0 0 0 0 1\n", f64::from(i)));
+        }
+        std::fs::write(off.join("groundtruth_tum.txt"), gt).unwrap();
+        // Off tracks frames 0-4 exactly (half scale: Sim(3) absorbs it); on tracks 2-9 and
+        // goes straight from frame 4, so over its own frames it is wrong.
+        let mut exact = String::new();
+        for i in 0..5 {
+            let y = if i >= 4 { 0.5 } else { 0.0 };
+            exact.push_str(&format!(
+                "{:.1} {} {y} 0 0 0 0 1\n",
+                f64::from(i),
+                0.5 * f64::from(i)
+            ));
+        }
+        std::fs::write(off.join("trajectory_tum.txt"), exact).unwrap();
+        let straight: Vec<(f64, f64)> = (2..10).map(|i| (f64::from(i), f64::from(i))).collect();
+        std::fs::write(on.join("trajectory_tum.txt"), tum(&straight)).unwrap();
+        let (n, a, b) = common_ate(&off, &on).unwrap().unwrap();
+        assert_eq!(n, 3, "frames 2, 3 and 4");
+        assert!(a < 1e-9, "off is exact over the common frames: {a}");
+        assert!(b > 0.05, "on misses the bend at frame 4: {b}");
+        // An empty final map, or under 3 common frames, gives no score.
+        std::fs::write(on.join("trajectory_tum.txt"), "").unwrap();
+        assert!(common_ate(&off, &on).unwrap().is_none());
+        std::fs::write(
+            on.join("trajectory_tum.txt"),
+            tum(&[(3.0, 3.0), (4.0, 4.0)]),
+        )
+        .unwrap();
+        assert!(common_ate(&off, &on).unwrap().is_none());
+        // Without a ground truth there is nothing to score.
+        std::fs::remove_file(off.join("groundtruth_tum.txt")).unwrap();
+        std::fs::write(on.join("trajectory_tum.txt"), tum(&straight)).unwrap();
+        assert!(common_ate(&off, &on).unwrap().is_none());
+    }
 
     #[test]
     fn a_missing_median_prints_as_a_dash() {

@@ -676,6 +676,11 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         &to_trajectory(&kfs),
         TrajectoryFormat::Tum,
     )?;
+    // The ground truth beside the estimate, for evo (`evo_ape tum groundtruth_tum.txt
+    // trajectory_tum.txt -as`), above all for the synthetic sequences, which have no file.
+    if let Some(gt) = data.ground_truth().filter(|g| g.has_timestamps()) {
+        write_trajectory(&out.join("groundtruth_tum.txt"), gt, TrajectoryFormat::Tum)?;
+    }
     slam.save_map(&out.join("map.dkmap"))?;
     let earlier = write_earlier_maps(out, slam.archived_maps(), &index_of)?;
     let mut summary = format!(

@@ -97,6 +97,25 @@ fn a_short_run_writes_every_output() {
     }
     let timings = std::fs::read_to_string(out.path().join("timings.csv")).unwrap();
     assert_eq!(timings.lines().count(), 13, "header + one line per frame");
+    // The sequence's ground truth (poses.txt with times.txt) beside the estimate, for evo: the
+    // whole sequence, with the timestamps of times.txt.
+    let gt = std::fs::read_to_string(out.path().join("groundtruth_tum.txt")).unwrap();
+    let times = std::fs::read_to_string(root().join("fixtures/synth/city-loop/times.txt")).unwrap();
+    assert_eq!(gt.lines().count(), times.lines().count());
+    let first_time: f64 = times.lines().nth(1).unwrap().trim().parse().unwrap();
+    let gt_time: f64 = gt
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        (first_time - gt_time).abs() < 1e-6,
+        "{first_time} against {gt_time}"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.path().join("summary.json")).unwrap())
             .unwrap();
