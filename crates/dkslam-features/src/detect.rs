@@ -259,7 +259,21 @@ pub(crate) fn nms_ranked(
     width: usize,
     height: usize,
 ) -> Vec<Candidate> {
-    let mut taken = vec![false; width * height];
+    nms_ranked_in(ranked, radius, width, height, &mut Vec::new())
+}
+
+/// [`nms_ranked`] with the suppression mask in `taken`, a buffer kept by the caller (cleared
+/// here): an extractor that reuses it does not allocate, and fault in, a mask the size of each
+/// level for every level of every frame.
+pub(crate) fn nms_ranked_in(
+    ranked: Vec<Candidate>,
+    radius: usize,
+    width: usize,
+    height: usize,
+    taken: &mut Vec<bool>,
+) -> Vec<Candidate> {
+    taken.clear();
+    taken.resize(width * height, false);
     let r = radius as i64;
     let mut out = Vec::new();
     for c in ranked {

@@ -16,6 +16,7 @@ const GAUSS7: [u16; 7] = [18, 34, 49, 54, 49, 34, 18];
 pub(crate) type Gray = crate::pyramid::Image<u8>;
 
 impl Gray {
+    #[cfg(test)]
     pub(crate) fn from_image(img: &GrayImage) -> Self {
         Self {
             width: img.width() as usize,
@@ -35,58 +36,48 @@ impl Gray {
     /// either side of each pixel centre) in 8-bit fixed point: the vertical pass first, over
     /// whole rows, then the horizontal one. A bilinear pyramid (OpenCV's and ORB-SLAM's) costs
     /// a third less but was less accurate on KITTI (`docs/benchmarks.md`, "Keypoints").
+    #[cfg(test)]
     pub(crate) fn resized(&self, width: usize, height: usize) -> Self {
-        let sx = self.width as f32 / width as f32;
-        let sy = self.height as f32 / height as f32;
-        let shrink = sx > 1.0 || sy > 1.0;
-        // At most four taps a sample (scale factors up to 4), padded with weight 0.
-        let tx: Vec<[(u32, u16); 4]> = fixed_taps(resample_taps(width, self.width, sx, shrink))
-            .into_iter()
-            .map(|t| std::array::from_fn(|k| t.get(k).copied().unwrap_or((t[0].0, 0))))
-            .collect();
-        let ty = fixed_taps(resample_taps(height, self.height, sy, shrink));
-        let mut out = vec![0u8; width * height];
-        let mut acc = vec![0u16; self.width];
-        for (row_out, taps) in out.chunks_exact_mut(width).zip(&ty) {
-            acc.fill(0);
-            for &(i, w) in taps {
-                let src = &self.data[i as usize * self.width..(i as usize + 1) * self.width];
-                // At most 255 * 256 in all: no overflow.
-                for (a, &v) in acc.iter_mut().zip(src) {
-                    *a += w * u16::from(v);
-                }
-            }
-            for (o, taps) in row_out.iter_mut().zip(&tx) {
-                let s: u32 = taps
-                    .iter()
-                    .map(|&(i, w)| u32::from(w) * u32::from(acc[i as usize]))
-                    .sum();
-                *o = ((s + (1 << (2 * WEIGHT_BITS - 1))) >> (2 * WEIGHT_BITS)) as u8;
-            }
-        }
-        Self {
-            width,
-            height,
-            data: out,
-        }
+        let plan = Resize::new((self.width, self.height), (width, height));
+        let mut out = Self {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        };
+        plan.apply(self, &mut out, &mut Vec::new());
+        out
     }
 
     /// Blurred by the separable 7-tap Gaussian of sigma 2, borders clamped. Each pass sums
     /// the symmetric taps in pairs in one sweep (vectorised over the row).
+    #[cfg(test)]
     pub(crate) fn blurred(&self) -> Self {
+        let mut out = Self {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        };
+        self.blurred_into(&mut Vec::new(), &mut out);
+        out
+    }
+
+    /// [`Gray::blurred`] into `out`, with the horizontal pass in `tmp`: buffers the caller
+    /// keeps, so that the blur of every level of every frame does not allocate (and fault in)
+    /// two images.
+    pub(crate) fn blurred_into(&self, tmp: &mut Vec<u8>, out: &mut Self) {
         let (w, h) = (self.width, self.height);
-        let mut out = vec![0u8; w * h];
+        out.width = w;
+        out.height = h;
+        out.data.clear();
+        out.data.resize(w * h, 0);
         if w == 0 || h == 0 {
-            return Self {
-                width: w,
-                height: h,
-                data: out,
-            };
+            return;
         }
         let [k3, k2, k1, k0, ..] = GAUSS7;
         let tap = |a: u8, b: u8, k: u16| k * (u16::from(a) + u16::from(b));
         // Horizontal: each row padded with copies of its end pixels.
-        let mut tmp = vec![0u8; w * h];
+        tmp.clear();
+        tmp.resize(w * h, 0);
         let mut padded = vec![0u8; w + 6];
         for (row, dst) in self.data.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
             padded[..3].fill(row[0]);
@@ -103,7 +94,7 @@ impl Gray {
         }
         // Vertical: the rows above and below, clamped at the borders.
         let row = |y: usize| &tmp[y * w..(y + 1) * w];
-        for (y, dst) in out.chunks_exact_mut(w).enumerate() {
+        for (y, dst) in out.data.chunks_exact_mut(w).enumerate() {
             let r = |d: usize| row((y + d).saturating_sub(3).min(h - 1));
             let (r0, r1, r2, r3, r4, r5, r6) = (r(0), r(1), r(2), r(3), r(4), r(5), r(6));
             for (x, d) in dst.iter_mut().enumerate() {
@@ -114,10 +105,63 @@ impl Gray {
                 *d = ((s + 128) >> 8) as u8;
             }
         }
-        Self {
-            width: w,
-            height: h,
-            data: out,
+    }
+}
+
+/// Input pixels a horizontal sample reads at most, as one window (shrinking by less than 4).
+const WINDOW: usize = 4;
+
+/// Rounds a sum of two 8-bit-weighted passes back to 8 bits.
+fn round_twice(s: u32) -> u8 {
+    ((s + (1 << (2 * WEIGHT_BITS - 1))) >> (2 * WEIGHT_BITS)) as u8
+}
+
+/// The horizontal pass for any taps: each output sums its taps of `acc`.
+fn horizontal_taps(taps: &[Vec<(u32, u16)>], acc: &[u16], out: &mut [u8]) {
+    for (o, taps) in out.iter_mut().zip(taps) {
+        let s: u32 = taps
+            .iter()
+            .map(|&(i, w)| u32::from(w) * u32::from(acc[i as usize]))
+            .sum();
+        *o = round_twice(s);
+    }
+}
+
+/// The horizontal taps as one window of [`WINDOW`] neighbouring input pixels per output, from
+/// `base`, with a weight for each (0 where the output does not read it): the same integer sums
+/// as [`horizontal_taps`], with one bounds check and no index per tap.
+#[derive(Clone, Debug)]
+struct Windows {
+    base: Vec<u32>,
+    weights: Vec<[u16; WINDOW]>,
+}
+
+impl Windows {
+    /// `None` when some output's taps span more than [`WINDOW`] pixels.
+    fn new(taps: &[Vec<(u32, u16)>]) -> Option<Self> {
+        let mut base = Vec::with_capacity(taps.len());
+        let mut weights = Vec::with_capacity(taps.len());
+        for t in taps {
+            let b = t.iter().map(|&(i, _)| i).min().unwrap_or(0);
+            let mut w = [0u16; WINDOW];
+            for &(i, x) in t {
+                *w.get_mut((i - b) as usize)? += x;
+            }
+            base.push(b);
+            weights.push(w);
+        }
+        Some(Self { base, weights })
+    }
+
+    /// `acc` holds [`WINDOW`]` - 1` entries past the last input pixel (never weighted).
+    fn apply(&self, acc: &[u16], out: &mut [u8]) {
+        for ((o, &b), w) in out.iter_mut().zip(&self.base).zip(&self.weights) {
+            let a = &acc[b as usize..b as usize + WINDOW];
+            let s = u32::from(w[0]) * u32::from(a[0])
+                + u32::from(w[1]) * u32::from(a[1])
+                + u32::from(w[2]) * u32::from(a[2])
+                + u32::from(w[3]) * u32::from(a[3]);
+            *o = round_twice(s);
         }
     }
 }
@@ -149,25 +193,124 @@ fn fixed_taps(taps: Vec<Vec<(usize, f32)>>) -> Vec<Vec<(u32, u16)>> {
         .collect()
 }
 
-/// The ORB pyramid: `levels` levels (at least 1), level `k` at `1 / scale_factor^k` of the
-/// image, each resampled from the one before, with the sizes of [`crate::Pyramid::new`]
-/// (levels under 16 pixels dropped). Returns the levels and their scales.
-pub(crate) fn pyramid(img: Gray, levels: usize, scale_factor: f32) -> (Vec<Gray>, Vec<f32>) {
-    let (w0, h0) = (img.width, img.height);
-    let mut out = vec![img];
-    let mut scales = vec![1.0f32];
-    for k in 1..levels.max(1) {
-        let s = scale_factor.powi(k as i32);
-        let w = (w0 as f32 / s).round() as usize;
-        let h = (h0 as f32 / s).round() as usize;
-        if w < 16 || h < 16 {
-            break;
+/// The taps of one resize from one image size to another, in fixed point, computed once and
+/// reused for every frame of that size.
+#[derive(Clone, Debug)]
+struct Resize {
+    from: (usize, usize),
+    to: (usize, usize),
+    /// The horizontal taps as windows, where they fit; otherwise `tx` tap by tap.
+    windows: Option<Windows>,
+    tx: Vec<Vec<(u32, u16)>>,
+    ty: Vec<Vec<(u32, u16)>>,
+}
+
+impl Resize {
+    fn new(from: (usize, usize), to: (usize, usize)) -> Self {
+        let sx = from.0 as f32 / to.0 as f32;
+        let sy = from.1 as f32 / to.1 as f32;
+        let shrink = sx > 1.0 || sy > 1.0;
+        let tx = fixed_taps(resample_taps(to.0, from.0, sx, shrink));
+        let windows = Windows::new(&tx);
+        Self {
+            from,
+            to,
+            tx: if windows.is_some() { Vec::new() } else { tx },
+            windows,
+            ty: fixed_taps(resample_taps(to.1, from.1, sy, shrink)),
         }
-        let next = out[k - 1].resized(w, h);
-        out.push(next);
-        scales.push(s);
     }
-    (out, scales)
+
+    /// Resamples `img` (of size `from`) into `out`, with the vertical sums in `acc`.
+    fn apply(&self, img: &Gray, out: &mut Gray, acc: &mut Vec<u16>) {
+        let (width, height) = self.to;
+        out.width = width;
+        out.height = height;
+        out.data.clear();
+        out.data.resize(width * height, 0);
+        // The vertical sums of a row, with room for a window read from the last pixel.
+        acc.clear();
+        acc.resize(img.width + WINDOW - 1, 0);
+        for (row_out, taps) in out.data.chunks_exact_mut(width).zip(&self.ty) {
+            acc[..img.width].fill(0);
+            for &(i, w) in taps {
+                let src = &img.data[i as usize * img.width..(i as usize + 1) * img.width];
+                // At most 255 * 256 in all: no overflow.
+                for (a, &v) in acc.iter_mut().zip(src) {
+                    *a += w * u16::from(v);
+                }
+            }
+            match &self.windows {
+                Some(win) => win.apply(acc, row_out),
+                None => horizontal_taps(&self.tx, acc, row_out),
+            }
+        }
+    }
+}
+
+/// The ORB pyramid, kept from frame to frame: the levels' buffers and each level's resize
+/// taps are reused while the image size stays the same (every frame of a sequence), so a
+/// frame neither recomputes the taps nor allocates (and faults in) its levels again.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct PyramidBuffers {
+    levels: Vec<Gray>,
+    scales: Vec<f32>,
+    plans: Vec<Resize>,
+    acc: Vec<u16>,
+}
+
+impl PyramidBuffers {
+    /// Builds the pyramid of `img`: `levels` levels (at least 1), level `k` at `1 /
+    /// scale_factor^k` of the image, each resampled from the one before, with the sizes of
+    /// [`crate::Pyramid::new`] (levels under 16 pixels dropped). Returns the levels and
+    /// their scales.
+    pub(crate) fn build(
+        &mut self,
+        img: &GrayImage,
+        levels: usize,
+        scale_factor: f32,
+    ) -> (&[Gray], &[f32]) {
+        let (w0, h0) = (img.width() as usize, img.height() as usize);
+        let mut sizes = vec![(w0, h0)];
+        self.scales.clear();
+        self.scales.push(1.0);
+        for k in 1..levels.max(1) {
+            let s = scale_factor.powi(k as i32);
+            let w = (w0 as f32 / s).round() as usize;
+            let h = (h0 as f32 / s).round() as usize;
+            if w < 16 || h < 16 {
+                break;
+            }
+            sizes.push((w, h));
+            self.scales.push(s);
+        }
+        let n = sizes.len();
+        self.levels.resize_with(n, || Gray {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        });
+        self.levels.truncate(n);
+        let first = &mut self.levels[0];
+        first.width = w0;
+        first.height = h0;
+        first.data.clear();
+        first.data.extend_from_slice(img.as_raw());
+        self.plans.truncate(n - 1);
+        for k in 1..n {
+            let (from, to) = (sizes[k - 1], sizes[k]);
+            match self.plans.get(k - 1) {
+                Some(p) if p.from == from && p.to == to => {}
+                _ => {
+                    self.plans.truncate(k - 1);
+                    self.plans.push(Resize::new(from, to));
+                }
+            }
+            let (done, rest) = self.levels.split_at_mut(k);
+            self.plans[k - 1].apply(&done[k - 1], &mut rest[0], &mut self.acc);
+        }
+        (&self.levels, &self.scales)
+    }
 }
 
 #[cfg(test)]
@@ -206,6 +349,40 @@ mod tests {
     }
 
     #[test]
+    fn the_windowed_horizontal_pass_equals_the_tap_by_tap_one() {
+        // Widths and scale factors of ORB pyramids and beyond (a window covers shrinking by under 4).
+        for (w_in, w_out) in [
+            (1226usize, 1022usize),
+            (100, 83),
+            (61, 37),
+            (40, 40),
+            (50, 20),
+            (50, 14),
+            (30, 60),
+        ] {
+            let shrink = w_in > w_out;
+            let taps = fixed_taps(resample_taps(
+                w_out,
+                w_in,
+                w_in as f32 / w_out as f32,
+                shrink,
+            ));
+            let win = Windows::new(&taps).expect("fits a window");
+            let mut acc: Vec<u16> = (0..w_in).map(|i| ((i * 7919) % 65281) as u16).collect();
+            let mut a = vec![0u8; w_out];
+            horizontal_taps(&taps, &acc, &mut a);
+            // The padding is read with weight 0: garbage there must not matter.
+            acc.extend([u16::MAX; WINDOW - 1]);
+            let mut b = vec![1u8; w_out];
+            win.apply(&acc, &mut b);
+            assert_eq!(a, b, "{w_in} -> {w_out}");
+        }
+        // Taps wider than a window fall back to the tap-by-tap pass.
+        let wide = fixed_taps(resample_taps(10, 100, 10.0, true));
+        assert!(Windows::new(&wide).is_none());
+    }
+
+    #[test]
     fn the_blur_keeps_flat_images_and_smooths_noise() {
         let flat = Gray {
             width: 20,
@@ -225,7 +402,25 @@ mod tests {
     #[test]
     fn pyramid_sizes_match_the_float_pyramid() {
         let g = test_image(100, 60);
-        let (levels, scales) = pyramid(g.clone(), 4, 1.2);
+        let image = GrayImage::from_raw(100, 60, g.data.clone()).unwrap();
+        let mut buffers = PyramidBuffers::default();
+        let (levels, scales) = buffers.build(&image, 4, 1.2);
+        // Each level as a resize of the one before.
+        for k in 1..levels.len() {
+            assert_eq!(
+                levels[k],
+                levels[k - 1].resized(levels[k].width, levels[k].height)
+            );
+        }
+        let (levels, scales) = (levels.to_vec(), scales.to_vec());
+        // Again, with the buffers and taps reused, then another size, then the first again.
+        let other = GrayImage::from_raw(60, 100, g.data.clone()).unwrap();
+        assert_eq!(buffers.build(&image, 4, 1.2).0, &levels[..]);
+        let rotated = buffers.build(&other, 4, 1.2).0.to_vec();
+        assert_eq!(rotated[0].data, g.data);
+        assert_eq!((rotated[3].width, rotated[3].height), (35, 58));
+        assert_eq!(buffers.build(&image, 3, 1.2).0, &levels[..3]);
+        assert_eq!(buffers.build(&image, 4, 1.2).0, &levels[..]);
         let f = crate::Pyramid::new(
             &ImageF32 {
                 width: 100,

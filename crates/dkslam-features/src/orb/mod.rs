@@ -12,7 +12,7 @@ mod gray;
 
 use image::GrayImage;
 
-use crate::detect::{distribute, nms_ranked};
+use crate::detect::{distribute, nms_ranked_in};
 use crate::extractor::{ExtractorConfig, FeatureExtractor, StageTimes, Stopwatch};
 use crate::pyramid::level_quotas;
 use crate::{Descriptor256, DescriptorBits, FeatureError, Features, Keypoint, Result};
@@ -33,6 +33,24 @@ pub struct OrbExtractor {
     config: ExtractorConfig,
     pattern: Box<FixedPattern>,
     patch: Box<PatchWeights>,
+    /// Buffers kept from level to level and frame to frame (boxed: the extractor stays small).
+    buffers: Box<Buffers>,
+}
+
+/// The extractor's reused buffers: the pyramid's levels and taps, the NMS mask, and the blur's
+/// pass and result.
+#[derive(Clone, Default)]
+struct Buffers {
+    pyramid: gray::PyramidBuffers,
+    taken: Vec<bool>,
+    blur_tmp: Vec<u8>,
+    smooth: Vec<u8>,
+}
+
+impl std::fmt::Debug for Buffers {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Buffers").finish_non_exhaustive()
+    }
 }
 
 impl OrbExtractor {
@@ -47,6 +65,7 @@ impl OrbExtractor {
             config,
             pattern: Box::new(FixedPattern::new(&brief_pattern(BRIEF_SEED))),
             patch: Box::new(PatchWeights::new()),
+            buffers: Box::default(),
         })
     }
 }
@@ -223,11 +242,23 @@ impl OrbExtractor {
             )));
         }
         let mut watch = Stopwatch::start();
-        let (levels, scales) = gray::pyramid(Gray::from_image(image), cfg.levels, cfg.scale_factor);
+        let Self {
+            pattern,
+            patch,
+            buffers,
+            ..
+        } = self;
+        let Buffers {
+            pyramid,
+            taken,
+            blur_tmp,
+            smooth: smooth_buf,
+        } = &mut **buffers;
+        let (levels, scales) = pyramid.build(image, cfg.levels, cfg.scale_factor);
         watch.lap("pyramid");
         let quotas = level_quotas(cfg.max_keypoints, levels.len(), cfg.scale_factor);
         let mut out = Features::default();
-        for (level, (img, &scale)) in levels.iter().zip(&scales).enumerate() {
+        for (level, (img, &scale)) in levels.iter().zip(scales).enumerate() {
             let (w, h) = (img.width, img.height);
             if w < min || h < min {
                 continue;
@@ -239,19 +270,24 @@ impl OrbExtractor {
                 fast::detect(img, border, FAST_MIN_THRESHOLD, &mut cands);
             }
             watch.lap("FAST");
-            let kept = nms_ranked(fast::rank(cands), cfg.nms_radius.max(1), w, h);
+            let kept = nms_ranked_in(fast::rank(cands), cfg.nms_radius.max(1), w, h, taken);
             watch.lap("NMS");
             let chosen = distribute(&kept, quotas[level], cfg.cell_px, w, h);
             watch.lap("spread");
             if chosen.is_empty() {
                 continue;
             }
-            let smooth = img.blurred();
+            let mut smooth = Gray {
+                width: 0,
+                height: 0,
+                data: std::mem::take(smooth_buf),
+            };
+            img.blurred_into(blur_tmp, &mut smooth);
             watch.lap("blur");
             for c in &chosen {
                 let (x, y) = (c.x as usize, c.y as usize);
-                let angle = orientation(img, x, y, &self.patch);
-                out.binary.push(brief(&smooth, &self.pattern, x, y, angle));
+                let angle = orientation(img, x, y, patch);
+                out.binary.push(brief(&smooth, pattern, x, y, angle));
                 out.keypoints.push(Keypoint::at_level(
                     c.x,
                     c.y,
@@ -261,6 +297,7 @@ impl OrbExtractor {
                     Some(angle),
                 ));
             }
+            *smooth_buf = smooth.data;
             watch.lap("orientation + BRIEF");
         }
         Ok((out, watch.finish()))
