@@ -14,7 +14,7 @@ use crate::detect::{
 };
 use crate::extractor::{ExtractorConfig, FeatureExtractor, StageTimes, Stopwatch};
 use crate::model::{keys, Architecture, Manifest, MODEL_FORMAT};
-use crate::pyramid::{level_quotas, ImageF32, Pyramid};
+use crate::pyramid::{level_quotas, ImageF32, PyramidBuffers};
 use crate::{FeatureError, Features, Keypoint, Result, DESCRIPTOR_DIM};
 
 /// Where the model comes from.
@@ -48,6 +48,8 @@ impl ModelSource {
 #[derive(Debug)]
 pub struct NetworkExtractor {
     session: Session,
+    /// The pyramid's buffers and taps, kept between frames.
+    pyramid: Box<PyramidBuffers>,
     manifest: Manifest,
     config: ExtractorConfig,
     source: PathBuf,
@@ -101,6 +103,7 @@ impl NetworkExtractor {
         check_io(&session, &label)?;
         Ok(Self {
             session,
+            pyramid: Box::default(),
             manifest,
             config,
             source: label,
@@ -293,7 +296,9 @@ impl NetworkExtractor {
             )));
         }
         let mut watch = Stopwatch::start();
-        let pyramid = Pyramid::from_image(ImageF32::from_gray(image), cfg.levels, cfg.scale_factor);
+        // Taken out while the levels are read, since inference needs `self` mutably.
+        let mut buffers = std::mem::take(&mut self.pyramid);
+        let pyramid = buffers.build(image, cfg.levels, cfg.scale_factor);
         watch.lap("pyramid");
         let quotas = level_quotas(cfg.max_keypoints, pyramid.levels.len(), cfg.scale_factor);
         let kind = if self.manifest.semi_is_logits {
@@ -310,7 +315,7 @@ impl NetworkExtractor {
         let floor = cfg.threshold.min(cfg.min_threshold);
         for (level, (img, &scale)) in pyramid.levels.iter().zip(&pyramid.scales).enumerate() {
             let padded = pad_to_cells(img);
-            self.infer_with(&padded, |semi, desc, hc, wc| -> Result<()> {
+            let done = self.infer_with(&padded, |semi, desc, hc, wc| -> Result<()> {
                 watch.lap("inference");
                 let all =
                     decode_candidates(semi, hc, wc, kind, floor, cfg.border, img.width, img.height)
@@ -338,8 +343,13 @@ impl NetworkExtractor {
                 }
                 watch.lap("descriptors");
                 Ok(())
-            })??;
+            });
+            if let Err(e) = done.and_then(|r| r) {
+                self.pyramid = buffers;
+                return Err(e);
+            }
         }
+        self.pyramid = buffers;
         Ok((out, watch.finish()))
     }
 }

@@ -57,24 +57,76 @@ impl ImageF32 {
     /// footprint (area resampling, so the pyramid does not alias): the mean of bilinear samples at
     /// `+-s/4` around the pixel centre along each axis. Separable, with precomputed taps.
     pub fn resized(&self, width: usize, height: usize) -> Self {
-        let sx = self.width as f32 / width as f32;
-        let sy = self.height as f32 / height as f32;
+        let mut out = Self {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        };
+        ResizeF32::new((self.width, self.height), (width, height)).apply(
+            self,
+            &mut out,
+            &mut Vec::new(),
+        );
+        out
+    }
+}
+
+/// The horizontal taps of a resize: fixed arrays where every sample has the same number (4
+/// when shrinking, else 2), so that the sum unrolls (the same products added in the same order).
+#[derive(Clone, Debug)]
+enum HorizontalTaps {
+    Four(Vec<[(usize, f32); 4]>),
+    Two(Vec<[(usize, f32); 2]>),
+    Any(Vec<Vec<(usize, f32)>>),
+}
+
+/// The taps of one resize from one size to another ([`Image::resized`]), computed once and
+/// reused for every frame of that size.
+#[derive(Clone, Debug)]
+struct ResizeF32 {
+    from: (usize, usize),
+    to: (usize, usize),
+    tx: HorizontalTaps,
+    ty: Vec<Vec<(usize, f32)>>,
+}
+
+impl ResizeF32 {
+    fn new(from: (usize, usize), to: (usize, usize)) -> Self {
+        let sx = from.0 as f32 / to.0 as f32;
+        let sy = from.1 as f32 / to.1 as f32;
         let shrink = sx > 1.0 || sy > 1.0;
-        let tx = resample_taps(width, self.width, sx, shrink);
-        let ty = resample_taps(height, self.height, sy, shrink);
-        // Horizontal pass over every input row, then the vertical pass.
-        let mut tmp = vec![0.0f32; width * self.height];
-        // Every output sample has the same number of taps (4 when shrinking, else 2): as
-        // fixed arrays the sum unrolls (the same products added in the same order).
-        if let Some(t) = fixed::<4>(&tx) {
-            horizontal(&self.data, self.width, &t, width, &mut tmp);
+        let tx = resample_taps(to.0, from.0, sx, shrink);
+        let tx = if let Some(t) = fixed::<4>(&tx) {
+            HorizontalTaps::Four(t)
         } else if let Some(t) = fixed::<2>(&tx) {
-            horizontal(&self.data, self.width, &t, width, &mut tmp);
+            HorizontalTaps::Two(t)
         } else {
-            horizontal(&self.data, self.width, &tx, width, &mut tmp);
+            HorizontalTaps::Any(tx)
+        };
+        Self {
+            from,
+            to,
+            tx,
+            ty: resample_taps(to.1, from.1, sy, shrink),
         }
-        let mut data = vec![0.0f32; width * height];
-        for (row_out, taps) in data.chunks_exact_mut(width).zip(&ty) {
+    }
+
+    /// Resamples `img` (of size `from`) into `out`: the horizontal pass over every input row
+    /// into `tmp`, then the vertical pass.
+    fn apply(&self, img: &ImageF32, out: &mut ImageF32, tmp: &mut Vec<f32>) {
+        let (width, height) = self.to;
+        tmp.clear();
+        tmp.resize(width * img.height, 0.0);
+        match &self.tx {
+            HorizontalTaps::Four(t) => horizontal(&img.data, img.width, t, width, tmp),
+            HorizontalTaps::Two(t) => horizontal(&img.data, img.width, t, width, tmp),
+            HorizontalTaps::Any(t) => horizontal(&img.data, img.width, t, width, tmp),
+        }
+        out.width = width;
+        out.height = height;
+        out.data.clear();
+        out.data.resize(width * height, 0.0);
+        for (row_out, taps) in out.data.chunks_exact_mut(width).zip(&self.ty) {
             for &(i, w) in taps {
                 let src = &tmp[i * width..(i + 1) * width];
                 for (o, v) in row_out.iter_mut().zip(src) {
@@ -82,11 +134,75 @@ impl ImageF32 {
                 }
             }
         }
-        Self {
-            width,
-            height,
-            data,
+    }
+}
+
+/// A [`Pyramid`] kept from frame to frame (the network extractor's): the levels' buffers, the
+/// horizontal pass's buffer and each level's taps are reused while the image size stays the
+/// same, so that a frame neither recomputes the taps nor allocates (and faults in) its levels
+/// again. The levels are those of [`Pyramid::from_image`] of [`ImageF32::from_gray`].
+#[derive(Clone, Default)]
+pub(crate) struct PyramidBuffers {
+    pyramid: Pyramid,
+    plans: Vec<ResizeF32>,
+    tmp: Vec<f32>,
+}
+
+impl std::fmt::Debug for PyramidBuffers {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PyramidBuffers")
+            .field("levels", &self.pyramid.levels.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl PyramidBuffers {
+    /// The pyramid of `img`, as [`Pyramid::from_image`] builds it.
+    pub(crate) fn build(&mut self, img: &GrayImage, levels: usize, scale_factor: f32) -> &Pyramid {
+        let (w0, h0) = (img.width() as usize, img.height() as usize);
+        let mut sizes = vec![(w0, h0)];
+        let scales = &mut self.pyramid.scales;
+        scales.clear();
+        scales.push(1.0);
+        for k in 1..levels.max(1) {
+            let s = scale_factor.powi(k as i32);
+            let w = (w0 as f32 / s).round() as usize;
+            let h = (h0 as f32 / s).round() as usize;
+            if w < 16 || h < 16 {
+                break;
+            }
+            sizes.push((w, h));
+            scales.push(s);
         }
+        let n = sizes.len();
+        let out = &mut self.pyramid.levels;
+        out.resize_with(n, || Image {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        });
+        out.truncate(n);
+        let first = &mut out[0];
+        first.width = w0;
+        first.height = h0;
+        first.data.clear();
+        first
+            .data
+            .extend(img.as_raw().iter().map(|&v| f32::from(v) / 255.0));
+        self.plans.truncate(n - 1);
+        for k in 1..n {
+            let (from, to) = (sizes[k - 1], sizes[k]);
+            match self.plans.get(k - 1) {
+                Some(p) if p.from == from && p.to == to => {}
+                _ => {
+                    self.plans.truncate(k - 1);
+                    self.plans.push(ResizeF32::new(from, to));
+                }
+            }
+            let (done, rest) = out.split_at_mut(k);
+            self.plans[k - 1].apply(&done[k - 1], &mut rest[0], &mut self.tmp);
+        }
+        &self.pyramid
     }
 }
 
@@ -146,7 +262,7 @@ pub(crate) fn resample_taps(
 }
 
 /// An image pyramid: level `k` is level 0 scaled by `1 / scale_factor^k`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Pyramid {
     /// The levels, finest first.
     pub levels: Vec<ImageF32>,
@@ -209,6 +325,33 @@ pub fn level_quotas(total: usize, levels: usize, scale_factor: f32) -> Vec<usize
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_kept_pyramid_equals_a_fresh_one_frame_after_frame() {
+        let image = |w: u32, h: u32, k: u32| {
+            GrayImage::from_fn(w, h, |x, y| {
+                image::Luma([((x * 31 + y * 17 + k * 7) % 251) as u8])
+            })
+        };
+        let fresh =
+            |img: &GrayImage, levels| Pyramid::from_image(ImageF32::from_gray(img), levels, 1.2);
+        let mut kept = PyramidBuffers::default();
+        // Frames of one size (the taps reused), then another size, fewer levels, and back.
+        for (w, h, levels, k) in [
+            (90, 50, 5, 0),
+            (90, 50, 5, 1),
+            (50, 90, 5, 2),
+            (90, 50, 3, 3),
+            (90, 50, 5, 4),
+        ] {
+            let img = image(w, h, k);
+            assert_eq!(
+                kept.build(&img, levels, 1.2),
+                &fresh(&img, levels),
+                "{w}x{h}, {levels} levels"
+            );
+        }
+    }
 
     #[test]
     fn the_fixed_tap_pass_is_the_generic_pass_bit_for_bit() {
