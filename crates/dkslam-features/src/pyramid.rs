@@ -92,9 +92,7 @@ struct ResizeF32 {
 
 impl ResizeF32 {
     fn new(from: (usize, usize), to: (usize, usize)) -> Self {
-        let sx = from.0 as f32 / to.0 as f32;
-        let sy = from.1 as f32 / to.1 as f32;
-        let shrink = sx > 1.0 || sy > 1.0;
+        let (sx, sy, shrink) = resize_factors(from, to);
         let tx = resample_taps(to.0, from.0, sx, shrink);
         let tx = if let Some(t) = fixed::<4>(&tx) {
             HorizontalTaps::Four(t)
@@ -137,6 +135,22 @@ impl ResizeF32 {
     }
 }
 
+impl ResizePlan<f32> for ResizeF32 {
+    type Scratch = Vec<f32>;
+
+    fn plan(from: (usize, usize), to: (usize, usize)) -> Self {
+        Self::new(from, to)
+    }
+
+    fn sizes(&self) -> ((usize, usize), (usize, usize)) {
+        (self.from, self.to)
+    }
+
+    fn resample(&self, img: &ImageF32, out: &mut ImageF32, tmp: &mut Vec<f32>) {
+        self.apply(img, out, tmp);
+    }
+}
+
 /// A [`Pyramid`] kept from frame to frame (the network extractor's): the levels' buffers, the
 /// horizontal pass's buffer and each level's taps are reused while the image size stays the
 /// same, so that a frame neither recomputes the taps nor allocates (and faults in) its levels
@@ -159,50 +173,90 @@ impl std::fmt::Debug for PyramidBuffers {
 impl PyramidBuffers {
     /// The pyramid of `img`, as [`Pyramid::from_image`] builds it.
     pub(crate) fn build(&mut self, img: &GrayImage, levels: usize, scale_factor: f32) -> &Pyramid {
-        let (w0, h0) = (img.width() as usize, img.height() as usize);
-        let mut sizes = vec![(w0, h0)];
-        let scales = &mut self.pyramid.scales;
-        scales.clear();
-        scales.push(1.0);
-        for k in 1..levels.max(1) {
-            let s = scale_factor.powi(k as i32);
-            let w = (w0 as f32 / s).round() as usize;
-            let h = (h0 as f32 / s).round() as usize;
-            if w < 16 || h < 16 {
-                break;
-            }
-            sizes.push((w, h));
-            scales.push(s);
-        }
-        let n = sizes.len();
-        let out = &mut self.pyramid.levels;
-        out.resize_with(n, || Image {
-            width: 0,
-            height: 0,
-            data: Vec::new(),
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let (sizes, scales) = level_sizes(w, h, levels, scale_factor);
+        self.pyramid.scales = scales;
+        let (levels, plans, tmp) = (&mut self.pyramid.levels, &mut self.plans, &mut self.tmp);
+        rebuild_levels(levels, plans, tmp, &sizes, |data| {
+            data.extend(img.as_raw().iter().map(|&v| f32::from(v) / 255.0));
         });
-        out.truncate(n);
-        let first = &mut out[0];
-        first.width = w0;
-        first.height = h0;
-        first.data.clear();
-        first
-            .data
-            .extend(img.as_raw().iter().map(|&v| f32::from(v) / 255.0));
-        self.plans.truncate(n - 1);
-        for k in 1..n {
-            let (from, to) = (sizes[k - 1], sizes[k]);
-            match self.plans.get(k - 1) {
-                Some(p) if p.from == from && p.to == to => {}
-                _ => {
-                    self.plans.truncate(k - 1);
-                    self.plans.push(ResizeF32::new(from, to));
-                }
-            }
-            let (done, rest) = out.split_at_mut(k);
-            self.plans[k - 1].apply(&done[k - 1], &mut rest[0], &mut self.tmp);
-        }
         &self.pyramid
+    }
+}
+
+/// The sizes of a pyramid's levels and their scales: level `k` at `1 / scale_factor^k` of
+/// `width x height` (rounded), `levels` at most (at least 1), levels under 16 pixels dropped.
+pub(crate) fn level_sizes(
+    width: usize,
+    height: usize,
+    levels: usize,
+    scale_factor: f32,
+) -> (Vec<(usize, usize)>, Vec<f32>) {
+    let mut sizes = vec![(width, height)];
+    let mut scales = vec![1.0f32];
+    for k in 1..levels.max(1) {
+        let s = scale_factor.powi(k as i32);
+        let w = (width as f32 / s).round() as usize;
+        let h = (height as f32 / s).round() as usize;
+        if w < 16 || h < 16 {
+            break;
+        }
+        sizes.push((w, h));
+        scales.push(s);
+    }
+    (sizes, scales)
+}
+
+/// The horizontal and vertical scale factors of a resize from `from` to `to`, and whether it
+/// shrinks (area resampling) rather than enlarges (bilinear).
+pub(crate) fn resize_factors(from: (usize, usize), to: (usize, usize)) -> (f32, f32, bool) {
+    let sx = from.0 as f32 / to.0 as f32;
+    let sy = from.1 as f32 / to.1 as f32;
+    (sx, sy, sx > 1.0 || sy > 1.0)
+}
+
+/// A resize between two image sizes, prepared once (its taps) and applied frame after frame.
+pub(crate) trait ResizePlan<T> {
+    /// A buffer the resampling works in, shared by the levels.
+    type Scratch: Default;
+    /// The plan from `from` to `to`.
+    fn plan(from: (usize, usize), to: (usize, usize)) -> Self;
+    /// The sizes it was made for.
+    fn sizes(&self) -> ((usize, usize), (usize, usize));
+    /// Resamples `img` into `out` (reusing its buffer).
+    fn resample(&self, img: &Image<T>, out: &mut Image<T>, scratch: &mut Self::Scratch);
+}
+
+/// Rebuilds the levels of a kept pyramid in place: `levels` becomes one image per size of
+/// `sizes`, level 0 filled by `first` (its data cleared before), each other level resampled
+/// from the one before through `plans[k - 1]`, kept while its sizes stay the same.
+pub(crate) fn rebuild_levels<T, P: ResizePlan<T>>(
+    levels: &mut Vec<Image<T>>,
+    plans: &mut Vec<P>,
+    scratch: &mut P::Scratch,
+    sizes: &[(usize, usize)],
+    first: impl FnOnce(&mut Vec<T>),
+) {
+    let n = sizes.len();
+    levels.resize_with(n, || Image {
+        width: 0,
+        height: 0,
+        data: Vec::new(),
+    });
+    levels.truncate(n);
+    let level0 = &mut levels[0];
+    (level0.width, level0.height) = sizes[0];
+    level0.data.clear();
+    first(&mut level0.data);
+    plans.truncate(n.saturating_sub(1));
+    for k in 1..n {
+        let want = (sizes[k - 1], sizes[k]);
+        if plans.get(k - 1).map(ResizePlan::sizes) != Some(want) {
+            plans.truncate(k - 1);
+            plans.push(P::plan(want.0, want.1));
+        }
+        let (done, rest) = levels.split_at_mut(k);
+        plans[k - 1].resample(&done[k - 1], &mut rest[0], scratch);
     }
 }
 
@@ -278,20 +332,11 @@ impl Pyramid {
 
     /// [`Pyramid::new`] taking the image as level 0 without a copy.
     pub fn from_image(img: ImageF32, levels: usize, scale_factor: f32) -> Self {
-        let (width, height) = (img.width, img.height);
+        let (sizes, scales) = level_sizes(img.width, img.height, levels, scale_factor);
         let mut out = vec![img];
-        let mut scales = vec![1.0f32];
-        for k in 1..levels.max(1) {
-            let s = scale_factor.powi(k as i32);
-            let w = (width as f32 / s).round() as usize;
-            let h = (height as f32 / s).round() as usize;
-            if w < 16 || h < 16 {
-                break;
-            }
-            let prev = &out[k - 1];
-            let next = prev.resized(w, h);
+        for &(w, h) in &sizes[1..] {
+            let next = out[out.len() - 1].resized(w, h);
             out.push(next);
-            scales.push(s);
         }
         Self {
             levels: out,

@@ -5,7 +5,7 @@
 
 use image::GrayImage;
 
-use crate::pyramid::resample_taps;
+use crate::pyramid::{level_sizes, rebuild_levels, resample_taps, resize_factors, ResizePlan};
 
 /// Fixed-point weights sum to `1 << WEIGHT_BITS`.
 const WEIGHT_BITS: u32 = 8;
@@ -38,13 +38,16 @@ impl Gray {
     /// a third less but was less accurate on KITTI (`docs/benchmarks.md`, "Keypoints").
     #[cfg(test)]
     pub(crate) fn resized(&self, width: usize, height: usize) -> Self {
-        let plan = Resize::new((self.width, self.height), (width, height));
         let mut out = Self {
             width: 0,
             height: 0,
             data: Vec::new(),
         };
-        plan.apply(self, &mut out, &mut Vec::new());
+        Resize::new((self.width, self.height), (width, height)).apply(
+            self,
+            &mut out,
+            &mut Vec::new(),
+        );
         out
     }
 
@@ -207,9 +210,7 @@ struct Resize {
 
 impl Resize {
     fn new(from: (usize, usize), to: (usize, usize)) -> Self {
-        let sx = from.0 as f32 / to.0 as f32;
-        let sy = from.1 as f32 / to.1 as f32;
-        let shrink = sx > 1.0 || sy > 1.0;
+        let (sx, sy, shrink) = resize_factors(from, to);
         let tx = fixed_taps(resample_taps(to.0, from.0, sx, shrink));
         let windows = Windows::new(&tx);
         Self {
@@ -248,6 +249,22 @@ impl Resize {
     }
 }
 
+impl ResizePlan<u8> for Resize {
+    type Scratch = Vec<u16>;
+
+    fn plan(from: (usize, usize), to: (usize, usize)) -> Self {
+        Self::new(from, to)
+    }
+
+    fn sizes(&self) -> ((usize, usize), (usize, usize)) {
+        (self.from, self.to)
+    }
+
+    fn resample(&self, img: &Gray, out: &mut Gray, acc: &mut Vec<u16>) {
+        self.apply(img, out, acc);
+    }
+}
+
 /// The ORB pyramid, kept from frame to frame: the levels' buffers and each level's resize
 /// taps are reused while the image size stays the same (every frame of a sequence), so a
 /// frame neither recomputes the taps nor allocates (and faults in) its levels again.
@@ -270,45 +287,18 @@ impl PyramidBuffers {
         levels: usize,
         scale_factor: f32,
     ) -> (&[Gray], &[f32]) {
-        let (w0, h0) = (img.width() as usize, img.height() as usize);
-        let mut sizes = vec![(w0, h0)];
-        self.scales.clear();
-        self.scales.push(1.0);
-        for k in 1..levels.max(1) {
-            let s = scale_factor.powi(k as i32);
-            let w = (w0 as f32 / s).round() as usize;
-            let h = (h0 as f32 / s).round() as usize;
-            if w < 16 || h < 16 {
-                break;
-            }
-            sizes.push((w, h));
-            self.scales.push(s);
-        }
-        let n = sizes.len();
-        self.levels.resize_with(n, || Gray {
-            width: 0,
-            height: 0,
-            data: Vec::new(),
-        });
-        self.levels.truncate(n);
-        let first = &mut self.levels[0];
-        first.width = w0;
-        first.height = h0;
-        first.data.clear();
-        first.data.extend_from_slice(img.as_raw());
-        self.plans.truncate(n - 1);
-        for k in 1..n {
-            let (from, to) = (sizes[k - 1], sizes[k]);
-            match self.plans.get(k - 1) {
-                Some(p) if p.from == from && p.to == to => {}
-                _ => {
-                    self.plans.truncate(k - 1);
-                    self.plans.push(Resize::new(from, to));
-                }
-            }
-            let (done, rest) = self.levels.split_at_mut(k);
-            self.plans[k - 1].apply(&done[k - 1], &mut rest[0], &mut self.acc);
-        }
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let (sizes, scales) = level_sizes(w, h, levels, scale_factor);
+        self.scales = scales;
+        rebuild_levels(
+            &mut self.levels,
+            &mut self.plans,
+            &mut self.acc,
+            &sizes,
+            |data| {
+                data.extend_from_slice(img.as_raw());
+            },
+        );
         (&self.levels, &self.scales)
     }
 }
