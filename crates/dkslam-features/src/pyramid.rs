@@ -13,6 +13,17 @@ pub struct Image<T> {
     pub data: Vec<T>,
 }
 
+/// An empty image (0 x 0), a buffer to resample or blur into.
+impl<T> Default for Image<T> {
+    fn default() -> Self {
+        Self {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        }
+    }
+}
+
 /// A grayscale image of `f32` in `[0, 1]` (the network's input and pyramid).
 pub type ImageF32 = Image<f32>;
 
@@ -57,12 +68,8 @@ impl ImageF32 {
     /// footprint (area resampling, so the pyramid does not alias): the mean of bilinear samples at
     /// `+-s/4` around the pixel centre along each axis. Separable, with precomputed taps.
     pub fn resized(&self, width: usize, height: usize) -> Self {
-        let mut out = Self {
-            width: 0,
-            height: 0,
-            data: Vec::new(),
-        };
-        ResizeF32::new((self.width, self.height), (width, height)).apply(
+        let mut out = Self::default();
+        ResizeF32::plan((self.width, self.height), (width, height)).resample(
             self,
             &mut out,
             &mut Vec::new(),
@@ -90,8 +97,10 @@ struct ResizeF32 {
     ty: Vec<Vec<(usize, f32)>>,
 }
 
-impl ResizeF32 {
-    fn new(from: (usize, usize), to: (usize, usize)) -> Self {
+impl ResizePlan<f32> for ResizeF32 {
+    type Scratch = Vec<f32>;
+
+    fn plan(from: (usize, usize), to: (usize, usize)) -> Self {
         let (sx, sy, shrink) = resize_factors(from, to);
         let tx = resample_taps(to.0, from.0, sx, shrink);
         let tx = if let Some(t) = fixed::<4>(&tx) {
@@ -109,9 +118,13 @@ impl ResizeF32 {
         }
     }
 
+    fn sizes(&self) -> ((usize, usize), (usize, usize)) {
+        (self.from, self.to)
+    }
+
     /// Resamples `img` (of size `from`) into `out`: the horizontal pass over every input row
     /// into `tmp`, then the vertical pass.
-    fn apply(&self, img: &ImageF32, out: &mut ImageF32, tmp: &mut Vec<f32>) {
+    fn resample(&self, img: &ImageF32, out: &mut ImageF32, tmp: &mut Vec<f32>) {
         let (width, height) = self.to;
         tmp.clear();
         tmp.resize(width * img.height, 0.0);
@@ -132,22 +145,6 @@ impl ResizeF32 {
                 }
             }
         }
-    }
-}
-
-impl ResizePlan<f32> for ResizeF32 {
-    type Scratch = Vec<f32>;
-
-    fn plan(from: (usize, usize), to: (usize, usize)) -> Self {
-        Self::new(from, to)
-    }
-
-    fn sizes(&self) -> ((usize, usize), (usize, usize)) {
-        (self.from, self.to)
-    }
-
-    fn resample(&self, img: &ImageF32, out: &mut ImageF32, tmp: &mut Vec<f32>) {
-        self.apply(img, out, tmp);
     }
 }
 
@@ -238,11 +235,7 @@ pub(crate) fn rebuild_levels<T, P: ResizePlan<T>>(
     first: impl FnOnce(&mut Vec<T>),
 ) {
     let n = sizes.len();
-    levels.resize_with(n, || Image {
-        width: 0,
-        height: 0,
-        data: Vec::new(),
-    });
+    levels.resize_with(n, Image::default);
     levels.truncate(n);
     let level0 = &mut levels[0];
     (level0.width, level0.height) = sizes[0];

@@ -38,12 +38,8 @@ impl Gray {
     /// a third less but was less accurate on KITTI (`docs/benchmarks.md`, "Keypoints").
     #[cfg(test)]
     pub(crate) fn resized(&self, width: usize, height: usize) -> Self {
-        let mut out = Self {
-            width: 0,
-            height: 0,
-            data: Vec::new(),
-        };
-        Resize::new((self.width, self.height), (width, height)).apply(
+        let mut out = Self::default();
+        Resize::plan((self.width, self.height), (width, height)).resample(
             self,
             &mut out,
             &mut Vec::new(),
@@ -55,11 +51,7 @@ impl Gray {
     /// the symmetric taps in pairs in one sweep (vectorised over the row).
     #[cfg(test)]
     pub(crate) fn blurred(&self) -> Self {
-        let mut out = Self {
-            width: 0,
-            height: 0,
-            data: Vec::new(),
-        };
+        let mut out = Self::default();
         self.blurred_into(&mut Vec::new(), &mut out);
         out
     }
@@ -208,8 +200,10 @@ struct Resize {
     ty: Vec<Vec<(u32, u16)>>,
 }
 
-impl Resize {
-    fn new(from: (usize, usize), to: (usize, usize)) -> Self {
+impl ResizePlan<u8> for Resize {
+    type Scratch = Vec<u16>;
+
+    fn plan(from: (usize, usize), to: (usize, usize)) -> Self {
         let (sx, sy, shrink) = resize_factors(from, to);
         let tx = fixed_taps(resample_taps(to.0, from.0, sx, shrink));
         let windows = Windows::new(&tx);
@@ -222,8 +216,12 @@ impl Resize {
         }
     }
 
+    fn sizes(&self) -> ((usize, usize), (usize, usize)) {
+        (self.from, self.to)
+    }
+
     /// Resamples `img` (of size `from`) into `out`, with the vertical sums in `acc`.
-    fn apply(&self, img: &Gray, out: &mut Gray, acc: &mut Vec<u16>) {
+    fn resample(&self, img: &Gray, out: &mut Gray, acc: &mut Vec<u16>) {
         let (width, height) = self.to;
         out.width = width;
         out.height = height;
@@ -246,22 +244,6 @@ impl Resize {
                 None => horizontal_taps(&self.tx, acc, row_out),
             }
         }
-    }
-}
-
-impl ResizePlan<u8> for Resize {
-    type Scratch = Vec<u16>;
-
-    fn plan(from: (usize, usize), to: (usize, usize)) -> Self {
-        Self::new(from, to)
-    }
-
-    fn sizes(&self) -> ((usize, usize), (usize, usize)) {
-        (self.from, self.to)
-    }
-
-    fn resample(&self, img: &Gray, out: &mut Gray, acc: &mut Vec<u16>) {
-        self.apply(img, out, acc);
     }
 }
 

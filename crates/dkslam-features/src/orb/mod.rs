@@ -44,7 +44,7 @@ struct Buffers {
     pyramid: gray::PyramidBuffers,
     taken: Vec<bool>,
     blur_tmp: Vec<u8>,
-    smooth: Vec<u8>,
+    smooth: Gray,
 }
 
 impl std::fmt::Debug for Buffers {
@@ -252,7 +252,7 @@ impl OrbExtractor {
             pyramid,
             taken,
             blur_tmp,
-            smooth: smooth_buf,
+            smooth,
         } = &mut **buffers;
         let (levels, scales) = pyramid.build(image, cfg.levels, cfg.scale_factor);
         watch.lap("pyramid");
@@ -277,17 +277,12 @@ impl OrbExtractor {
             if chosen.is_empty() {
                 continue;
             }
-            let mut smooth = Gray {
-                width: 0,
-                height: 0,
-                data: std::mem::take(smooth_buf),
-            };
-            img.blurred_into(blur_tmp, &mut smooth);
+            img.blurred_into(blur_tmp, smooth);
             watch.lap("blur");
             for c in &chosen {
                 let (x, y) = (c.x as usize, c.y as usize);
                 let angle = orientation(img, x, y, patch);
-                out.binary.push(brief(&smooth, pattern, x, y, angle));
+                out.binary.push(brief(smooth, pattern, x, y, angle));
                 out.keypoints.push(Keypoint::at_level(
                     c.x,
                     c.y,
@@ -297,7 +292,6 @@ impl OrbExtractor {
                     Some(angle),
                 ));
             }
-            *smooth_buf = smooth.data;
             watch.lap("orientation + BRIEF");
         }
         Ok((out, watch.finish()))
