@@ -1,6 +1,6 @@
 //! `cargo xtask eval --check`: runs the cases of `docs/baselines.toml` (the engine of
-//! `dkslam run`, in-process, synchronous mode) and fails when one regresses beyond its stated
-//! tolerance.
+//! `dkslam run`, in-process; once, or once per seed and start frame of the case's `seeds`
+//! and `starts`) and fails when one regresses beyond its stated tolerance.
 
 use std::path::{Path, PathBuf};
 
@@ -36,6 +36,18 @@ struct Case {
     /// The learned extractor with the embedded model (`dkslam run --learned`).
     #[serde(default)]
     learned: bool,
+    /// Run the case once per `tracker.seed` in this list (the seed draws the RANSAC samples,
+    /// and with them the initial map) and, with `starts`, from each start frame: then the
+    /// check is on the median ATE, the mean tracked fraction, the median number of loops and
+    /// the median frame rate over the runs. One monocular run is chaotic (one different match
+    /// moves where it ends); several say whether a change regressed. Without either, one run
+    /// with the default configuration from frame 0.
+    #[serde(default)]
+    seeds: Vec<u64>,
+    /// Start frames (`dkslam run --start`), each run with every seed of `seeds` (or the
+    /// default configuration); without it, frame 0.
+    #[serde(default)]
+    starts: Vec<usize>,
     /// Measured: ATE after Sim(3) alignment, metres.
     ate_sim3_m: f64,
     /// Measured: fraction of frames tracked.
@@ -51,6 +63,43 @@ struct Case {
     tracked_tolerance: f64,
     /// Release builds only: fails below this fraction of frames_per_s.
     speed_fraction: f64,
+}
+
+/// What one case measured (one run, or the summary over its runs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Measured {
+    /// ATE after Sim(3) alignment, metres (NaN: no ATE).
+    ate: f64,
+    /// Fraction of frames tracked.
+    tracked: f64,
+    loops: usize,
+    frames_per_s: f64,
+}
+
+impl Measured {
+    /// Over several runs: the median ATE (a run without one counts as the worst), the mean
+    /// tracked fraction, the median number of loops (the lower middle one of an even count)
+    /// and the median frame rate.
+    fn over(runs: &[Measured]) -> Measured {
+        use crate::coarse_eval::median;
+        let ate = median(
+            &mut runs
+                .iter()
+                .map(|r| if r.ate.is_nan() { f64::INFINITY } else { r.ate })
+                .collect::<Vec<_>>(),
+        );
+        let mut loops: Vec<usize> = runs.iter().map(|r| r.loops).collect();
+        loops.sort_unstable();
+        Measured {
+            ate: if ate.is_finite() { ate } else { f64::NAN },
+            tracked: runs.iter().map(|r| r.tracked).sum::<f64>() / runs.len().max(1) as f64,
+            loops: loops
+                .get(loops.len().saturating_sub(1) / 2)
+                .copied()
+                .unwrap_or(0),
+            frames_per_s: median(&mut runs.iter().map(|r| r.frames_per_s).collect::<Vec<_>>()),
+        }
+    }
 }
 
 fn number(json: &serde_json::Value, key: &str) -> Result<f64> {
@@ -127,24 +176,78 @@ pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result
             None => None,
         };
         println!("== {}", c.name);
-        let summary = dkslam_cli::runner::run(&dkslam_cli::runner::RunOptions {
-            dataset,
-            synthetic: c.synthetic.clone().unwrap_or_else(|| "room-orbit".into()),
-            out: out.join(&c.name),
-            frames: c.frames,
-            no_loop: c.no_loop,
-            async_mode: c.async_mode,
-            local_ba_thread: c.local_ba_thread,
-            learned: c.learned,
-            ..Default::default()
-        })
-        .with_context(|| format!("running case `{}`", c.name))?;
-        let s = &summary.json;
-        let frames = number(s, "frames")?;
-        let tracked = number(s, "tracked")? / frames.max(1.0);
-        let ate = number(s, "ate_sim3_m")?;
-        let loops = number(s, "loops")? as usize;
-        let fps = number(s, "frames_per_s")?;
+        let run = |config: Option<PathBuf>, start: usize, out: PathBuf| -> Result<Measured> {
+            let summary = dkslam_cli::runner::run(&dkslam_cli::runner::RunOptions {
+                dataset: dataset.clone(),
+                synthetic: c.synthetic.clone().unwrap_or_else(|| "room-orbit".into()),
+                out,
+                frames: c.frames,
+                start,
+                no_loop: c.no_loop,
+                async_mode: c.async_mode,
+                local_ba_thread: c.local_ba_thread,
+                learned: c.learned,
+                config,
+                ..Default::default()
+            })
+            .with_context(|| format!("running case `{}` from frame {start}", c.name))?;
+            let s = &summary.json;
+            let frames = number(s, "frames")?;
+            Ok(Measured {
+                tracked: number(s, "tracked")? / frames.max(1.0),
+                ate: number(s, "ate_sim3_m")?,
+                loops: number(s, "loops")? as usize,
+                frames_per_s: number(s, "frames_per_s")?,
+            })
+        };
+        let case_out = out.join(&c.name);
+        let (m, runs_note) = if c.seeds.is_empty() && c.starts.is_empty() {
+            (run(None, 0, case_out)?, String::new())
+        } else {
+            // One configuration per seed (`None`: the defaults), each run from every start.
+            let mut configs: Vec<(String, Option<PathBuf>)> = Vec::new();
+            for &seed in &c.seeds {
+                let mut config = dkslam::SlamConfig::default();
+                config.tracker.seed = seed;
+                let path = case_out.join(format!("seed-{seed}.toml"));
+                std::fs::create_dir_all(&case_out)
+                    .with_context(|| format!("creating {}", case_out.display()))?;
+                std::fs::write(&path, config.to_toml())
+                    .with_context(|| format!("writing {}", path.display()))?;
+                configs.push((format!("s{seed}"), Some(path)));
+            }
+            if configs.is_empty() {
+                configs.push(("default".into(), None));
+            }
+            let starts = if c.starts.is_empty() {
+                vec![0]
+            } else {
+                c.starts.clone()
+            };
+            let mut runs = Vec::new();
+            let mut listed = Vec::new();
+            for &start in &starts {
+                for (label, config) in &configs {
+                    println!("-- from frame {start}, {label}");
+                    let dir = case_out.join(format!("start-{start:02}-{label}"));
+                    let r = run(config.clone(), start, dir)?;
+                    listed.push(format!("{start}/{label} {:.3}", r.ate));
+                    runs.push(r);
+                }
+            }
+            let note = format!(
+                " (median of {} runs, start/seed ATE: {})",
+                runs.len(),
+                listed.join(", ")
+            );
+            (Measured::over(&runs), note)
+        };
+        let Measured {
+            tracked,
+            ate,
+            loops,
+            frames_per_s: fps,
+        } = m;
         let mut bad = Vec::new();
         let ate_limit = c.ate_sim3_m * (1.0 + c.ate_rel_tolerance) + c.ate_abs_tolerance_m;
         if ate.is_nan() || ate > ate_limit {
@@ -167,7 +270,7 @@ pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result
             format!("{fps:.1} (not checked: debug build)")
         };
         rows.push(format!(
-            "| {} | {ate:.3} (<= {ate_limit:.3}) | {tracked:.3} (>= {tracked_limit:.3}) | {loops} (>= {}) | {speed} | {} |",
+            "| {}{runs_note} | {ate:.3} (<= {ate_limit:.3}) | {tracked:.3} (>= {tracked_limit:.3}) | {loops} (>= {}) | {speed} | {} |",
             c.name,
             c.loops,
             if bad.is_empty() { "ok".to_string() } else { bad.join("; ") }
@@ -206,6 +309,35 @@ mod tests {
         let root = crate::workspace_root();
         let b = read(&root.join("docs/baselines.toml")).expect("docs/baselines.toml");
         assert!(!b.case.is_empty());
+    }
+
+    #[test]
+    fn a_case_over_seeds_checks_the_medians_and_counts_a_missing_ate_as_the_worst() {
+        let m = |ate: f64, tracked: f64, loops: usize, fps: f64| Measured {
+            ate,
+            tracked,
+            loops,
+            frames_per_s: fps,
+        };
+        let runs = [
+            m(0.05, 1.0, 1, 30.0),
+            m(f64::NAN, 0.5, 0, 10.0),
+            m(0.02, 0.9, 1, 20.0),
+        ];
+        let o = Measured::over(&runs);
+        assert_eq!(o.ate, 0.05, "NaN sorts above 0.05");
+        assert!((o.tracked - 0.8).abs() < 1e-12);
+        assert_eq!((o.loops, o.frames_per_s), (1, 20.0));
+        // Even counts: the mean of the middle two, and the lower middle loop count.
+        let o = Measured::over(&runs[..2]);
+        assert!(
+            o.ate.is_nan(),
+            "the middle of (0.05, none) is no ATE: {}",
+            o.ate
+        );
+        assert_eq!((o.loops, o.frames_per_s), (0, 20.0));
+        let o = Measured::over(&[runs[0], runs[2]]);
+        assert!((o.ate - 0.035).abs() < 1e-12);
     }
 
     #[test]

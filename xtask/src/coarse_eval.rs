@@ -152,7 +152,8 @@ fn common_ate(off: &Path, on: &Path) -> Result<Option<(usize, f64, f64)>> {
     Ok(Some((common.len(), score(&a)?, score(&b)?)))
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The median (the mean of the middle two of an even count; NaN when empty), sorting `v`.
+pub(crate) fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }

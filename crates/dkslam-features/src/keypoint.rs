@@ -22,18 +22,21 @@ pub struct Keypoint {
 impl Keypoint {
     /// A keypoint detected at pixel `(x, y)` of pyramid `level`, whose scale relative to level
     /// 0 is `scale`: its position is moved from the level's pixel centre to level 0's (the
-    /// area-resampling convention of the pyramid).
+    /// area-resampling convention of the pyramid) by `factors`, the level's actual resampling
+    /// factors in x and y (level 0's width and height over the level's: the sizes are rounded
+    /// to whole pixels, so these differ from `scale` by up to a few tenths of a percent).
     pub fn at_level(
         x: u32,
         y: u32,
         level: usize,
         scale: f32,
+        factors: (f32, f32),
         score: f32,
         angle: Option<f32>,
     ) -> Self {
         Self {
-            x: (x as f32 + 0.5) * scale - 0.5,
-            y: (y as f32 + 0.5) * scale - 0.5,
+            x: (x as f32 + 0.5) * factors.0 - 0.5,
+            y: (y as f32 + 0.5) * factors.1 - 0.5,
             level: level as u8,
             scale,
             score,

@@ -14,7 +14,7 @@ use crate::detect::{
 };
 use crate::extractor::{ExtractorConfig, FeatureExtractor, StageTimes, Stopwatch};
 use crate::model::{keys, Architecture, Manifest, MODEL_FORMAT};
-use crate::pyramid::{level_quotas, ImageF32, PyramidBuffers};
+use crate::pyramid::{level_quotas, resize_factors, ImageF32, PyramidBuffers};
 use crate::{FeatureError, Features, Keypoint, Result, DESCRIPTOR_DIM};
 
 /// Where the model comes from.
@@ -313,7 +313,9 @@ impl NetworkExtractor {
         out.binary.reserve(cfg.max_keypoints);
         // Only probabilities above the lower of the two thresholds are read.
         let floor = cfg.threshold.min(cfg.min_threshold);
+        let level0 = (image.width() as usize, image.height() as usize);
         for (level, (img, &scale)) in pyramid.levels.iter().zip(&pyramid.scales).enumerate() {
+            let (fx, fy, _) = resize_factors(level0, (img.width, img.height));
             let padded = pad_to_cells(img);
             let done = self.infer_with(&padded, |semi, desc, hc, wc| -> Result<()> {
                 watch.lap("inference");
@@ -338,8 +340,15 @@ impl NetworkExtractor {
                     chosen.iter().map(|c| (c.x as f32, c.y as f32)).collect();
                 describe_into(desc, hc, wc, &pts, &mut out.descriptors, &mut out.binary);
                 for c in &chosen {
-                    out.keypoints
-                        .push(Keypoint::at_level(c.x, c.y, level, scale, c.score, None));
+                    out.keypoints.push(Keypoint::at_level(
+                        c.x,
+                        c.y,
+                        level,
+                        scale,
+                        (fx, fy),
+                        c.score,
+                        None,
+                    ));
                 }
                 watch.lap("descriptors");
                 Ok(())

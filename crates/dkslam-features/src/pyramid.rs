@@ -363,6 +363,7 @@ pub fn level_quotas(total: usize, levels: usize, scale_factor: f32) -> Vec<usize
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Keypoint;
 
     #[test]
     fn the_kept_pyramid_equals_a_fresh_one_frame_after_frame() {
@@ -388,6 +389,57 @@ mod tests {
                 &fresh(&img, levels),
                 "{w}x{h}, {levels} levels"
             );
+        }
+    }
+
+    /// A keypoint's level-0 position is where its level pixel's value came from: on a ramp
+    /// (which the resampling keeps linear away from the borders) the value at a level's pixel
+    /// is the ramp's at the position [`Keypoint::at_level`] gives, at every level of sizes that
+    /// round (KITTI's 1226 x 370 and EuRoC's 752 x 480). With `scale_factor^k` in place of the
+    /// level's own factors the lowest rows of level 7 land 0.9 px off.
+    #[test]
+    fn keypoint_positions_follow_the_levels_rounded_sizes() {
+        for (w, h) in [(1226u32, 370u32), (752, 480), (250, 250)] {
+            // Exact integers in x (mod 256 would break the ramp, so x over 250 columns only)
+            // and in y, as two images.
+            for vertical in [false, true] {
+                let img = GrayImage::from_fn(w, h, |x, y| {
+                    let v = if vertical { y } else { x };
+                    image::Luma([v.min(250) as u8])
+                });
+                let mut kept = PyramidBuffers::default();
+                let pyramid = kept.build(&img, 8, 1.2);
+                for (level, (lv, &scale)) in pyramid.levels.iter().zip(&pyramid.scales).enumerate()
+                {
+                    let (fx, fy, _) =
+                        resize_factors((w as usize, h as usize), (lv.width, lv.height));
+                    for (x, y) in [
+                        (2, 2),
+                        (lv.width / 2, lv.height / 2),
+                        (lv.width - 3, lv.height - 3),
+                    ] {
+                        let kp = Keypoint::at_level(
+                            x as u32,
+                            y as u32,
+                            level,
+                            scale,
+                            (fx, fy),
+                            1.0,
+                            None,
+                        );
+                        let truth = if vertical { kp.y } else { kp.x };
+                        if truth > 248.0 {
+                            continue; // past the ramp's clamp
+                        }
+                        let got = lv.data[y * lv.width + x] * 255.0;
+                        assert!(
+                            (got - truth).abs() < 0.02,
+                            "{w}x{h} level {level} ({x}, {y}), {}: value {got} at position {truth}",
+                            if vertical { "y" } else { "x" }
+                        );
+                    }
+                }
+            }
         }
     }
 

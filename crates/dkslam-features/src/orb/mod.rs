@@ -14,7 +14,7 @@ use image::GrayImage;
 
 use crate::detect::{distribute, nms_ranked_in};
 use crate::extractor::{ExtractorConfig, FeatureExtractor, StageTimes, Stopwatch};
-use crate::pyramid::level_quotas;
+use crate::pyramid::{level_quotas, resize_factors};
 use crate::{Descriptor256, DescriptorBits, FeatureError, Features, Keypoint, Result};
 use gray::Gray;
 
@@ -258,8 +258,10 @@ impl OrbExtractor {
         watch.lap("pyramid");
         let quotas = level_quotas(cfg.max_keypoints, levels.len(), cfg.scale_factor);
         let mut out = Features::default();
+        let level0 = (image.width() as usize, image.height() as usize);
         for (level, (img, &scale)) in levels.iter().zip(scales).enumerate() {
             let (w, h) = (img.width, img.height);
+            let (fx, fy, _) = resize_factors(level0, (w, h));
             if w < min || h < min {
                 continue;
             }
@@ -288,6 +290,7 @@ impl OrbExtractor {
                     c.y,
                     level,
                     scale,
+                    (fx, fy),
                     c.score,
                     Some(angle),
                 ));
