@@ -205,17 +205,14 @@ pub fn check(root: &Path, file: &Path, only: Option<&str>, out: &Path) -> Result
             (run(None, 0, case_out)?, String::new())
         } else {
             // One configuration per seed (`None`: the defaults), each run from every start.
-            let mut configs: Vec<(String, Option<PathBuf>)> = Vec::new();
-            for &seed in &c.seeds {
-                let mut config = dkslam::SlamConfig::default();
-                config.tracker.seed = seed;
-                let path = case_out.join(format!("seed-{seed}.toml"));
-                std::fs::create_dir_all(&case_out)
-                    .with_context(|| format!("creating {}", case_out.display()))?;
-                std::fs::write(&path, config.to_toml())
-                    .with_context(|| format!("writing {}", path.display()))?;
-                configs.push((format!("s{seed}"), Some(path)));
-            }
+            let mut configs: Vec<(String, Option<PathBuf>)> = crate::coarse_eval::seed_configs(
+                &dkslam::SlamConfig::default(),
+                &c.seeds,
+                &case_out,
+            )?
+            .into_iter()
+            .map(|(seed, path)| (format!("s{seed}"), Some(path)))
+            .collect();
             if configs.is_empty() {
                 configs.push(("default".into(), None));
             }

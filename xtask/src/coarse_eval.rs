@@ -9,7 +9,7 @@
 //! `frames.csv` (every coarse-stage row, with its case) in the output folder.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use dkslam_cli::runner::{run as run_dkslam, RunOptions};
@@ -220,6 +220,27 @@ pub struct Sweep<'a> {
     pub config: Option<&'a Path>,
 }
 
+/// Writes `base` with each `tracker.seed` of `seeds` to `dir/seed-N.toml` (the folder created
+/// first) and returns each seed with its file, in the order given.
+pub(crate) fn seed_configs(
+    base: &dkslam::SlamConfig,
+    seeds: &[u64],
+    dir: &Path,
+) -> Result<Vec<(u64, PathBuf)>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    seeds
+        .iter()
+        .map(|&seed| {
+            let mut c = base.clone();
+            c.tracker.seed = seed;
+            let path = dir.join(format!("seed-{seed}.toml"));
+            std::fs::write(&path, c.to_toml())
+                .with_context(|| format!("writing {}", path.display()))?;
+            Ok((seed, path))
+        })
+        .collect()
+}
+
 pub fn run(sweep: &Sweep<'_>) -> Result<()> {
     let &Sweep {
         root,
@@ -239,15 +260,7 @@ pub fn run(sweep: &Sweep<'_>) -> Result<()> {
         Some(p) => dkslam::SlamConfig::from_file(p)?,
         None => dkslam::SlamConfig::default(),
     };
-    std::fs::create_dir_all(out.join("configs"))?;
-    let mut configs = Vec::new();
-    for &seed in seeds {
-        let mut c = base.clone();
-        c.tracker.seed = seed;
-        let path = out.join("configs").join(format!("seed-{seed}.toml"));
-        std::fs::write(&path, c.to_toml())?;
-        configs.push((seed, path));
-    }
+    let configs = seed_configs(&base, seeds, &out.join("configs"))?;
     if extractors.iter().any(|e| e == "learned") {
         let lib = crate::ort_setup::ensure_onnxruntime(root)?;
         std::env::set_var("ORT_DYLIB_PATH", lib);
