@@ -472,7 +472,11 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
         let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         let state = format!("{:?}", o.report.state);
         let kind = state.split(['(', ' ']).next().unwrap_or("");
-        let reason = csv_reason(&o.report.state);
+        let reason = match o.report.weak {
+            // A tracked frame's reason: a weak one says so.
+            Some(inliers) => format!("Weak{{local_map_inliers:{inliers}}}"),
+            None => csv_reason(&o.report.state),
+        };
         writeln!(
             timings,
             "{},{},{kind},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{reason}",

@@ -204,6 +204,38 @@ impl Default for MappingParams {
     }
 }
 
+/// Weak frames: a frame whose local map gives fewer inliers than
+/// [`TrackerConfig::min_local_map_inliers`] still counts as tracked when it was tracked on the
+/// last frame with the motion model and its refined pose agrees with the constant-velocity
+/// prediction. Such a frame is where tracking passes a low-texture view (a bare wall) and the
+/// keyframe it becomes maps what comes into view next; without it the frame is lost, and the
+/// frames after it have only the last tracked frame's few landmarks to match. Measured in
+/// docs/benchmarks.md, "Weak frames at the textureless wall".
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WeakTracking {
+    /// Local-map inliers a weak frame needs at least (default 15); 0 turns weak frames off
+    /// (every frame under `min_local_map_inliers` is lost, as in ORB-SLAM).
+    pub min_inliers: usize,
+    /// Largest distance between the weak pose's camera centre and the prediction's, as a
+    /// multiple of the distance the motion model moves the camera over the frame (default 8:
+    /// near a bare wall the velocity itself is noisy, so this bound is loose and the rotation
+    /// bound does most of the work).
+    pub max_translation_ratio: f64,
+    /// Largest rotation between the weak pose and the prediction, degrees (default 2).
+    pub max_rotation_deg: f64,
+}
+
+impl Default for WeakTracking {
+    fn default() -> Self {
+        Self {
+            min_inliers: 15,
+            max_translation_ratio: 8.0,
+            max_rotation_deg: 2.0,
+        }
+    }
+}
+
 /// Everything the tracker reads.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -225,6 +257,8 @@ pub struct TrackerConfig {
     pub min_frame_inliers: usize,
     /// Inliers after the local-map refinement for the frame to count as tracked (ORB-SLAM: 30).
     pub min_local_map_inliers: usize,
+    /// Frames under `min_local_map_inliers` that still count as tracked.
+    pub weak: WeakTracking,
     /// Keyframes in the local map (ORB-SLAM: up to 80).
     pub local_map_keyframes: usize,
     /// Frames lost in a row after which the map is reset and initialisation starts again.
@@ -259,6 +293,7 @@ impl Default for TrackerConfig {
             min_frame_matches: 20,
             min_frame_inliers: 10,
             min_local_map_inliers: 30,
+            weak: WeakTracking::default(),
             local_map_keyframes: 40,
             reset_after_lost_frames: 30,
             reset_young_map_keyframes: 5,
@@ -370,6 +405,24 @@ impl TrackerConfig {
         }
         if self.local_map_keyframes == 0 {
             return bad("local_map_keyframes", "at least 1".into());
+        }
+        let w = &self.weak;
+        if w.min_inliers > self.min_local_map_inliers {
+            return bad(
+                "weak.min_inliers",
+                format!(
+                    "{} (expected at most min_local_map_inliers, {}; 0 is off)",
+                    w.min_inliers, self.min_local_map_inliers
+                ),
+            );
+        }
+        for (field, v) in [
+            ("weak.max_translation_ratio", w.max_translation_ratio),
+            ("weak.max_rotation_deg", w.max_rotation_deg),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(field, format!("{v} (expected a finite value >= 0)"));
+            }
         }
         Ok(())
     }

@@ -58,7 +58,7 @@ pub mod two_view;
 
 pub use config::{
     CoarseParams, InitParams, KeyframeParams, MappingParams, MatchParams, TrackerConfig,
-    CONFIG_VERSION,
+    WeakTracking, CONFIG_VERSION,
 };
 pub use error::{Result, TrackError};
 pub use frame::{pyramid_of, Frame};

@@ -54,6 +54,7 @@ pub fn local_mapping(
     let mut recent = map.cull_recent_landmarks(kf, &recent, &cull).still_recent;
     let recent_culled = t.elapsed();
     let (created, solves) = triangulate_new(map, kf, config, camera)?;
+    let new_landmarks = created.len();
     recent.extend(created);
     let triangulated = t.elapsed();
     fuse(map, kf, config)?;
@@ -67,7 +68,7 @@ pub fn local_mapping(
     } else {
         None
     };
-    tracing::debug!(%kf, ?recent_culled, ?triangulated, solves, ?fused, ?ba, total = ?t.elapsed(), "local mapping (cumulative times)");
+    tracing::debug!(%kf, new_landmarks, ?recent_culled, ?triangulated, solves, ?fused, ?ba, total = ?t.elapsed(), "local mapping (cumulative times)");
     Ok((recent, loop_result))
 }
 

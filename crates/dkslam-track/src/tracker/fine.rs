@@ -32,6 +32,9 @@ pub(crate) struct View<'a> {
 /// chose (the local keyframe with most votes), and the counts to apply.
 pub(crate) struct LocalMapResult {
     pub(crate) pose: std::result::Result<Se3, LostReason>,
+    /// The refined pose whatever the inliers (with `pose` an error: what a weak frame may
+    /// still use, [`crate::config::WeakTracking`]).
+    pub(crate) refined: Se3,
     pub(crate) reference: Option<KeyframeId>,
     pub(crate) counts: Vec<Count>,
 }
@@ -308,6 +311,7 @@ impl View<'_> {
             .collect();
         counts.extend(found.into_iter().map(|l| (l, true)));
         frame.drop_outliers();
+        let refined = pose;
         let pose = if inliers < self.config.min_local_map_inliers {
             Err(LostReason::LocalMap {
                 inliers,
@@ -318,6 +322,7 @@ impl View<'_> {
         };
         LocalMapResult {
             pose,
+            refined,
             reference,
             counts,
         }

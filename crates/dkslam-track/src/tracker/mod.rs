@@ -378,6 +378,7 @@ impl Tracker {
                 loop_query,
                 local_ba_merged,
                 coarse: None,
+                weak: None,
                 times,
             }
         };
@@ -389,7 +390,8 @@ impl Tracker {
                 self.reference,
                 self.lost_frames,
             );
-            let tracked = found.and_then(|pose| self.track_local_map(home, &mut frame, &pose).ok());
+            let tracked =
+                found.and_then(|pose| self.track_local_map(home, &mut frame, &pose).0.ok());
             times.fine = t.elapsed();
             return Ok(match tracked {
                 Some(cam_from_world) => {
@@ -531,6 +533,9 @@ impl Tracker {
                 self.config.matching.radius_px,
             );
         }
+        // Whether the fine stage's pose came from the motion model (matches with the last
+        // frame), not from the keyframes' descriptors.
+        let mut by_motion = true;
         if fine.is_err() {
             // No usable motion prior (a sharp turn, or lost): match against keyframes by
             // descriptor alone, the reference keyframe first, then BoW candidates.
@@ -546,6 +551,7 @@ impl Tracker {
                 self.lost_frames,
             );
             if let Some(pose) = found {
+                by_motion = false;
                 let jump = reloc::implausible_jump(
                     self.lost_frames,
                     self.velocity.as_ref(),
@@ -560,16 +566,31 @@ impl Tracker {
             }
         }
         times.fine = t.elapsed();
+        let mut weak = None;
         let state = match fine {
             Err(reason) => Err(reason),
             Ok(pose) => {
                 let t = Instant::now();
-                let mut r = self.track_local_map(home, &mut frame, &pose);
+                let (mut r, mut refined) = self.track_local_map(home, &mut frame, &pose);
                 if r.is_err() && home.mapping_busy() {
                     // Against the snapshot, without the landmarks the mapping thread is
                     // adding: once more against the map itself.
                     self.collect_map_in_frame(home, true, &mut mapped, mapped_before.is_some())?;
-                    r = self.track_local_map(home, &mut frame, &pose);
+                    (r, refined) = self.track_local_map(home, &mut frame, &pose);
+                }
+                if let Err(LostReason::LocalMap { inliers, .. }) = r {
+                    if by_motion
+                        && self.is_weak_frame(
+                            index,
+                            inliers,
+                            &refined,
+                            &predicted_cam_from_world,
+                            gap,
+                        )
+                    {
+                        weak = Some(inliers);
+                        r = Ok(refined);
+                    }
                 }
                 times.local_map = t.elapsed();
                 r
@@ -659,6 +680,7 @@ impl Tracker {
                 self.last = Some(frame);
                 let mut r = report(TrackingState::Ok, Some(pose), tracked, keyframe, times);
                 r.coarse = coarse_report;
+                r.weak = weak;
                 if let Some((k, q)) = mapped {
                     // came back from the mapping thread during this frame
                     (r.mapped, r.loop_query) = (Some(k), q);
@@ -704,6 +726,7 @@ impl Tracker {
             loop_query: None,
             local_ba_merged: None,
             coarse: None,
+            weak: None,
             times: StageTimes::default(),
         }
     }
@@ -715,7 +738,7 @@ impl Tracker {
         home: &mut Mapper,
         frame: &mut Frame,
         cam_from_world: &Se3,
-    ) -> std::result::Result<Se3, LostReason> {
+    ) -> (std::result::Result<Se3, LostReason>, Se3) {
         let r = self.view(home).track_local_map(frame, cam_from_world);
         if let Some(k) = r.reference {
             self.reference = Some(k);
@@ -723,7 +746,42 @@ impl Tracker {
         for (l, found) in r.counts {
             home.count(l, found);
         }
-        r.pose
+        (r.pose, r.refined)
+    }
+
+    /// Whether a frame that the local map refused with `inliers` (fewer than
+    /// `min_local_map_inliers`) is a weak frame ([`crate::config::WeakTracking`]): enough
+    /// inliers for it, and its refined pose `cam_from_world` within the configured distance and
+    /// rotation of the constant-velocity prediction over `gap` frames.
+    fn is_weak_frame(
+        &self,
+        index: usize,
+        inliers: usize,
+        cam_from_world: &Se3,
+        predicted: &Se3,
+        gap: f64,
+    ) -> bool {
+        let w = &self.config.weak;
+        let Some(v) = &self.velocity else {
+            return false;
+        };
+        // A weak frame only carries tracking on: the frame before it was tracked.
+        if w.min_inliers == 0 || inliers < w.min_inliers || self.lost_frames > 0 {
+            return false;
+        }
+        let step = gap * v.translation.norm();
+        let d = PoseDifference::between(cam_from_world, predicted);
+        let ratio = d.translation / step;
+        let weak = ratio <= w.max_translation_ratio && d.rotation_deg <= w.max_rotation_deg;
+        tracing::debug!(
+            frame = index,
+            inliers,
+            translation_ratio = ratio,
+            rotation_deg = d.rotation_deg,
+            weak,
+            "too few local-map inliers: against the prediction"
+        );
+        weak
     }
 
     /// Makes `frame` a keyframe and maps it ([`home::MapHome::insert_keyframe`]); it becomes

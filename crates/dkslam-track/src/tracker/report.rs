@@ -185,6 +185,10 @@ pub struct FrameReport {
     /// What the coarse stage did, when it ran ([`crate::TrackerConfig::coarse_stage`]); its
     /// errors against the final pose are filled in when the frame was tracked.
     pub coarse: Option<crate::CoarseReport>,
+    /// A weak frame ([`crate::config::WeakTracking`]): tracked with this many local-map
+    /// inliers, fewer than `min_local_map_inliers`, because its pose agrees with the motion
+    /// model.
+    pub weak: Option<usize>,
     /// Stage times.
     pub times: StageTimes,
 }

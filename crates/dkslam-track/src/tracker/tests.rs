@@ -1,6 +1,7 @@
 //! Unit tests of the tracker's state between frames.
 
 use super::*;
+use crate::config::WeakTracking;
 use dkslam_geom::Distortion;
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -72,4 +73,75 @@ fn localisation_needs_a_map_with_keyframes() {
     assert!(!t.is_localization());
     assert_eq!(t.mode(), TrackerMode::Mapping);
     assert!(t.trajectory(&Mapper::new().expect("mapper")).is_empty());
+}
+
+#[test]
+fn a_weak_frame_counts_only_with_enough_inliers_near_the_prediction() {
+    let camera =
+        PinholeCamera::new(500.0, 500.0, 320.0, 240.0, 640, 480, Distortion::None).expect("camera");
+    let config = TrackerConfig {
+        weak: WeakTracking {
+            min_inliers: 15,
+            max_translation_ratio: 0.5,
+            max_rotation_deg: 1.0,
+        },
+        ..TrackerConfig::default()
+    };
+    let mut tracker = Tracker::new(config, camera).expect("tracker");
+    // No motion model yet: never weak.
+    let predicted = Se3::new(UnitQuaternion::identity(), Vector3::new(0.0, 0.0, -0.1));
+    assert!(!tracker.is_weak_frame(7, 20, &predicted, &predicted, 1.0));
+    // 0.1 map units a frame forward.
+    tracker.velocity = Some(Se3::new(
+        UnitQuaternion::identity(),
+        Vector3::new(0.0, 0.0, -0.1),
+    ));
+    let at = |z: f64, yaw_deg: f64| {
+        Se3::new(
+            UnitQuaternion::from_euler_angles(0.0, yaw_deg.to_radians(), 0.0),
+            Vector3::new(0.0, 0.0, z),
+        )
+    };
+    // On the prediction: weak with 15 inliers or more, lost with fewer.
+    assert!(tracker.is_weak_frame(7, 15, &predicted, &predicted, 1.0));
+    assert!(!tracker.is_weak_frame(7, 14, &predicted, &predicted, 1.0));
+    // The camera centre 0.04 from the prediction (0.4 of the step): weak; 0.06 (0.6): lost;
+    // over 2 frames the step is 0.2, so 0.06 is 0.3 of it: weak.
+    assert!(tracker.is_weak_frame(7, 20, &at(-0.14, 0.0), &predicted, 1.0));
+    assert!(!tracker.is_weak_frame(7, 20, &at(-0.16, 0.0), &predicted, 1.0));
+    assert!(tracker.is_weak_frame(7, 20, &at(-0.16, 0.0), &predicted, 2.0));
+    // Turned 0.8 degrees from it: weak; 1.5 degrees: lost (the rotation alone also moves the
+    // centre, 0.1 * sin(angle), well within the ratio).
+    assert!(tracker.is_weak_frame(7, 20, &at(-0.1, 0.8), &predicted, 1.0));
+    assert!(!tracker.is_weak_frame(7, 20, &at(-0.1, 1.5), &predicted, 1.0));
+    // After a lost frame a weak frame does not recover tracking.
+    tracker.lost_frames = 1;
+    assert!(!tracker.is_weak_frame(7, 20, &predicted, &predicted, 1.0));
+    // Off (min_inliers 0): never weak.
+    tracker.lost_frames = 0;
+    tracker.config.weak.min_inliers = 0;
+    assert!(!tracker.is_weak_frame(7, 29, &predicted, &predicted, 1.0));
+}
+
+#[test]
+fn weak_tracking_settings_out_of_range_are_refused_by_name() {
+    let field = |c: TrackerConfig| match c.validate() {
+        Err(TrackError::Config { field, reason }) => Some((field, reason)),
+        _ => None,
+    };
+    let mut c = TrackerConfig::default();
+    c.weak.min_inliers = 31;
+    let (f, reason) = field(c).expect("refused");
+    assert_eq!(f, "weak.min_inliers");
+    assert!(reason.contains("31") && reason.contains("30"), "{reason}");
+    c.weak.min_inliers = 30;
+    assert!(c.validate().is_ok());
+    c.weak.max_rotation_deg = f64::NAN;
+    assert_eq!(field(c).map(|x| x.0), Some("weak.max_rotation_deg"));
+    c.weak.max_rotation_deg = 1.0;
+    c.weak.max_translation_ratio = -1.0;
+    assert_eq!(field(c).map(|x| x.0), Some("weak.max_translation_ratio"));
+    // From a file: an unknown key in [weak] is refused too.
+    let e = TrackerConfig::from_toml("[weak]\nmin_inlier = 3\n", "t.toml").expect_err("unknown");
+    assert!(format!("{e}").contains("t.toml"), "{e}");
 }
