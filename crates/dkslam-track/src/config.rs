@@ -224,6 +224,13 @@ pub struct WeakTracking {
     pub max_translation_ratio: f64,
     /// Largest rotation between the weak pose and the prediction, degrees (default 2).
     pub max_rotation_deg: f64,
+    /// Before a frame is lost while tracking, try the last frame's matches once more with
+    /// `min_inliers` matches needed instead of `min_frame_matches`; the pose then counts only
+    /// as a weak frame, through the same check (default false: on the room orbit it carries
+    /// the one seed of five that still lost the wall through it, but on the city loop it
+    /// raises the translation error; docs/benchmarks.md, "Weak frames at the textureless
+    /// wall").
+    pub relax_last_frame: bool,
 }
 
 impl Default for WeakTracking {
@@ -232,6 +239,7 @@ impl Default for WeakTracking {
             min_inliers: 15,
             max_translation_ratio: 8.0,
             max_rotation_deg: 2.0,
+            relax_last_frame: false,
         }
     }
 }

@@ -142,6 +142,20 @@ impl View<'_> {
         cam_from_world: &Se3,
         radius: f32,
     ) -> std::result::Result<Se3, LostReason> {
+        let min_matches = self.config.min_frame_matches;
+        self.track_last_frame_with(last, frame, cam_from_world, radius, min_matches)
+    }
+
+    /// [`View::track_last_frame`] with `min_matches` matches needed instead of
+    /// `min_frame_matches` (a weak frame's last try).
+    pub(crate) fn track_last_frame_with(
+        &self,
+        last: &Frame,
+        frame: &mut Frame,
+        cam_from_world: &Se3,
+        radius: f32,
+        min_matches: usize,
+    ) -> std::result::Result<Se3, LostReason> {
         let m = &self.config.matching;
         let mut projected = Vec::new();
         for (i, l) in last.landmarks.iter().enumerate() {
@@ -176,14 +190,14 @@ impl View<'_> {
                 m.check_orientation,
                 false,
             );
-            if found.len() >= self.config.min_frame_matches {
+            if found.len() >= min_matches {
                 break;
             }
         }
-        if found.len() < self.config.min_frame_matches {
+        if found.len() < min_matches {
             return Err(LostReason::TooFewMatches {
                 matches: found.len(),
-                required: self.config.min_frame_matches,
+                required: min_matches,
             });
         }
         for &(i, k) in &found {

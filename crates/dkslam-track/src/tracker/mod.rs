@@ -565,6 +565,34 @@ impl Tracker {
                 };
             }
         }
+        // Last try before the frame is lost, while tracking (a bare wall ahead): the last
+        // frame's matches with the weak frames' floor instead of `min_frame_matches`; only a
+        // weak frame's check against the prediction can then accept the pose.
+        let mut relaxed = None;
+        if let Err(reason) = &fine {
+            let w = &self.config.weak;
+            if w.relax_last_frame
+                && w.min_inliers > 0
+                && self.lost_frames == 0
+                && w.min_inliers < self.config.min_frame_matches
+            {
+                frame.clear_matches();
+                let r = self.view(home).track_last_frame_with(
+                    &last,
+                    &mut frame,
+                    &predicted_cam_from_world,
+                    self.config.matching.radius_px,
+                    w.min_inliers,
+                );
+                if r.is_ok() {
+                    relaxed = Some(reason.clone());
+                    by_motion = true;
+                    fine = r;
+                } else {
+                    frame.clear_matches();
+                }
+            }
+        }
         times.fine = t.elapsed();
         let mut weak = None;
         let state = match fine {
@@ -590,6 +618,24 @@ impl Tracker {
                     {
                         weak = Some(inliers);
                         r = Ok(refined);
+                    }
+                } else if let (Some(_), Ok(p)) = (&relaxed, &r) {
+                    // From the relaxed last-frame matches: the check against the prediction
+                    // holds whatever the local map gave.
+                    let inliers = frame.tracked();
+                    if self.is_weak_frame(index, inliers, p, &predicted_cam_from_world, gap) {
+                        weak = Some(inliers);
+                    } else {
+                        r = Err(LostReason::LocalMap {
+                            inliers,
+                            required: self.config.min_local_map_inliers,
+                        });
+                    }
+                }
+                if weak.is_none() {
+                    if let (Some(reason), Err(_)) = (&relaxed, &r) {
+                        // Lost for the reason the normal path gave.
+                        r = Err(reason.clone());
                     }
                 }
                 times.local_map = t.elapsed();

@@ -84,6 +84,7 @@ fn a_weak_frame_counts_only_with_enough_inliers_near_the_prediction() {
             min_inliers: 15,
             max_translation_ratio: 0.5,
             max_rotation_deg: 1.0,
+            relax_last_frame: false,
         },
         ..TrackerConfig::default()
     };
